@@ -1,0 +1,34 @@
+# The two commands a newcomer needs:  `make demo`  and  `make test`.
+# Both first install the project-local tools (Python venv with CMake, pyarrow,
+# h5py) into .venv; cargo finds them through .cargo/config.toml.
+
+PYTHON ?= python3
+VENV   := .venv
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup demo test bench-io fixtures lint
+
+setup: $(STAMP)
+
+$(STAMP): tools/requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -r tools/requirements.txt
+	touch $@
+
+demo: setup
+	cargo run --release -p demo-score -- demo
+
+test: setup
+	cargo test --workspace
+
+bench-io: setup
+	cargo run --release -p demo-score -- bench io
+
+# Regenerate the committed test fixtures with the formats' reference writers.
+fixtures: setup
+	$(VENV)/bin/python tools/make_fixtures.py crates/data/tests/fixtures
+
+lint: setup
+	cargo fmt --all -- --check
+	cargo clippy --workspace --all-targets -- -D warnings

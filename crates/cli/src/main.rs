@@ -1,0 +1,127 @@
+//! `demo-score`: the command-line front end. Argument parsing, progress and
+//! printing only; the work lives in the library crates.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+mod exit;
+mod inspect;
+
+use exit::CliError;
+
+#[derive(Parser)]
+#[command(
+    name = "demo-score",
+    version,
+    about = "Curate robot demonstration datasets from the robot's own experience (Demo-SCORE)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Describe a dataset: format, version, episodes, frames, features, lengths, labels.
+    Inspect(InspectArgs),
+    /// Benchmarks that print their figures.
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct InspectArgs {
+    /// A LeRobot folder, a robomimic .hdf5 file or an ALOHA folder of episode_{i}.hdf5.
+    path: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Label episodes successful when their reward reaches this value.
+    #[arg(long, value_name = "R")]
+    success_reward: Option<f32>,
+    /// CSV sidecar with `episode_index,success` labels.
+    #[arg(long, value_name = "CSV")]
+    labels: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    #[command(subcommand)]
+    which: BenchCommand,
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Read and filter-and-write a synthetic LeRobot v3.0 dataset, beside pyarrow.
+    Io(IoBenchArgs),
+}
+
+#[derive(Args)]
+struct IoBenchArgs {
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    #[arg(long, default_value_t = 400)]
+    frames: usize,
+    #[arg(long, default_value_t = 14)]
+    state_dims: usize,
+    #[arg(long, default_value_t = 14)]
+    action_dims: usize,
+    /// Skip the pyarrow reference.
+    #[arg(long)]
+    no_pyarrow: bool,
+    /// Keep the generated datasets here instead of a temporary folder.
+    #[arg(long)]
+    work_dir: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect(a) => inspect::run(&a.path, a.json, a.success_reward, a.labels),
+        Command::Bench(b) => match b.which {
+            BenchCommand::Io(a) => bench_io(a),
+        },
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.code())
+        }
+    }
+}
+
+fn bench_io(a: IoBenchArgs) -> Result<(), CliError> {
+    use demo_score_bench::io;
+    let cfg = io::IoBenchConfig {
+        episodes: a.episodes,
+        frames: a.frames,
+        state_dims: a.state_dims,
+        action_dims: a.action_dims,
+        seed: 0,
+        with_pyarrow: !a.no_pyarrow,
+    };
+    let tmp;
+    let work = match a.work_dir {
+        Some(d) => d,
+        None => {
+            tmp = tempfile::tempdir()
+                .map_err(|e| CliError::runtime(format!("creating a temporary folder: {e}")))?;
+            tmp.path().to_path_buf()
+        }
+    };
+    let report = io::run(&cfg, &work, &mut |line| eprintln!("[bench io] {line}"))
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+    } else {
+        print!("{}", io::format_report(&report));
+    }
+    Ok(())
+}

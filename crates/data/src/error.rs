@@ -1,0 +1,95 @@
+//! Errors that point at the exact place in the user's data that is wrong.
+//!
+//! Every bad-input error names the file, and where it applies the episode and the
+//! field, because a robot dataset can hold thousands of episodes and "invalid data"
+//! alone sends a user hunting. The CLI maps [`DataError::BadInput`] to exit code 2.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// Where in a dataset a problem was found.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Location {
+    pub file: PathBuf,
+    pub episode: Option<i64>,
+    pub field: Option<String>,
+}
+
+impl Location {
+    pub fn file(file: impl AsRef<Path>) -> Self {
+        Location {
+            file: file.as_ref().to_path_buf(),
+            ..Default::default()
+        }
+    }
+    pub fn episode(mut self, episode: i64) -> Self {
+        self.episode = Some(episode);
+        self
+    }
+    pub fn field(mut self, field: impl Into<String>) -> Self {
+        self.field = Some(field.into());
+        self
+    }
+}
+
+impl fmt::Display for Location {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(ep) = self.episode {
+            write!(f, ", episode {ep}")?;
+        }
+        if let Some(field) = &self.field {
+            write!(f, ", field '{field}'")?;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// The input is malformed or unsupported: the user must fix it (exit code 2).
+    #[error("{at}: {message}")]
+    BadInput { at: Location, message: String },
+    /// Something failed while reading or writing that is not the data's fault (exit code 1).
+    #[error("{context}: {source}")]
+    Io {
+        context: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A library error while writing output (exit code 1).
+    #[error("{context}: {message}")]
+    Runtime { context: String, message: String },
+}
+
+impl DataError {
+    pub fn bad(at: Location, message: impl Into<String>) -> Self {
+        DataError::BadInput {
+            at,
+            message: message.into(),
+        }
+    }
+    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        DataError::Io {
+            context: context.into(),
+            source,
+        }
+    }
+    pub fn runtime(context: impl Into<String>, message: impl fmt::Display) -> Self {
+        DataError::Runtime {
+            context: context.into(),
+            message: message.to_string(),
+        }
+    }
+    /// True for errors caused by the user's input (exit code 2).
+    pub fn is_bad_input(&self) -> bool {
+        matches!(self, DataError::BadInput { .. })
+    }
+}
+
+pub type Result<T, E = DataError> = std::result::Result<T, E>;
+
+/// Shorthand: a bad-input error at `file`.
+pub(crate) fn bad_file<T>(file: impl AsRef<Path>, message: impl Into<String>) -> Result<T> {
+    Err(DataError::bad(Location::file(file), message))
+}

@@ -1,0 +1,234 @@
+//! Small helpers over hdf5-metno shared by the robomimic and ALOHA modules:
+//! reading numeric datasets as f32 whatever their on-disk type, string
+//! attributes in any of the encodings h5py produces, and NUL-padded
+//! fixed-length string lists (robomimic filter keys).
+
+use std::path::Path;
+
+use hdf5::types::{FixedAscii, TypeDescriptor, VarLenAscii, VarLenUnicode};
+use hdf5::{Dataset as H5Dataset, Group, Location as H5Location};
+
+use crate::error::{DataError, Location, Result};
+
+pub fn h5err(context: impl Into<String>) -> impl FnOnce(hdf5::Error) -> DataError {
+    let context = context.into();
+    move |e| DataError::runtime(context, e)
+}
+
+pub fn open_read(path: &Path) -> Result<hdf5::File> {
+    hdf5::File::open(path)
+        .map_err(|e| DataError::bad(Location::file(path), format!("cannot open as HDF5: {e}")))
+}
+
+/// The dtype name demo-score records for an HDF5 numeric type, or `None` for
+/// non-numeric types (strings, compounds, ...).
+pub fn dtype_name(ds: &H5Dataset) -> Option<String> {
+    let td = ds.dtype().ok()?.to_descriptor().ok()?;
+    Some(match td {
+        TypeDescriptor::Float(s) => format!("float{}", s as usize * 8),
+        TypeDescriptor::Integer(s) => format!("int{}", s as usize * 8),
+        TypeDescriptor::Unsigned(s) => format!("uint{}", s as usize * 8),
+        TypeDescriptor::Boolean => "bool".into(),
+        TypeDescriptor::Enum(e) if is_bool_enum(&e) => "bool".into(),
+        _ => return None,
+    })
+}
+
+/// Read a numeric dataset as f32, converting from its stored type.
+pub fn read_f32(ds: &H5Dataset, at: &Location) -> Result<Vec<f32>> {
+    let dtype =
+        dtype_name(ds).ok_or_else(|| DataError::bad(at.clone(), "not a numeric dataset"))?;
+    let read = |e: hdf5::Error| DataError::bad(at.clone(), format!("cannot read: {e}"));
+    Ok(match dtype.as_str() {
+        "float32" => ds.read_raw::<f32>().map_err(read)?,
+        "float64" | "float16" => ds
+            .read_raw::<f64>()
+            .map_err(read)?
+            .into_iter()
+            .map(|v| v as f32)
+            .collect(),
+        "bool" => ds
+            .read_raw::<bool>()
+            .map_err(read)?
+            .into_iter()
+            .map(|v| v as u8 as f32)
+            .collect(),
+        _ => ds
+            .read_raw::<i64>()
+            .map_err(read)?
+            .into_iter()
+            .map(|v| v as f32)
+            .collect(),
+    })
+}
+
+/// Frames and per-frame width of a (T,) or (T, d) dataset; `None` for others.
+pub fn frame_shape(ds: &H5Dataset) -> Option<(usize, usize)> {
+    match ds.shape().as_slice() {
+        [t] => Some((*t, 1)),
+        [t, d] => Some((*t, *d)),
+        _ => None,
+    }
+}
+
+/// h5py stores numpy bools as an enum {FALSE, TRUE}.
+fn is_bool_enum(e: &hdf5::types::EnumType) -> bool {
+    e.members.len() == 2
+        && e.members
+            .iter()
+            .all(|m| m.name.eq_ignore_ascii_case("false") || m.name.eq_ignore_ascii_case("true"))
+}
+
+/// A string attribute, whatever encoding h5py used.
+pub fn string_attr(loc: &H5Location, name: &str) -> Option<String> {
+    let attr = loc.attr(name).ok()?;
+    if let Ok(s) = attr.read_scalar::<VarLenUnicode>() {
+        return Some(s.as_str().to_string());
+    }
+    if let Ok(s) = attr.read_scalar::<VarLenAscii>() {
+        return Some(s.as_str().to_string());
+    }
+    attr.read_scalar::<FixedAscii<4096>>()
+        .ok()
+        .map(|s| s.as_str().to_string())
+}
+
+/// A numeric (or boolean) scalar attribute as f64.
+pub fn number_attr(loc: &H5Location, name: &str) -> Option<f64> {
+    let attr = loc.attr(name).ok()?;
+    let td = attr.dtype().ok()?.to_descriptor().ok()?;
+    match td {
+        TypeDescriptor::Boolean => attr.read_scalar::<bool>().ok().map(|b| b as u8 as f64),
+        TypeDescriptor::Enum(e) if is_bool_enum(&e) => {
+            attr.read_scalar::<bool>().ok().map(|b| b as u8 as f64)
+        }
+        TypeDescriptor::Float(_) | TypeDescriptor::Integer(_) | TypeDescriptor::Unsigned(_) => {
+            attr.read_scalar::<f64>().ok()
+        }
+        _ => None,
+    }
+}
+
+pub fn write_string_attr(loc: &H5Location, name: &str, value: &str) -> Result<()> {
+    if loc.attr(name).is_ok() {
+        loc.delete_attr(name)
+            .map_err(h5err(format!("replacing attribute {name}")))?;
+    }
+    let v: VarLenUnicode = value
+        .parse()
+        .map_err(|e| DataError::runtime(format!("attribute {name}"), e))?;
+    loc.new_attr::<VarLenUnicode>()
+        .create(name)
+        .and_then(|a| a.write_scalar(&v))
+        .map_err(h5err(format!("writing attribute {name}")))
+}
+
+pub fn write_number_attr<T: hdf5::H5Type>(loc: &H5Location, name: &str, value: T) -> Result<()> {
+    if loc.attr(name).is_ok() {
+        loc.delete_attr(name)
+            .map_err(h5err(format!("replacing attribute {name}")))?;
+    }
+    loc.new_attr::<T>()
+        .create(name)
+        .and_then(|a| a.write_scalar(&value))
+        .map_err(h5err(format!("writing attribute {name}")))
+}
+
+/// Read a 1-D list of strings (fixed or variable length).
+pub fn read_string_list(ds: &H5Dataset) -> Option<Vec<String>> {
+    if let Ok(v) = ds.read_raw::<FixedAscii<1024>>() {
+        return Some(v.iter().map(|s| s.as_str().to_string()).collect());
+    }
+    if let Ok(v) = ds.read_raw::<VarLenUnicode>() {
+        return Some(v.iter().map(|s| s.as_str().to_string()).collect());
+    }
+    ds.read_raw::<VarLenAscii>()
+        .ok()
+        .map(|v| v.iter().map(|s| s.as_str().to_string()).collect())
+}
+
+/// Write `names` as robomimic (numpy `dtype='S'`) does: fixed-length ASCII,
+/// NUL-padded, item size = the longest name.
+pub fn write_string_list(group: &Group, name: &str, names: &[String]) -> Result<()> {
+    if group.link_exists(name) {
+        group
+            .unlink(name)
+            .map_err(h5err(format!("replacing {name}")))?;
+    }
+    let width = names.iter().map(|n| n.len()).max().unwrap_or(1).max(1);
+    if width > 1024 || names.iter().any(|n| !n.is_ascii()) {
+        return Err(DataError::runtime(
+            format!("writing {name}"),
+            "names must be ASCII and at most 1024 bytes",
+        ));
+    }
+    let values: Vec<FixedAscii<1024>> = names
+        .iter()
+        .map(|n| {
+            FixedAscii::from_ascii(n.as_bytes())
+                .map_err(|e| DataError::runtime(format!("writing {name}"), e))
+        })
+        .collect::<Result<_>>()?;
+    group
+        .new_dataset_builder()
+        .with_data_as(values.as_slice(), &TypeDescriptor::FixedAscii(width))
+        .create(name)
+        .map_err(h5err(format!("writing {name}")))?;
+    Ok(())
+}
+
+/// Create `path` (a/b/c) as a dataset of f32/f64/i64/bool values shaped (T,) or (T, d).
+pub fn write_numeric(
+    group: &Group,
+    name: &str,
+    values: &[f32],
+    frames: usize,
+    dims: usize,
+    dtype: &str,
+    shape_1d: bool,
+) -> Result<()> {
+    let ctx = || format!("writing dataset {name}");
+    let builder = group.new_dataset_builder();
+    let shape: Vec<usize> = if shape_1d {
+        vec![frames]
+    } else {
+        vec![frames, dims]
+    };
+    macro_rules! write_as {
+        ($t:ty, $conv:expr) => {{
+            let data: Vec<$t> = values.iter().map($conv).collect();
+            let arr = ndarray::ArrayViewD::from_shape(ndarray::IxDyn(&shape), &data)
+                .map_err(|e| DataError::runtime(ctx(), e))?;
+            builder.with_data(arr).create(name).map_err(h5err(ctx()))?;
+        }};
+    }
+    match dtype {
+        "float64" => write_as!(f64, |&v| v as f64),
+        "int64" | "int32" | "int16" | "int8" | "uint8" | "uint16" | "uint32" | "uint64" => {
+            write_as!(i64, |&v| v as i64)
+        }
+        "bool" => write_as!(bool, |&v| v != 0.0),
+        _ => write_as!(f32, |&v| v),
+    }
+    Ok(())
+}
+
+/// Datasets under `group` (recursively) that are not (T,) / (T, d) numeric:
+/// images and the like, listed by `inspect`.
+pub fn other_datasets(group: &Group, prefix: &str, out: &mut Vec<crate::model::OtherFeature>) {
+    for name in group.member_names().unwrap_or_default() {
+        let key = format!("{prefix}{name}");
+        if let Ok(g) = group.group(&name) {
+            other_datasets(&g, &format!("{key}/"), out);
+        } else if let Ok(d) = group.dataset(&name) {
+            if dtype_name(&d).is_none() || frame_shape(&d).is_none() {
+                let dtype = dtype_name(&d).unwrap_or_else(|| "other".into());
+                out.push(crate::model::OtherFeature {
+                    key,
+                    dtype,
+                    shape: d.shape().into_iter().skip(1).collect(),
+                });
+            }
+        }
+    }
+}

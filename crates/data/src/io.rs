@@ -1,0 +1,300 @@
+//! Format detection, label sources, and the format-dispatching read/write
+//! entry points the rest of demo-score uses.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{bad_file, DataError, Location, Result};
+use crate::model::{Dataset, Format, OtherFeature};
+use crate::{aloha, atomic, lerobot, robomimic};
+
+/// How to label rollouts, beyond what the files themselves say.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// Label = 1 when the episode's reward reaches this value at any frame
+    /// (`next.reward` in LeRobot, `rewards` in robomimic).
+    pub success_reward: Option<f32>,
+    /// A CSV sidecar `episode_index,success` whose labels (0/1, true/false or a
+    /// soft score in [0, 1]) override the files'.
+    pub labels_csv: Option<PathBuf>,
+}
+
+/// Which format `path` holds.
+pub fn detect(path: &Path) -> Result<Format> {
+    if !path.exists() {
+        return bad_file(path, "no such file or directory");
+    }
+    if path.is_dir() {
+        if path.join("meta").join("info.json").is_file() {
+            return Ok(Format::LeRobot);
+        }
+        if path.join("meta_data").join("info.json").is_file() {
+            return bad_file(
+                path,
+                "this looks like a LeRobot v1.x dataset (meta_data/); v1.x is not supported: convert it to v3.0 with lerobot",
+            );
+        }
+        if aloha::is_aloha(path) {
+            return Ok(Format::Aloha);
+        }
+        return bad_file(
+            path,
+            "not a LeRobot dataset (no meta/info.json) nor an ALOHA folder (no episode_{i}.hdf5)",
+        );
+    }
+    if robomimic::is_robomimic(path) {
+        return Ok(Format::Robomimic);
+    }
+    bad_file(path, "not a recognised dataset: expected a LeRobot folder, an ALOHA folder of episode_{i}.hdf5, or a robomimic .hdf5 with a 'data' group")
+}
+
+/// Read any supported dataset and apply the label options.
+pub fn open(path: &Path, options: &ReadOptions) -> Result<Dataset> {
+    let mut ds = match detect(path)? {
+        Format::LeRobot => lerobot::read(path)?,
+        Format::Robomimic => robomimic::read(path)?,
+        Format::Aloha => aloha::read(path)?,
+    };
+    if let Some(r) = options.success_reward {
+        apply_reward_threshold(&mut ds, r)?;
+    }
+    if let Some(csv) = &options.labels_csv {
+        apply_labels_csv(&mut ds, csv)?;
+    }
+    Ok(ds)
+}
+
+fn reward_key(ds: &Dataset) -> Option<&'static str> {
+    ["next.reward", "rewards", "reward"]
+        .into_iter()
+        .find(|k| ds.feature_spec(k).is_some())
+}
+
+fn apply_reward_threshold(ds: &mut Dataset, threshold: f32) -> Result<()> {
+    let origin = ds.source.clone().unwrap_or_default();
+    let key = reward_key(ds).ok_or_else(|| {
+        DataError::bad(Location::file(&origin).field("next.reward"), "--success-reward needs a reward feature (next.reward or rewards), and this dataset has none")
+    })?;
+    for ep in &mut ds.episodes {
+        let max = ep
+            .feature(key)
+            .unwrap_or(&[])
+            .iter()
+            .copied()
+            .fold(f32::NEG_INFINITY, f32::max);
+        ep.success = Some(if max >= threshold { 1.0 } else { 0.0 });
+    }
+    Ok(())
+}
+
+fn apply_labels_csv(ds: &mut Dataset, csv: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(csv)
+        .map_err(|e| DataError::bad(Location::file(csv), format!("cannot read labels: {e}")))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let Some((_, header)) = lines.next() else {
+        return bad_file(
+            csv,
+            "empty labels file (expected a header `episode_index,success`)",
+        );
+    };
+    let cols: Vec<String> = header
+        .split(',')
+        .map(|c| c.trim().to_ascii_lowercase())
+        .collect();
+    let (Some(ei), Some(si)) = (
+        cols.iter().position(|c| c == "episode_index"),
+        cols.iter().position(|c| c == "success"),
+    ) else {
+        return bad_file(
+            csv,
+            format!("header must name `episode_index` and `success`, found `{header}`"),
+        );
+    };
+    let by_id: BTreeMap<i64, usize> = ds
+        .episodes
+        .iter()
+        .enumerate()
+        .map(|(i, e)| (e.source_index, i))
+        .collect();
+    for (n, line) in lines {
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let at = |field: &str| Location::file(csv).field(format!("{field} (line {})", n + 1));
+        let id: i64 = fields
+            .get(ei)
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| DataError::bad(at("episode_index"), "not an integer"))?;
+        let raw = fields.get(si).copied().unwrap_or("");
+        let value = match raw.to_ascii_lowercase().as_str() {
+            "true" => 1.0,
+            "false" => 0.0,
+            s => s
+                .parse::<f32>()
+                .ok()
+                .filter(|v| (0.0..=1.0).contains(v))
+                .ok_or_else(|| {
+                    DataError::bad(
+                        at("success").episode(id),
+                        format!("{raw:?} is not true/false or a number in [0, 1]"),
+                    )
+                })?,
+        };
+        let &pos = by_id.get(&id).ok_or_else(|| {
+            DataError::bad(
+                at("episode_index").episode(id),
+                "no such episode in the dataset",
+            )
+        })?;
+        ds.episodes[pos].success = Some(value);
+    }
+    Ok(())
+}
+
+/// Write an in-memory dataset as a new dataset in `format` at `out`
+/// (a folder, or for robomimic a `.hdf5` file), atomically.
+pub fn write_new(ds: &Dataset, format: Format, out: &Path) -> Result<()> {
+    if ds.episodes.is_empty() {
+        return bad_file(out, "refusing to write a dataset with no episodes");
+    }
+    ds.validate()?;
+    match format {
+        Format::LeRobot => atomic::write_dir(out, |tmp| lerobot::write_new(tmp, ds)),
+        Format::Robomimic => atomic::write_file(out, |tmp| robomimic::write_new(tmp, ds)),
+        Format::Aloha => atomic::write_dir(out, |tmp| aloha::write_new(tmp, ds)),
+    }
+}
+
+/// Write the selected episodes of one or more datasets read from disk, in the
+/// first one's format, carrying every column/dataset of the source (images,
+/// videos, attributes), renumbered, atomically. For robomimic, `out` is a file.
+pub fn write_subset(parts: &[(&Dataset, &[usize])], out: &Path) -> Result<()> {
+    let Some((first, _)) = parts.first() else {
+        return bad_file(out, "nothing to write");
+    };
+    if let Some((other, _)) = parts.iter().find(|(d, _)| d.format != first.format) {
+        return Err(DataError::bad(
+            Location::file(other.source.clone().unwrap_or_default()),
+            format!(
+                "cannot combine a {} dataset with a {} one",
+                other.format, first.format
+            ),
+        ));
+    }
+    match first.format {
+        Format::LeRobot => atomic::write_dir(out, |tmp| lerobot::write_subset(tmp, parts)),
+        Format::Robomimic => atomic::write_file(out, |tmp| robomimic::write_subset(tmp, parts)),
+        Format::Aloha => atomic::write_dir(out, |tmp| aloha::write_subset(tmp, parts)),
+    }
+}
+
+/// For robomimic: a copy of the source with `mask/<key>` naming the kept demos.
+pub fn write_robomimic_mask(ds: &Dataset, keep: &[usize], key: &str, out: &Path) -> Result<()> {
+    atomic::write_file(out, |tmp| robomimic::write_with_mask(tmp, ds, keep, key))
+}
+
+/// What `demo-score inspect` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub path: String,
+    pub format: Format,
+    pub version: Option<String>,
+    pub episodes: usize,
+    pub frames: usize,
+    pub fps: Option<f64>,
+    pub features: Vec<FeatureSummary>,
+    pub length: LengthSummary,
+    pub labels: LabelSummary,
+    pub strategies: BTreeMap<String, usize>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FeatureSummary {
+    pub key: String,
+    pub dtype: String,
+    pub shape: Vec<usize>,
+    /// false for features that are carried but not loaded (images, videos, ...)
+    pub numeric: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LengthSummary {
+    pub min: usize,
+    pub median: f64,
+    pub max: usize,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LabelSummary {
+    pub success: usize,
+    pub failure: usize,
+    /// labels strictly between 0 and 1
+    pub soft: usize,
+    pub unlabelled: usize,
+}
+
+pub fn summarize(ds: &Dataset) -> Summary {
+    let mut lens: Vec<usize> = ds.episodes.iter().map(|e| e.len).collect();
+    lens.sort_unstable();
+    let median = match lens.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => lens[n / 2] as f64,
+        n => (lens[n / 2 - 1] + lens[n / 2]) as f64 / 2.0,
+    };
+    let mut labels = LabelSummary::default();
+    let mut strategies = BTreeMap::new();
+    for e in &ds.episodes {
+        match e.success {
+            None => labels.unlabelled += 1,
+            Some(s) if s >= 1.0 => labels.success += 1,
+            Some(s) if s <= 0.0 => labels.failure += 1,
+            Some(_) => labels.soft += 1,
+        }
+        if let Some(s) = &e.strategy {
+            *strategies.entry(s.clone()).or_insert(0) += 1;
+        }
+    }
+    let mut features: Vec<FeatureSummary> = ds
+        .features
+        .iter()
+        .map(|f| FeatureSummary {
+            key: f.key.clone(),
+            dtype: f.dtype.clone(),
+            shape: vec![f.dims],
+            numeric: true,
+        })
+        .collect();
+    features.extend(
+        ds.other_features
+            .iter()
+            .map(|f: &OtherFeature| FeatureSummary {
+                key: f.key.clone(),
+                dtype: f.dtype.clone(),
+                shape: f.shape.clone(),
+                numeric: false,
+            }),
+    );
+    Summary {
+        path: ds
+            .source
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default(),
+        format: ds.format,
+        version: ds.version.clone(),
+        episodes: ds.episodes.len(),
+        frames: ds.num_frames(),
+        fps: ds.fps,
+        features,
+        length: LengthSummary {
+            min: lens.first().copied().unwrap_or(0),
+            median,
+            max: lens.last().copied().unwrap_or(0),
+        },
+        labels,
+        strategies,
+    }
+}
