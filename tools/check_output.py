@@ -1,0 +1,52 @@
+#!/usr/bin/env python3
+"""Check demo-score's outputs with the formats' reference readers.
+
+  check_output.py lerobot PATH   -> JSON: rows, indices, column types (pyarrow)
+  check_output.py mask FILE KEY  -> JSON: the filter key's dtype and names (h5py)
+"""
+import glob
+import json
+import os
+import sys
+
+
+def lerobot(root):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    info = json.load(open(os.path.join(root, "meta", "info.json")))
+    files = sorted(glob.glob(os.path.join(root, "data", "*", "*.parquet")))
+    table = pa.concat_tables([pq.read_table(f) for f in files])
+    eps = pq.read_table(sorted(glob.glob(os.path.join(root, "meta", "episodes", "*", "*.parquet")))[0])
+    tasks = pq.read_table(os.path.join(root, "meta", "tasks.parquet"))
+    idx = table.column("index").to_pylist()
+    ep = table.column("episode_index").to_pylist()
+    print(json.dumps({
+        "rows": table.num_rows,
+        "total_frames": info["total_frames"],
+        "total_episodes": info["total_episodes"],
+        "index_is_arange": idx == list(range(len(idx))),
+        "episode_indices": sorted(set(ep)),
+        "episode_meta_indices": eps.column("episode_index").to_pylist(),
+        "from_index": eps.column("dataset_from_index").to_pylist(),
+        "to_index": eps.column("dataset_to_index").to_pylist(),
+        "task_index_max": max(table.column("task_index").to_pylist()),
+        "num_tasks": tasks.num_rows,
+        "types": {f.name: str(f.type) for f in table.schema},
+        "row_groups": sum(pq.ParquetFile(f).num_row_groups for f in files),
+    }))
+
+
+def mask(path, key):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        d = f["mask"][key]
+        print(json.dumps({"dtype": d.dtype.str, "names": [x.decode() for x in d[:]]}))
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "lerobot":
+        lerobot(sys.argv[2])
+    else:
+        mask(sys.argv[2], sys.argv[3])
