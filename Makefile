@@ -10,10 +10,15 @@ STAMP  := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): tools/requirements.txt
+$(STAMP): tools/requirements.txt tools/requirements-libtorch.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -r tools/requirements.txt
+	# LibTorch for tch: the torch wheel's CPU libraries plus the two CUDA runtime
+	# stubs libtorch_cpu.so links against (not the 3 GB CUDA stack; see the file).
+	$(VENV)/bin/python -m pip install --quiet --no-deps -r tools/requirements-libtorch.txt
+	mkdir -p .deps
+	ln -sfn "$$($(VENV)/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/torch" .deps/libtorch
 	touch $@
 
 demo: setup

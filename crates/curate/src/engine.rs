@@ -1,0 +1,618 @@
+//! Algorithm 1, steps 3–5: train one classifier per training checkpoint,
+//! choose (checkpoint, epoch) by held-out BCE, set γ, score and filter.
+
+use demo_score_data::{DataError, Dataset, Location};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::config::{ClassifierKind, CurateConfig, Level, Threshold};
+use crate::features::{check_same_dims, Normalizer, StateMatrix};
+use crate::mlp::{AdamW, Mlp, Trainer};
+use crate::rng::Rng;
+use crate::traj;
+
+/// A labelled rollout dataset from one checkpoint.
+pub struct RolloutSet<'a> {
+    /// How the set is named in reports (its path or checkpoint id).
+    pub name: String,
+    pub data: &'a Dataset,
+}
+
+/// A progress report from a training candidate (called from worker threads).
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    pub candidate: usize,
+    pub epoch: usize,
+    pub epochs: usize,
+    pub val_loss: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct CandidateReport {
+    /// Index of the training rollout set (checkpoint order).
+    pub checkpoint: usize,
+    pub name: String,
+    pub train_rollouts: usize,
+    pub train_states: usize,
+    pub train_successes: usize,
+    pub best_epoch: usize,
+    pub best_loss: f64,
+    /// Held-out loss after every epoch.
+    pub curve: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RolloutScore {
+    /// Index into the rollout sets as given (validation set last).
+    pub set: usize,
+    pub episode: usize,
+    pub score: f32,
+    pub keep: bool,
+}
+
+/// A kept policy-training window of a demo (`level = chunk`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Window {
+    pub episode: usize,
+    pub start: usize,
+    pub end: usize,
+}
+
+#[derive(Debug, Clone)]
+pub struct CurateResult {
+    pub gamma: f32,
+    pub chosen: usize,
+    pub candidates: Vec<CandidateReport>,
+    pub demo_scores: Vec<f32>,
+    pub demo_keep: Vec<bool>,
+    /// Per demo, per frame: classifier probability.
+    pub step_scores: Vec<Vec<f32>>,
+    /// Per demo, per frame: training weight (keep flag of the episode, or of the
+    /// window starting at that frame at chunk level).
+    pub weights: Vec<Vec<f32>>,
+    pub kept_windows: Vec<Window>,
+    pub windows_total: usize,
+    pub rollout_scores: Vec<RolloutScore>,
+    pub normalizer: Option<Normalizer>,
+    pub input_dims: usize,
+}
+
+fn bad(ds: &Dataset, message: impl Into<String>) -> DataError {
+    DataError::bad(
+        Location::file(ds.source.clone().unwrap_or_default()),
+        message,
+    )
+}
+
+/// Episode labels of a rollout set, checked: every episode labelled, and both
+/// outcomes present.
+fn labels_of(set: &RolloutSet, need_both: bool) -> Result<Vec<f32>, DataError> {
+    let mut labels = Vec::with_capacity(set.data.episodes.len());
+    for ep in &set.data.episodes {
+        let l = ep.success.ok_or_else(|| {
+            DataError::bad(
+                Location::file(set.data.source.clone().unwrap_or_default())
+                    .episode(ep.source_index)
+                    .field("success"),
+                "rollout has no success label (use next.success, --success-reward or --labels)",
+            )
+        })?;
+        labels.push(l);
+    }
+    if need_both {
+        let successes = labels.iter().filter(|&&l| l >= 0.5).count();
+        if successes == 0 || successes == labels.len() {
+            return Err(bad(
+                set.data,
+                format!(
+                    "rollout set of checkpoint '{}' has only {} ({} rollouts); the classifier needs both successes and failures",
+                    set.name,
+                    if successes == 0 { "failures" } else { "successes" },
+                    labels.len()
+                ),
+            ));
+        }
+    }
+    Ok(labels)
+}
+
+/// Per-state training data of one candidate.
+struct TrainData {
+    states: Vec<f32>,
+    labels: Vec<f32>,
+    weights: Vec<f32>,
+    /// Episode boundaries, for γ.
+    offsets: Vec<usize>,
+    rollouts: usize,
+    successes: usize,
+}
+
+fn gather(m: &StateMatrix, labels: &[f32], episodes: &[usize], cfg: &CurateConfig) -> TrainData {
+    let mut d = TrainData {
+        states: Vec::new(),
+        labels: Vec::new(),
+        weights: Vec::new(),
+        offsets: vec![0],
+        rollouts: episodes.len(),
+        successes: 0,
+    };
+    for &e in episodes {
+        let len = m.episode_len(e);
+        d.states.extend_from_slice(m.episode(e));
+        d.labels.extend(std::iter::repeat_n(labels[e], len));
+        d.weights
+            .extend(std::iter::repeat_n(cfg.state_weight(labels[e]), len));
+        d.offsets.push(d.offsets.last().unwrap_or(&0) + len);
+        if labels[e] >= 0.5 {
+            d.successes += 1;
+        }
+    }
+    d
+}
+
+struct Trained {
+    model: Mlp,
+    report: CandidateReport,
+}
+
+fn train_candidate(
+    k: usize,
+    name: &str,
+    dims: usize,
+    train: &TrainData,
+    val: &TrainData,
+    cfg: &CurateConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Trained {
+    let mut rng = Rng::derive(cfg.seed, k as u64 + 1);
+    let mut model = Mlp::new(dims, &cfg.hidden, &mut rng);
+    let mut opt = AdamW::new(&model, cfg.lr, cfg.weight_decay);
+    let batch = cfg.batch.max(1);
+    let mut trainer = Trainer::new(&model, batch, cfg.dropout);
+    let n = train.labels.len();
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    let (mut bx, mut by, mut bw) = (
+        vec![0f32; batch * dims],
+        vec![0f32; batch],
+        vec![0f32; batch],
+    );
+    let epochs = cfg.epochs();
+    let mut best = (f64::INFINITY, 0usize, model.clone());
+    let mut curve = Vec::with_capacity(epochs);
+    for epoch in 0..epochs {
+        rng.shuffle(&mut order);
+        for chunk in order.chunks(batch) {
+            let b = chunk.len();
+            for (r, &i) in chunk.iter().enumerate() {
+                let i = i as usize;
+                bx[r * dims..(r + 1) * dims]
+                    .copy_from_slice(&train.states[i * dims..(i + 1) * dims]);
+                by[r] = train.labels[i];
+                bw[r] = train.weights[i];
+            }
+            trainer.step(&model, &bx[..b * dims], &by[..b], &bw[..b], &mut rng);
+            opt.update(&mut model, &trainer.grads);
+        }
+        let loss = model.mean_bce(&val.states, &val.labels);
+        curve.push(loss);
+        // Strictly better only: ties keep the earlier epoch, deterministically.
+        if loss < best.0 {
+            best = (loss, epoch, model.clone());
+        }
+        progress(Progress {
+            candidate: k,
+            epoch: epoch + 1,
+            epochs,
+            val_loss: loss,
+        });
+    }
+    let (best_loss, best_epoch, model) = best;
+    Trained {
+        model,
+        report: CandidateReport {
+            checkpoint: k,
+            name: name.to_string(),
+            train_rollouts: train.rollouts,
+            train_states: n,
+            train_successes: train.successes,
+            best_epoch,
+            best_loss,
+            curve,
+        },
+    }
+}
+
+/// Mean of per-episode means (`Gamma`) or of all states (`GammaStates`).
+pub fn gamma_from(probs: &[f32], offsets: &[usize], threshold: Threshold) -> f32 {
+    match threshold {
+        Threshold::Fixed(v) => v,
+        Threshold::GammaStates => {
+            (probs.iter().map(|&p| p as f64).sum::<f64>() / probs.len().max(1) as f64) as f32
+        }
+        Threshold::Gamma => {
+            let eps = offsets.len().saturating_sub(1);
+            let mut total = 0f64;
+            for e in 0..eps {
+                let s = &probs[offsets[e]..offsets[e + 1]];
+                total += s.iter().map(|&p| p as f64).sum::<f64>() / s.len().max(1) as f64;
+            }
+            (total / eps.max(1) as f64) as f32
+        }
+    }
+}
+
+/// Keep rule: score > γ, or the top `fraction` of demos by score (ties by index).
+pub fn keep_rule(scores: &[f32], gamma: f32, keep_fraction: Option<f32>) -> Vec<bool> {
+    match keep_fraction {
+        None => scores.iter().map(|&s| s > gamma).collect(),
+        Some(f) => {
+            let k = ((f.clamp(0.0, 1.0) as f64) * scores.len() as f64).ceil() as usize;
+            let mut order: Vec<usize> = (0..scores.len()).collect();
+            order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+            let mut keep = vec![false; scores.len()];
+            for &i in order.iter().take(k) {
+                keep[i] = true;
+            }
+            keep
+        }
+    }
+}
+
+/// Chunk level: the window starting at each frame (length `len`, clipped at the
+/// end) is kept when its mean step score ≥ γ. Returns per-frame flags.
+pub fn window_flags(step: &[f32], len: usize, gamma: f32) -> Vec<bool> {
+    let n = step.len();
+    let mut prefix = vec![0f64; n + 1];
+    for i in 0..n {
+        prefix[i + 1] = prefix[i] + step[i] as f64;
+    }
+    (0..n)
+        .map(|t| {
+            let end = (t + len.max(1)).min(n);
+            let mean = (prefix[end] - prefix[t]) / (end - t) as f64;
+            mean >= gamma as f64
+        })
+        .collect()
+}
+
+/// Score every frame of `m` with `model`, in parallel.
+pub fn score_states(model: &Mlp, m: &StateMatrix) -> Vec<f32> {
+    let mut out = vec![0f32; m.frames()];
+    const CHUNK: usize = 4096;
+    out.par_chunks_mut(CHUNK)
+        .zip(m.values.par_chunks(CHUNK * m.dims))
+        .for_each(|(o, x)| model.predict(x, o));
+    out
+}
+
+fn episode_means(probs: &[f32], offsets: &[usize]) -> Vec<f32> {
+    (0..offsets.len() - 1)
+        .map(|e| {
+            let s = &probs[offsets[e]..offsets[e + 1]];
+            (s.iter().map(|&p| p as f64).sum::<f64>() / s.len().max(1) as f64) as f32
+        })
+        .collect()
+}
+
+/// Run Demo-SCORE. `train` are the rollout sets of the training checkpoints in
+/// order; `val` the held-out set (required unless `cfg.cross_val` is false, in
+/// which case `train` must hold exactly one set, split 50/50).
+pub fn curate(
+    demos: &Dataset,
+    train: &[RolloutSet],
+    val: Option<&RolloutSet>,
+    cfg: &CurateConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<CurateResult, DataError> {
+    if train.is_empty() {
+        return Err(bad(demos, "no rollouts given: Demo-SCORE needs labelled rollouts of at least two checkpoints (or one with --no-cross-val)"));
+    }
+    if cfg.cross_val && val.is_none() {
+        return Err(bad(train[0].data, "only one rollout set (checkpoint) given: cross-validation needs a held-out checkpoint; give rollouts of two or more checkpoints, --val PATH, or --no-cross-val"));
+    }
+    if !cfg.cross_val && train.len() != 1 {
+        return Err(bad(
+            train[0].data,
+            "--no-cross-val trains on one checkpoint: give exactly one rollout set",
+        ));
+    }
+    let keys = if cfg.features.is_empty() {
+        vec![demos.format.default_state_key().to_string()]
+    } else {
+        cfg.features.clone()
+    };
+    let all_sets: Vec<&RolloutSet> = train.iter().chain(val).collect();
+    for s in &all_sets {
+        check_same_dims(demos, s.data, &keys)?;
+    }
+    let mut demo_m = StateMatrix::from_dataset(demos, &keys)?;
+    let mut set_m: Vec<StateMatrix> = all_sets
+        .iter()
+        .map(|s| StateMatrix::from_dataset(s.data, &keys))
+        .collect::<Result<_, _>>()?;
+    for (s, m) in all_sets.iter().zip(&set_m) {
+        if m.dims != demo_m.dims {
+            return Err(bad(
+                s.data,
+                format!(
+                    "features {keys:?} have {} dims here but {} in the demos",
+                    m.dims, demo_m.dims
+                ),
+            ));
+        }
+    }
+    let labels: Vec<Vec<f32>> = all_sets
+        .iter()
+        .map(|s| labels_of(s, true))
+        .collect::<Result<_, _>>()?;
+    let dims = demo_m.dims;
+
+    let normalizer = if cfg.normalize {
+        let n = Normalizer::fit(dims, set_m[..train.len()].iter());
+        n.apply(&mut demo_m);
+        for m in &mut set_m {
+            n.apply(m);
+        }
+        Some(n)
+    } else {
+        None
+    };
+
+    // Which (set, episodes) each candidate trains on, and the held-out ones.
+    let every = |k: usize| (k, (0..set_m[k].episodes()).collect::<Vec<_>>());
+    let (cand_eps, val_eps): (Vec<(usize, Vec<usize>)>, (usize, Vec<usize>)) = if cfg.cross_val {
+        ((0..train.len()).map(every).collect(), every(train.len()))
+    } else {
+        let mut idx: Vec<usize> = (0..set_m[0].episodes()).collect();
+        Rng::derive(cfg.seed, 0).shuffle(&mut idx);
+        let half = (idx.len() / 2).max(1);
+        let (mut a, mut b) = (idx[..half].to_vec(), idx[half..].to_vec());
+        a.sort_unstable();
+        b.sort_unstable();
+        (vec![(0, a)], (0, b))
+    };
+    let names: Vec<String> = cand_eps
+        .iter()
+        .map(|(k, _)| all_sets[*k].name.clone())
+        .collect();
+
+    if cfg.classifier == ClassifierKind::Trajectory {
+        let inputs = traj::Inputs {
+            demos: &demo_m,
+            sets: &set_m,
+            labels: &labels,
+            candidates: &cand_eps,
+            val: &val_eps,
+            names: &names,
+        };
+        let (chosen, reports, gamma, demo_scores, rollout_probs) =
+            traj::train_and_score(&inputs, cfg, progress)?;
+        let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
+            .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
+            .collect();
+        let (demo_keep, weights, kept_windows, windows_total) =
+            decide(&demo_scores, &step_scores, gamma, cfg);
+        let mut rollout_scores = Vec::new();
+        for (si, probs) in rollout_probs.iter().enumerate() {
+            for (e, &score) in probs.iter().enumerate() {
+                if labels[si][e] >= 0.5 {
+                    rollout_scores.push(RolloutScore {
+                        set: si,
+                        episode: e,
+                        score,
+                        keep: score > gamma,
+                    });
+                }
+            }
+        }
+        return Ok(CurateResult {
+            gamma,
+            chosen,
+            candidates: reports,
+            demo_scores,
+            demo_keep,
+            step_scores,
+            weights,
+            kept_windows,
+            windows_total,
+            rollout_scores,
+            normalizer,
+            input_dims: dims,
+        });
+    }
+
+    let cand_data: Vec<TrainData> = cand_eps
+        .iter()
+        .map(|(k, eps)| gather(&set_m[*k], &labels[*k], eps, cfg))
+        .collect();
+    let val_data = gather(&set_m[val_eps.0], &labels[val_eps.0], &val_eps.1, cfg);
+
+    let threads = if cfg.threads == 0 {
+        rayon::current_num_threads()
+    } else {
+        cfg.threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| DataError::runtime("starting worker threads", e))?;
+    let trained: Vec<Trained> = pool.install(|| {
+        cand_data
+            .par_iter()
+            .enumerate()
+            .map(|(k, d)| train_candidate(k, &names[k], dims, d, &val_data, cfg, progress))
+            .collect()
+    });
+    let chosen = trained
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            a.1.report
+                .best_loss
+                .total_cmp(&b.1.report.best_loss)
+                .then(a.0.cmp(&b.0))
+        })
+        .map(|(k, _)| k)
+        .unwrap_or(0);
+    let model = &trained[chosen].model;
+
+    // γ from the chosen classifier's own training rollouts.
+    let own = &cand_data[chosen];
+    let own_m = StateMatrix {
+        dims,
+        values: own.states.clone(),
+        offsets: own.offsets.clone(),
+    };
+    let own_probs = pool.install(|| score_states(model, &own_m));
+    let gamma = gamma_from(&own_probs, &own.offsets, cfg.threshold);
+
+    let demo_probs = pool.install(|| score_states(model, &demo_m));
+    if let Some(i) = demo_probs.iter().position(|p| !p.is_finite()) {
+        return Err(DataError::runtime("scoring demos", format!("the classifier produced a non-finite score at demo frame {i}; try --normalize or a smaller --lr")));
+    }
+    let demo_scores = episode_means(&demo_probs, &demo_m.offsets);
+    let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
+        .map(|e| demo_probs[demo_m.offsets[e]..demo_m.offsets[e + 1]].to_vec())
+        .collect();
+    let (demo_keep, weights, kept_windows, windows_total) =
+        decide(&demo_scores, &step_scores, gamma, cfg);
+
+    let mut rollout_scores = Vec::new();
+    for (si, m) in set_m.iter().enumerate() {
+        let probs = pool.install(|| score_states(model, m));
+        let means = episode_means(&probs, &m.offsets);
+        for (e, &score) in means.iter().enumerate() {
+            if labels[si][e] >= 0.5 {
+                rollout_scores.push(RolloutScore {
+                    set: si,
+                    episode: e,
+                    score,
+                    keep: score > gamma,
+                });
+            }
+        }
+    }
+    Ok(CurateResult {
+        gamma,
+        chosen,
+        candidates: trained.into_iter().map(|t| t.report).collect(),
+        demo_scores,
+        demo_keep,
+        step_scores,
+        weights,
+        kept_windows,
+        windows_total,
+        rollout_scores,
+        normalizer,
+        input_dims: dims,
+    })
+}
+
+/// Episode/chunk decisions from scores: (keep, per-frame weights, kept windows, total windows).
+pub(crate) fn decide(
+    scores: &[f32],
+    step_scores: &[Vec<f32>],
+    gamma: f32,
+    cfg: &CurateConfig,
+) -> (Vec<bool>, Vec<Vec<f32>>, Vec<Window>, usize) {
+    match cfg.level {
+        Level::Episode => {
+            let keep = keep_rule(scores, gamma, cfg.keep_fraction);
+            let weights = step_scores
+                .iter()
+                .zip(&keep)
+                .map(|(s, &k)| vec![if k { 1.0 } else { 0.0 }; s.len()])
+                .collect();
+            (keep, weights, Vec::new(), 0)
+        }
+        Level::Chunk => {
+            let mut windows = Vec::new();
+            let mut weights = Vec::new();
+            let mut keep = Vec::new();
+            let mut total = 0;
+            for (e, s) in step_scores.iter().enumerate() {
+                let flags = window_flags(s, cfg.chunk_len, gamma);
+                total += flags.len();
+                for (t, &f) in flags.iter().enumerate() {
+                    if f {
+                        windows.push(Window {
+                            episode: e,
+                            start: t,
+                            end: (t + cfg.chunk_len.max(1)).min(s.len()),
+                        });
+                    }
+                }
+                keep.push(flags.iter().any(|&f| f));
+                weights.push(flags.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect());
+            }
+            (keep, weights, windows, total)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gamma_by_episode_and_by_state() {
+        // Two rollouts: [0.2, 0.4] (mean 0.3) and [0.9] (mean 0.9).
+        let probs = [0.2, 0.4, 0.9];
+        let offsets = [0, 2, 3];
+        assert!((gamma_from(&probs, &offsets, Threshold::Gamma) - 0.6).abs() < 1e-6);
+        assert!((gamma_from(&probs, &offsets, Threshold::GammaStates) - 0.5).abs() < 1e-6);
+        assert_eq!(gamma_from(&probs, &offsets, Threshold::Fixed(0.42)), 0.42);
+    }
+
+    #[test]
+    fn keep_is_strictly_above_gamma_or_top_fraction() {
+        let s = [0.5, 0.7, 0.6, 0.6];
+        assert_eq!(keep_rule(&s, 0.6, None), vec![false, true, false, false]);
+        assert_eq!(
+            keep_rule(&s, 0.0, Some(0.5)),
+            vec![false, true, true, false],
+            "ties broken by index"
+        );
+        assert_eq!(
+            keep_rule(&s, 0.0, Some(0.6)),
+            vec![false, true, true, true],
+            "ceil(0.6·4) = 3"
+        );
+    }
+
+    #[test]
+    fn chunk_windows_use_mean_at_least_gamma() {
+        // step scores (exact in binary), window length 2, γ = 0.5
+        let s = [0.25, 0.75, 0.375, 0.125, 0.875];
+        // windows: 0.5 ✓, 0.5625 ✓, 0.25 ✗, 0.5 ✓ (≥, not >), [0.875] clipped ✓
+        assert_eq!(
+            window_flags(&s, 2, 0.5),
+            vec![true, true, false, true, true]
+        );
+        let cfg = CurateConfig {
+            level: Level::Chunk,
+            chunk_len: 2,
+            ..Default::default()
+        };
+        let (keep, w, windows, total) = decide(&[0.5], &[s.to_vec()], 0.5, &cfg);
+        assert_eq!(keep, vec![true]);
+        assert_eq!(w[0], vec![1.0, 1.0, 0.0, 1.0, 1.0]);
+        assert_eq!(total, 5);
+        assert_eq!(
+            windows[2],
+            Window {
+                episode: 0,
+                start: 3,
+                end: 5
+            }
+        );
+        assert_eq!(
+            windows[3],
+            Window {
+                episode: 0,
+                start: 4,
+                end: 5
+            }
+        );
+    }
+}

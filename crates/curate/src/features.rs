@@ -1,0 +1,129 @@
+//! Classifier inputs: chosen features concatenated per frame, checked for
+//! identical widths across demos and every rollout set, optionally standardised
+//! with statistics of the training rollouts.
+
+use demo_score_data::{DataError, Dataset, Location};
+use serde::{Deserialize, Serialize};
+
+/// All frames of a dataset as one matrix, with episode boundaries.
+#[derive(Debug, Clone)]
+pub struct StateMatrix {
+    pub dims: usize,
+    /// frames × dims, episodes back to back
+    pub values: Vec<f32>,
+    /// `offsets[e]..offsets[e+1]` are episode e's frames
+    pub offsets: Vec<usize>,
+}
+
+impl StateMatrix {
+    pub fn from_dataset(ds: &Dataset, keys: &[String]) -> Result<StateMatrix, DataError> {
+        let dims = ds.feature_dims(keys)?;
+        let mut values = Vec::with_capacity(ds.num_frames() * dims);
+        let mut offsets = vec![0];
+        for e in 0..ds.episodes.len() {
+            let (m, _) = ds.episode_matrix(e, keys)?;
+            values.extend_from_slice(&m);
+            offsets.push(offsets[e] + ds.episodes[e].len);
+        }
+        Ok(StateMatrix {
+            dims,
+            values,
+            offsets,
+        })
+    }
+
+    pub fn episodes(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    pub fn frames(&self) -> usize {
+        *self.offsets.last().unwrap_or(&0)
+    }
+
+    pub fn episode(&self, e: usize) -> &[f32] {
+        &self.values[self.offsets[e] * self.dims..self.offsets[e + 1] * self.dims]
+    }
+
+    pub fn episode_len(&self, e: usize) -> usize {
+        self.offsets[e + 1] - self.offsets[e]
+    }
+}
+
+/// Check that `keys` have the same widths in `other` as in `reference`.
+pub fn check_same_dims(
+    reference: &Dataset,
+    other: &Dataset,
+    keys: &[String],
+) -> Result<(), DataError> {
+    for key in keys {
+        let a = reference.feature_spec(key).map(|s| s.dims);
+        let b = other.feature_spec(key).map(|s| s.dims);
+        if let (Some(a), Some(b)) = (a, b) {
+            if a != b {
+                return Err(DataError::bad(
+                    Location::file(other.source.clone().unwrap_or_default()).field(key.clone()),
+                    format!(
+                        "has {b} dims here but {a} in {}",
+                        reference
+                            .source
+                            .as_ref()
+                            .map(|p| p.display().to_string())
+                            .unwrap_or_default()
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Per-dim standardisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalizer {
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
+}
+
+impl Normalizer {
+    pub fn fit<'a>(dims: usize, sets: impl IntoIterator<Item = &'a StateMatrix>) -> Normalizer {
+        let mut sum = vec![0f64; dims];
+        let mut sq = vec![0f64; dims];
+        let mut n = 0usize;
+        for s in sets {
+            for row in s.values.chunks_exact(dims) {
+                for d in 0..dims {
+                    sum[d] += row[d] as f64;
+                    sq[d] += (row[d] as f64).powi(2);
+                }
+                n += 1;
+            }
+        }
+        let n = n.max(1) as f64;
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let std = sq
+            .iter()
+            .zip(&mean)
+            .map(|(q, m)| {
+                let s = (q / n - m * m).max(0.0).sqrt();
+                if s < 1e-6 {
+                    1.0
+                } else {
+                    s as f32
+                }
+            })
+            .collect();
+        Normalizer {
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std,
+        }
+    }
+
+    pub fn apply(&self, s: &mut StateMatrix) {
+        let d = self.mean.len();
+        for row in s.values.chunks_exact_mut(d) {
+            for k in 0..d {
+                row[k] = (row[k] - self.mean[k]) / self.std[k];
+            }
+        }
+    }
+}

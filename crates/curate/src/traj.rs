@@ -1,0 +1,287 @@
+//! The trajectory classifier (`--classifier trajectory`): a small transformer
+//! encoder over the first N states of an episode, mean-pooled to one success
+//! logit (DESIGN.md §5: d 8, 2 heads, 2 layers, ff 8, dropout 0.3, sinusoidal
+//! positions, first 100 steps, batch 32, fixed threshold 0.5). Built on tch.
+
+use demo_score_data::DataError;
+use tch::nn::{self, Module, OptimizerConfig};
+use tch::{Device, Kind, Tensor};
+
+use crate::config::{CurateConfig, Threshold};
+use crate::engine::{CandidateReport, Progress};
+use crate::features::StateMatrix;
+use crate::rng::Rng;
+
+const D_MODEL: i64 = 8;
+const HEADS: i64 = 2;
+const LAYERS: usize = 2;
+const D_FF: i64 = 8;
+
+pub(crate) struct Inputs<'a> {
+    pub demos: &'a StateMatrix,
+    pub sets: &'a [StateMatrix],
+    pub labels: &'a [Vec<f32>],
+    pub candidates: &'a [(usize, Vec<usize>)],
+    pub val: &'a (usize, Vec<usize>),
+    pub names: &'a [String],
+}
+
+struct EncoderLayer {
+    qkv: nn::Linear,
+    out: nn::Linear,
+    ff1: nn::Linear,
+    ff2: nn::Linear,
+    norm1: nn::LayerNorm,
+    norm2: nn::LayerNorm,
+}
+
+/// Post-norm encoder layer, as `torch.nn.TransformerEncoderLayer` (norm_first=False).
+impl EncoderLayer {
+    fn new(p: nn::Path) -> Self {
+        EncoderLayer {
+            qkv: nn::linear(
+                &p / "self_attn_in",
+                D_MODEL,
+                3 * D_MODEL,
+                Default::default(),
+            ),
+            out: nn::linear(&p / "self_attn_out", D_MODEL, D_MODEL, Default::default()),
+            ff1: nn::linear(&p / "linear1", D_MODEL, D_FF, Default::default()),
+            ff2: nn::linear(&p / "linear2", D_FF, D_MODEL, Default::default()),
+            norm1: nn::layer_norm(&p / "norm1", vec![D_MODEL], Default::default()),
+            norm2: nn::layer_norm(&p / "norm2", vec![D_MODEL], Default::default()),
+        }
+    }
+
+    /// `x`: (B, T, D); `key_pad`: (B, 1, 1, T) additive mask (0 or −inf).
+    fn forward(&self, x: &Tensor, key_pad: &Tensor, dropout: f64, train: bool) -> Tensor {
+        let (b, t, _) = x.size3().expect("(B, T, D) input");
+        let dh = D_MODEL / HEADS;
+        let qkv = self
+            .qkv
+            .forward(x)
+            .view([b, t, 3, HEADS, dh])
+            .permute([2, 0, 3, 1, 4]);
+        let (q, k, v) = (qkv.get(0), qkv.get(1), qkv.get(2));
+        let att = (q.matmul(&k.transpose(-2, -1)) / (dh as f64).sqrt() + key_pad)
+            .softmax(-1, Kind::Float)
+            .dropout(dropout, train);
+        let y = att
+            .matmul(&v)
+            .transpose(1, 2)
+            .contiguous()
+            .view([b, t, D_MODEL]);
+        let x = self
+            .norm1
+            .forward(&(x + self.out.forward(&y).dropout(dropout, train)));
+        let ff = self
+            .ff2
+            .forward(&self.ff1.forward(&x).relu().dropout(dropout, train));
+        self.norm2.forward(&(&x + ff.dropout(dropout, train)))
+    }
+}
+
+struct TrajectoryNet {
+    input: nn::Linear,
+    layers: Vec<EncoderLayer>,
+    head: nn::Linear,
+    positions: Tensor,
+    dropout: f64,
+}
+
+fn sinusoidal(n: i64, d: i64) -> Tensor {
+    let mut v = vec![0f32; (n * d) as usize];
+    for pos in 0..n {
+        for i in 0..d / 2 {
+            let angle = pos as f64 / 10000f64.powf(2.0 * i as f64 / d as f64);
+            v[(pos * d + 2 * i) as usize] = angle.sin() as f32;
+            v[(pos * d + 2 * i + 1) as usize] = angle.cos() as f32;
+        }
+    }
+    Tensor::from_slice(&v).view([n, d])
+}
+
+impl TrajectoryNet {
+    fn new(p: &nn::Path, input_dims: i64, steps: i64, dropout: f64) -> Self {
+        TrajectoryNet {
+            input: nn::linear(p / "input_proj", input_dims, D_MODEL, Default::default()),
+            layers: (0..LAYERS)
+                .map(|l| EncoderLayer::new(p / "encoder" / "layers" / l))
+                .collect(),
+            head: nn::linear(p / "head", D_MODEL, 1, Default::default()),
+            positions: sinusoidal(steps, D_MODEL),
+            dropout,
+        }
+    }
+
+    /// `x`: (B, T, in); `valid`: (B, T) 1.0 where a real step. Returns logits (B).
+    fn forward(&self, x: &Tensor, valid: &Tensor, train: bool) -> Tensor {
+        let mut h = (self.input.forward(x) + &self.positions).dropout(self.dropout, train);
+        let key_pad = ((valid - 1.0) * 1e9).unsqueeze(1).unsqueeze(1);
+        for layer in &self.layers {
+            h = layer.forward(&h, &key_pad, self.dropout, train);
+        }
+        let w = valid.unsqueeze(-1);
+        let pooled = (h * &w).sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
+            / w.sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
+                .clamp_min(1.0);
+        self.head.forward(&pooled).squeeze_dim(-1)
+    }
+}
+
+/// The first `steps` states of each listed episode, zero-padded, with a validity mask.
+fn batch(m: &StateMatrix, episodes: &[usize], steps: usize) -> (Tensor, Tensor) {
+    let d = m.dims;
+    let mut x = vec![0f32; episodes.len() * steps * d];
+    let mut valid = vec![0f32; episodes.len() * steps];
+    for (b, &e) in episodes.iter().enumerate() {
+        let len = m.episode_len(e).min(steps);
+        let src = m.episode(e);
+        x[b * steps * d..b * steps * d + len * d].copy_from_slice(&src[..len * d]);
+        valid[b * steps..b * steps + len]
+            .iter_mut()
+            .for_each(|v| *v = 1.0);
+    }
+    let n = episodes.len() as i64;
+    (
+        Tensor::from_slice(&x).view([n, steps as i64, d as i64]),
+        Tensor::from_slice(&valid).view([n, steps as i64]),
+    )
+}
+
+fn probs(net: &TrajectoryNet, m: &StateMatrix, episodes: &[usize], steps: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(episodes.len());
+    tch::no_grad(|| {
+        for chunk in episodes.chunks(256) {
+            let (x, v) = batch(m, chunk, steps);
+            let p = net.forward(&x, &v, false).sigmoid();
+            out.extend(Vec::<f32>::try_from(&p).unwrap_or_default());
+        }
+    });
+    out
+}
+
+type Scored = (usize, Vec<CandidateReport>, f32, Vec<f32>, Vec<Vec<f32>>);
+
+/// Train one trajectory classifier per candidate, choose by held-out BCE, and
+/// score demos and every rollout set. Returns (chosen, reports, γ, demo scores,
+/// per-set rollout scores).
+pub(crate) fn train_and_score(
+    inp: &Inputs,
+    cfg: &CurateConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Scored, DataError> {
+    let steps = cfg.traj_steps.max(1);
+    let epochs = cfg.epochs();
+    let (val_set, val_eps) = (inp.val.0, &inp.val.1);
+    let (vx, vv) = batch(&inp.sets[val_set], val_eps, steps);
+    let vy = Tensor::from_slice(
+        &val_eps
+            .iter()
+            .map(|&e| inp.labels[val_set][e])
+            .collect::<Vec<f32>>(),
+    );
+    let mut best_overall: Option<(f64, usize, nn::VarStore)> = None;
+    let mut reports = Vec::new();
+    for (k, (set, eps)) in inp.candidates.iter().enumerate() {
+        tch::manual_seed((cfg.seed.wrapping_mul(1000) + k as u64) as i64);
+        let mut rng = Rng::derive(cfg.seed, 1000 + k as u64);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = TrajectoryNet::new(
+            &vs.root(),
+            inp.demos.dims as i64,
+            steps as i64,
+            cfg.dropout as f64,
+        );
+        let mut opt = nn::AdamW {
+            wd: cfg.weight_decay as f64,
+            ..Default::default()
+        }
+        .build(&vs, cfg.lr as f64)
+        .map_err(|e| DataError::runtime("building the optimiser", e))?;
+        let m = &inp.sets[*set];
+        let mut order = eps.clone();
+        let mut best = (f64::INFINITY, 0usize);
+        let mut best_vs = nn::VarStore::new(Device::Cpu);
+        let _ = TrajectoryNet::new(
+            &best_vs.root(),
+            inp.demos.dims as i64,
+            steps as i64,
+            cfg.dropout as f64,
+        );
+        let mut curve = Vec::with_capacity(epochs);
+        for epoch in 0..epochs {
+            rng.shuffle(&mut order);
+            for chunk in order.chunks(cfg.traj_batch.max(1)) {
+                let (x, v) = batch(m, chunk, steps);
+                let y: Vec<f32> = chunk.iter().map(|&e| inp.labels[*set][e]).collect();
+                let w: Vec<f32> = y.iter().map(|&l| cfg.state_weight(l)).collect();
+                let (y, w) = (Tensor::from_slice(&y), Tensor::from_slice(&w));
+                let logits = net.forward(&x, &v, true);
+                let loss = logits.binary_cross_entropy_with_logits::<Tensor>(
+                    &y,
+                    Some(w),
+                    None,
+                    tch::Reduction::Mean,
+                );
+                opt.backward_step(&loss);
+            }
+            let loss = tch::no_grad(|| {
+                net.forward(&vx, &vv, false)
+                    .binary_cross_entropy_with_logits::<Tensor>(
+                        &vy,
+                        None,
+                        None,
+                        tch::Reduction::Mean,
+                    )
+                    .double_value(&[])
+            });
+            curve.push(loss);
+            if loss < best.0 {
+                best = (loss, epoch);
+                best_vs
+                    .copy(&vs)
+                    .map_err(|e| DataError::runtime("saving the best epoch", e))?;
+            }
+            progress(Progress {
+                candidate: k,
+                epoch: epoch + 1,
+                epochs,
+                val_loss: loss,
+            });
+        }
+        reports.push(CandidateReport {
+            checkpoint: *set,
+            name: inp.names[k].clone(),
+            train_rollouts: eps.len(),
+            train_states: eps.iter().map(|&e| m.episode_len(e).min(steps)).sum(),
+            train_successes: eps.iter().filter(|&&e| inp.labels[*set][e] >= 0.5).count(),
+            best_epoch: best.1,
+            best_loss: best.0,
+            curve,
+        });
+        if best_overall.as_ref().is_none_or(|b| best.0 < b.0) {
+            best_overall = Some((best.0, k, best_vs));
+        }
+    }
+    let (_, chosen, vs) =
+        best_overall.ok_or_else(|| DataError::runtime("trajectory classifier", "no candidates"))?;
+    let net = TrajectoryNet::new(
+        &vs.root(),
+        inp.demos.dims as i64,
+        steps as i64,
+        cfg.dropout as f64,
+    );
+    let gamma = match cfg.threshold {
+        Threshold::Fixed(v) => v,
+        _ => 0.5,
+    };
+    let all = |m: &StateMatrix| (0..m.episodes()).collect::<Vec<_>>();
+    let demo_scores = probs(&net, inp.demos, &all(inp.demos), steps);
+    let rollout = inp
+        .sets
+        .iter()
+        .map(|m| probs(&net, m, &all(m), steps))
+        .collect();
+    Ok((chosen, reports, gamma, demo_scores, rollout))
+}

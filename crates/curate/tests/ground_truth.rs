@@ -1,0 +1,157 @@
+//! The method on synthetic ground truth: it must drop the unreliable strategy
+//! and keep the reliable one, and must not gut a mixture where all are reliable.
+
+use std::collections::BTreeMap;
+
+use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
+use demo_score_curate::{curate, ClassifierKind, CurateConfig, RolloutSet};
+
+fn keep_rates(cfg: &SyntheticConfig, ccfg: &CurateConfig) -> BTreeMap<String, f32> {
+    let (demos, sets) = generate(cfg);
+    let named: Vec<RolloutSet> = sets
+        .iter()
+        .enumerate()
+        .map(|(c, d)| RolloutSet {
+            name: format!("checkpoint-{c}"),
+            data: d,
+        })
+        .collect();
+    let (train, val) = named.split_at(named.len() - 1);
+    let r = curate(&demos, train, val.first(), ccfg, &|_| {}).unwrap();
+    let mut kept: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    for (ep, &k) in demos.episodes.iter().zip(&r.demo_keep) {
+        let e = kept.entry(ep.strategy.clone().unwrap()).or_default();
+        e.0 += k as usize;
+        e.1 += 1;
+    }
+    kept.into_iter()
+        .map(|(s, (k, n))| (s, k as f32 / n as f32))
+        .collect()
+}
+
+fn fast() -> CurateConfig {
+    // Fewer epochs than the paper's 3000, with a larger step, to keep tests fast.
+    CurateConfig {
+        epochs: Some(150),
+        lr: 3e-3,
+        batch: 256,
+        seed: 3,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn drops_the_unreliable_strategy() {
+    let rates = keep_rates(&SyntheticConfig::two_strategies(11), &fast());
+    assert!(rates["unreliable"] <= 0.10, "{rates:?}");
+    assert!(rates["reliable"] >= 0.80, "{rates:?}");
+}
+
+#[test]
+fn three_strategies_drop_only_the_unreliable_one() {
+    let mut cfg = SyntheticConfig::two_strategies(5);
+    cfg.strategies = vec![
+        Strategy {
+            name: "center".into(),
+            demos: 30,
+            success_rate: 0.9,
+        },
+        Strategy {
+            name: "offset".into(),
+            demos: 20,
+            success_rate: 0.2,
+        },
+        Strategy {
+            name: "high".into(),
+            demos: 20,
+            success_rate: 0.85,
+        },
+    ];
+    cfg.rollouts_per_checkpoint = 60;
+    let rates = keep_rates(&cfg, &fast());
+    assert!(rates["offset"] <= 0.10, "{rates:?}");
+    assert!(
+        rates["center"] >= 0.80 && rates["high"] >= 0.80,
+        "{rates:?}"
+    );
+}
+
+#[test]
+fn all_reliable_mixture_keeps_most_demos() {
+    let mut cfg = SyntheticConfig::two_strategies(8);
+    cfg.strategies = vec![
+        Strategy {
+            name: "a".into(),
+            demos: 30,
+            success_rate: 0.9,
+        },
+        Strategy {
+            name: "b".into(),
+            demos: 30,
+            success_rate: 0.9,
+        },
+    ];
+    let rates = keep_rates(&cfg, &fast());
+    assert!(rates.values().all(|&r| r >= 0.6), "{rates:?}");
+}
+
+#[test]
+fn no_cross_val_ablation_runs_on_one_checkpoint() {
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(2));
+    let one = [RolloutSet {
+        name: "last".into(),
+        data: &sets[3],
+    }];
+    let cfg = CurateConfig {
+        cross_val: false,
+        ..fast()
+    };
+    let r = curate(&demos, &one, None, &cfg, &|_| {}).unwrap();
+    assert_eq!(r.candidates.len(), 1);
+    assert_eq!(
+        r.candidates[0].train_rollouts, 20,
+        "a 50/50 split of 40 rollouts"
+    );
+}
+
+#[test]
+fn same_seed_same_scores() {
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(4));
+    let named: Vec<RolloutSet> = sets
+        .iter()
+        .map(|d| RolloutSet {
+            name: "c".into(),
+            data: d,
+        })
+        .collect();
+    let cfg = CurateConfig {
+        epochs: Some(20),
+        ..fast()
+    };
+    let a = curate(&demos, &named[..3], Some(&named[3]), &cfg, &|_| {}).unwrap();
+    let b = curate(&demos, &named[..3], Some(&named[3]), &cfg, &|_| {}).unwrap();
+    assert_eq!(a.demo_scores, b.demo_scores);
+    assert_eq!(a.gamma.to_bits(), b.gamma.to_bits());
+    let c = curate(
+        &demos,
+        &named[..3],
+        Some(&named[3]),
+        &CurateConfig { seed: 99, ..cfg },
+        &|_| {},
+    )
+    .unwrap();
+    assert_ne!(a.demo_scores, c.demo_scores, "the seed must matter");
+}
+
+#[test]
+fn trajectory_classifier_separates_strategies() {
+    let cfg = CurateConfig {
+        classifier: ClassifierKind::Trajectory,
+        epochs: Some(60),
+        lr: 1e-2,
+        traj_steps: 40,
+        ..fast()
+    };
+    let rates = keep_rates(&SyntheticConfig::two_strategies(11), &cfg);
+    assert!(rates["reliable"] > rates["unreliable"] + 0.5, "{rates:?}");
+}
