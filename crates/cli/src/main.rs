@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
+mod curate;
 mod exit;
 mod inspect;
 
@@ -26,6 +27,8 @@ struct Cli {
 enum Command {
     /// Describe a dataset: format, version, episodes, frames, features, lengths, labels.
     Inspect(InspectArgs),
+    /// Score demos with classifiers trained on labelled rollouts, and filter them.
+    Curate(Box<curate::CurateArgs>),
     /// Benchmarks that print their figures.
     Bench(BenchArgs),
 }
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(a) => inspect::run(&a.path, a.json, a.success_reward, a.labels),
+        Command::Curate(a) => curate::run(*a),
         Command::Bench(b) => match b.which {
             BenchCommand::Io(a) => bench_io(a),
         },

@@ -74,6 +74,8 @@ pub struct CurateResult {
     pub windows_total: usize,
     pub rollout_scores: Vec<RolloutScore>,
     pub normalizer: Option<Normalizer>,
+    /// The feature keys used (after defaulting) and their total width.
+    pub features: Vec<String>,
     pub input_dims: usize,
 }
 
@@ -417,6 +419,7 @@ pub fn curate(
             windows_total,
             rollout_scores,
             normalizer,
+            features: keys.clone(),
             input_dims: dims,
         });
     }
@@ -504,6 +507,7 @@ pub fn curate(
         windows_total,
         rollout_scores,
         normalizer,
+        features: keys,
         input_dims: dims,
     })
 }

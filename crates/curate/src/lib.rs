@@ -20,6 +20,7 @@ pub mod config;
 pub mod engine;
 pub mod features;
 pub mod mlp;
+pub mod output;
 pub mod rng;
 pub mod synthetic;
 mod traj;

@@ -25,3 +25,4 @@ pub use io::{
     LabelSummary, LengthSummary, ReadOptions, Summary,
 };
 pub use model::OtherFeature;
+pub mod table;

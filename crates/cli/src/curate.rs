@@ -1,0 +1,289 @@
+//! `demo-score curate`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use demo_score_curate::output::{write_outputs, OutputOptions};
+use demo_score_curate::{curate, ClassifierKind, CurateConfig, Level, RolloutSet, Threshold};
+use demo_score_data::{self as data, ReadOptions};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+
+use crate::exit::CliError;
+
+#[derive(Args)]
+pub struct CurateArgs {
+    /// The demonstrations to score (LeRobot folder, robomimic .hdf5, ALOHA folder).
+    #[arg(long)]
+    pub demos: PathBuf,
+    /// Labelled rollouts of one checkpoint; repeat in checkpoint order. The last
+    /// one is the cross-validation set unless --val is given.
+    #[arg(long = "rollouts", required = true)]
+    pub rollouts: Vec<PathBuf>,
+    /// Held-out rollouts for cross-validation (then every --rollouts trains a candidate).
+    #[arg(long)]
+    pub val: Option<PathBuf>,
+    /// Output folder (replaced atomically if it exists).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Feature keys concatenated as classifier input (default: the format's state key).
+    #[arg(long, value_delimiter = ',')]
+    pub features: Vec<String>,
+    /// Standardise inputs with mean/std of the training rollouts.
+    #[arg(long)]
+    pub normalize: bool,
+    #[arg(long, value_enum, default_value = "step")]
+    pub classifier: ClassifierArg,
+    /// Hidden layer sizes of the step classifier.
+    #[arg(long, value_delimiter = ',', default_value = "8,8")]
+    pub hidden: Vec<usize>,
+    #[arg(long, default_value_t = 0.3)]
+    pub dropout: f32,
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f32,
+    #[arg(long, default_value_t = 0.1)]
+    pub weight_decay: f32,
+    /// Training epochs (default 3000 for step, 300 for trajectory).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    #[arg(long, default_value_t = 1024)]
+    pub batch: usize,
+    /// Successful states weigh this many times failed ones (4: weight = label + 1/3).
+    #[arg(long, default_value_t = 4.0)]
+    pub success_weight: f32,
+    #[arg(long, value_enum, default_value = "episode")]
+    pub level: LevelArg,
+    /// Chunk level: policy training window length.
+    #[arg(long, default_value_t = 16)]
+    pub chunk_len: usize,
+    /// gamma (mean of per-rollout means), gamma-states (mean over states), or a number.
+    #[arg(long, default_value = "gamma")]
+    pub threshold: String,
+    /// Keep this top fraction of demos by score instead of thresholding.
+    #[arg(long)]
+    pub keep_fraction: Option<f32>,
+    /// Trajectory classifier: leading steps it sees.
+    #[arg(long, default_value_t = 100)]
+    pub traj_steps: usize,
+    /// The paper's ablation: one checkpoint, random 50/50 rollout split.
+    #[arg(long)]
+    pub no_cross_val: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Rollout label = 1 when the episode's reward reaches R.
+    #[arg(long, value_name = "R")]
+    pub success_reward: Option<f32>,
+    /// CSV `episode_index,success` per rollout set, in the order of --rollouts then --val.
+    #[arg(long = "labels", value_name = "CSV")]
+    pub labels: Vec<PathBuf>,
+    /// Write only the scores.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum ClassifierArg {
+    Step,
+    Trajectory,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum LevelArg {
+    Episode,
+    Chunk,
+}
+
+impl CurateArgs {
+    pub fn config(&self) -> Result<CurateConfig, CliError> {
+        let threshold = Threshold::parse(&self.threshold).ok_or_else(|| {
+            CliError::bad_input(format!(
+                "--threshold: expected gamma, gamma-states or a number, got {:?}",
+                self.threshold
+            ))
+        })?;
+        if let Some(f) = self.keep_fraction {
+            if !(f > 0.0 && f <= 1.0) {
+                return Err(CliError::bad_input(format!(
+                    "--keep-fraction must be in (0, 1], got {f}"
+                )));
+            }
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return Err(CliError::bad_input(
+                "--hidden: give one or more positive layer sizes, e.g. 8,8",
+            ));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(CliError::bad_input(format!(
+                "--dropout must be in [0, 1), got {}",
+                self.dropout
+            )));
+        }
+        if self.batch == 0 || self.chunk_len == 0 || self.epochs == Some(0) || self.traj_steps == 0
+        {
+            return Err(CliError::bad_input(
+                "--batch, --chunk-len, --epochs and --traj-steps must be positive",
+            ));
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return Err(CliError::bad_input(format!(
+                "--lr must be positive, got {}",
+                self.lr
+            )));
+        }
+        Ok(CurateConfig {
+            features: self.features.clone(),
+            normalize: self.normalize,
+            classifier: match self.classifier {
+                ClassifierArg::Step => ClassifierKind::Step,
+                ClassifierArg::Trajectory => ClassifierKind::Trajectory,
+            },
+            hidden: self.hidden.clone(),
+            dropout: self.dropout,
+            lr: self.lr,
+            weight_decay: self.weight_decay,
+            batch: self.batch,
+            epochs: self.epochs,
+            success_weight: self.success_weight,
+            cross_val: !self.no_cross_val,
+            level: match self.level {
+                LevelArg::Episode => Level::Episode,
+                LevelArg::Chunk => Level::Chunk,
+            },
+            chunk_len: self.chunk_len,
+            threshold,
+            keep_fraction: self.keep_fraction,
+            traj_steps: self.traj_steps,
+            traj_batch: 32,
+            seed: self.seed,
+            threads: self.threads,
+        })
+    }
+}
+
+pub fn run(a: CurateArgs) -> Result<(), CliError> {
+    let cfg = a.config()?;
+    let set_paths: Vec<PathBuf> = a.rollouts.iter().chain(a.val.iter()).cloned().collect();
+    if !a.labels.is_empty() && a.labels.len() != set_paths.len() {
+        return Err(CliError::bad_input(format!(
+            "--labels: give one CSV per rollout set ({} sets, {} CSVs)",
+            set_paths.len(),
+            a.labels.len()
+        )));
+    }
+    let demos = data::open(&a.demos, &ReadOptions::default())?;
+    let mut sets = Vec::new();
+    for (i, p) in set_paths.iter().enumerate() {
+        let opts = ReadOptions {
+            success_reward: a.success_reward,
+            labels_csv: a.labels.get(i).cloned(),
+        };
+        sets.push(data::open(p, &opts)?);
+    }
+    let named: Vec<RolloutSet> = set_paths
+        .iter()
+        .zip(&sets)
+        .map(|(p, d)| RolloutSet {
+            name: p.display().to_string(),
+            data: d,
+        })
+        .collect();
+    let (train, val): (&[RolloutSet], Option<&RolloutSet>) = if a.val.is_some() {
+        (&named[..named.len() - 1], named.last())
+    } else if cfg.cross_val && named.len() >= 2 {
+        (&named[..named.len() - 1], named.last())
+    } else {
+        (&named[..], None)
+    };
+    let candidates = if cfg.cross_val { train.len() } else { 1 };
+    let multi = MultiProgress::new();
+    let style = ProgressStyle::with_template(
+        "{prefix:>14} [{bar:30}] {pos}/{len} epochs  {msg}  {per_sec} ETA {eta}",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar())
+    .progress_chars("=> ");
+    let bars: Vec<ProgressBar> = (0..candidates)
+        .map(|k| {
+            let b = multi.add(ProgressBar::new(cfg.epochs() as u64));
+            b.set_style(style.clone());
+            b.set_prefix(format!("candidate {k}"));
+            b
+        })
+        .collect();
+    if a.json {
+        multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = Instant::now();
+    let result = curate(&demos, train, val, &cfg, &|p| {
+        if let Some(b) = bars.get(p.candidate) {
+            b.set_position(p.epoch as u64);
+            b.set_message(format!("held-out BCE {:.4}", p.val_loss));
+        }
+    })?;
+    for b in &bars {
+        b.finish();
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    let written = write_outputs(
+        &a.out,
+        &demos,
+        &named,
+        a.val.is_some(),
+        &result,
+        &cfg,
+        &OutputOptions { dry_run: a.dry_run },
+    )?;
+    let s = &written.summary;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(s).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+    } else {
+        println!(
+            "γ = {:.4}  (chosen: {} at epoch {}, held-out BCE {:.4})",
+            result.gamma,
+            s["chosen"]["name"].as_str().unwrap_or(""),
+            s["chosen"]["epoch"],
+            s["chosen"]["held_out_loss"].as_f64().unwrap_or(f64::NAN)
+        );
+        for c in &result.candidates {
+            println!(
+                "  candidate {}: best held-out BCE {:.4} at epoch {}",
+                c.name,
+                c.best_loss,
+                c.best_epoch + 1
+            );
+        }
+        println!("demos kept {} / {}", s["demos_kept"], s["demos_total"]);
+        if let Some(per) = s["demos_per_strategy"].as_object() {
+            for (name, v) in per {
+                println!(
+                    "  {name}: kept {} dropped {} ({:.0}%)",
+                    v["kept"],
+                    v["dropped"],
+                    100.0 * v["keep_rate"].as_f64().unwrap_or(0.0)
+                );
+            }
+        }
+        println!(
+            "successful rollouts kept {} / {}",
+            s["successful_rollouts_kept"], s["successful_rollouts"]
+        );
+        if result.windows_total > 0 {
+            println!(
+                "windows kept {} / {}",
+                result.kept_windows.len(),
+                result.windows_total
+            );
+        }
+        println!("curated in {elapsed:.1} s; outputs in {}", a.out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,286 @@
+//! `demo-score curate` end to end on LeRobot and robomimic files.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use demo_score_curate::synthetic::{generate, SyntheticConfig};
+use demo_score_data::{self as data, Dataset, FeatureSpec, Format, ReadOptions};
+
+fn demo_score(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_demo-score"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Rollouts as `lerobot-eval` records them: a per-frame `next.success` flag.
+fn with_next_success(mut ds: Dataset) -> Dataset {
+    ds.features.push(FeatureSpec {
+        key: "next.success".into(),
+        dims: 1,
+        dtype: "bool".into(),
+        names: None,
+    });
+    for ep in &mut ds.episodes {
+        let mut flag = vec![0.0; ep.len];
+        if ep.success == Some(1.0) {
+            flag[ep.len - 1] = 1.0;
+        }
+        ep.features.insert("next.success".into(), flag);
+        ep.success = None;
+    }
+    ds
+}
+
+fn write_synthetic(dir: &Path, format: Format, seed: u64) -> (PathBuf, Vec<PathBuf>) {
+    let (mut demos, sets) = generate(&SyntheticConfig::two_strategies(seed));
+    let ext = if format == Format::Robomimic {
+        ".hdf5"
+    } else {
+        ""
+    };
+    let rename = |ds: &mut Dataset| {
+        if format == Format::Robomimic {
+            // robomimic keys: obs/<name>, and `actions` is required.
+            for ep in &mut ds.episodes {
+                let s = ep.features.remove("observation.state").unwrap();
+                ep.features
+                    .insert("actions".into(), s.iter().map(|v| v * 0.5).collect());
+                ep.features.insert("obs/state".into(), s);
+            }
+            ds.features = vec![
+                FeatureSpec::new("actions", 4),
+                FeatureSpec::new("obs/state", 4),
+            ];
+        }
+    };
+    rename(&mut demos);
+    let demos_path = dir.join(format!("demos{ext}"));
+    data::write_new(&demos, format, &demos_path).unwrap();
+    let mut paths = Vec::new();
+    for (c, mut s) in sets.into_iter().enumerate() {
+        rename(&mut s);
+        let s = if format == Format::LeRobot {
+            with_next_success(s)
+        } else {
+            s
+        };
+        let p = dir.join(format!("rollouts_{c}{ext}"));
+        data::write_new(&s, format, &p).unwrap();
+        paths.push(p);
+    }
+    (demos_path, paths)
+}
+
+fn curate_args<'a>(
+    demos: &'a Path,
+    rollouts: &'a [PathBuf],
+    out: &'a Path,
+    extra: &[&'a str],
+) -> Vec<String> {
+    let mut v: Vec<String> = vec![
+        "curate".into(),
+        "--demos".into(),
+        demos.display().to_string(),
+    ];
+    for r in rollouts {
+        v.push("--rollouts".into());
+        v.push(r.display().to_string());
+    }
+    v.extend(["--out".into(), out.display().to_string()]);
+    v.extend(
+        [
+            "--epochs", "120", "--lr", "3e-3", "--batch", "256", "--seed", "1",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
+    v.extend(extra.iter().map(|s| s.to_string()));
+    v
+}
+
+fn run(args: &[String]) -> std::process::Output {
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    demo_score(&refs)
+}
+
+#[test]
+fn lerobot_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = write_synthetic(dir.path(), Format::LeRobot, 11);
+    let out = dir.path().join("curated");
+    let o = run(&curate_args(&demos, &rollouts, &out, &["--json"]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["candidates"].as_array().unwrap().len(), 3);
+    assert!(
+        s["demos_per_strategy"]["unreliable"]["keep_rate"]
+            .as_f64()
+            .unwrap()
+            <= 0.1,
+        "{s}"
+    );
+    assert!(
+        s["demos_per_strategy"]["reliable"]["keep_rate"]
+            .as_f64()
+            .unwrap()
+            >= 0.8,
+        "{s}"
+    );
+    assert_eq!(s["options"]["hidden"], serde_json::json!([8, 8]));
+    assert_eq!(s["seed"], 1);
+    for f in [
+        "scores.json",
+        "scores.csv",
+        "step_scores.parquet",
+        "weights.parquet",
+        "loss_curves.csv",
+        "score_histogram.png",
+        "score_histogram.svg",
+        "loss_curves.png",
+        "loss_curves.svg",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let kept = data::open(&out.join("demos"), &ReadOptions::default()).unwrap();
+    assert_eq!(
+        kept.episodes.len() as u64,
+        s["demos_kept"].as_u64().unwrap()
+    );
+    assert!(kept
+        .episodes
+        .iter()
+        .all(|e| e.strategy.as_deref() == Some("reliable") || kept.episodes.len() > 30));
+    let both = data::open(&out.join("demos_plus_rollouts"), &ReadOptions::default()).unwrap();
+    assert_eq!(
+        both.episodes.len() as u64,
+        s["demos_kept"].as_u64().unwrap() + s["successful_rollouts_kept"].as_u64().unwrap()
+    );
+    // Demos lack next.success, so the combination keeps their common features.
+    assert_eq!(s["demos_plus_rollouts_written_as"], "common-features");
+    let csv = std::fs::read_to_string(out.join("scores.csv")).unwrap();
+    assert!(csv.starts_with("episode_index,length,score,keep,strategy\n"));
+    assert_eq!(csv.lines().count(), 61);
+
+    // Same seed: byte-identical scores.json.
+    let out2 = dir.path().join("again");
+    assert!(run(&curate_args(&demos, &rollouts, &out2, &[]))
+        .status
+        .success());
+    assert_eq!(
+        std::fs::read(out.join("scores.json")).unwrap().len(),
+        std::fs::read(out2.join("scores.json")).unwrap().len()
+    );
+    let strip = |p: &Path| {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .replace(out2.to_str().unwrap(), "")
+            .replace(out.to_str().unwrap(), "")
+    };
+    assert_eq!(
+        strip(&out.join("scores.json")),
+        strip(&out2.join("scores.json"))
+    );
+}
+
+#[test]
+fn robomimic_end_to_end_with_mask_and_chunks() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = write_synthetic(dir.path(), Format::Robomimic, 3);
+    let out = dir.path().join("curated");
+    let o = run(&curate_args(
+        &demos,
+        &rollouts,
+        &out,
+        &[
+            "--features",
+            "obs/state",
+            "--level",
+            "chunk",
+            "--chunk-len",
+            "8",
+            "--normalize",
+        ],
+    ));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scores: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scores.json")).unwrap()).unwrap();
+    assert!(scores["summary"]["windows_total"].as_u64().unwrap() == 60 * 40);
+    assert!(
+        scores["kept_windows"].as_array().unwrap().len() as u64
+            == scores["summary"]["windows_kept"].as_u64().unwrap()
+    );
+    assert!(
+        scores["summary"]["normalizer"]["mean"]
+            .as_array()
+            .unwrap()
+            .len()
+            == 4
+    );
+    assert!(out.join("demos/demos.hdf5").is_file());
+    let masked = data::open(&out.join("masked/demos.hdf5"), &ReadOptions::default()).unwrap();
+    assert_eq!(masked.episodes.len(), 60, "the masked copy keeps all demos");
+    assert_eq!(scores["summary"]["demos_plus_rollouts_written_as"], "copy");
+}
+
+#[test]
+fn dry_run_writes_only_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = write_synthetic(dir.path(), Format::LeRobot, 5);
+    let out = dir.path().join("dry");
+    assert!(run(&curate_args(&demos, &rollouts, &out, &["--dry-run"]))
+        .status
+        .success());
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        vec!["scores.csv", "scores.json", "step_scores.parquet"]
+    );
+}
+
+#[test]
+fn bad_inputs_exit_2_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = write_synthetic(dir.path(), Format::LeRobot, 6);
+    let out = dir.path().join("never");
+    // One checkpoint without --no-cross-val.
+    let o = run(&curate_args(&demos, &rollouts[..1], &out, &[]));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("held-out checkpoint"));
+    // A rollout set with only failures: relabel one set through a CSV.
+    let csv = dir.path().join("all_fail.csv");
+    std::fs::write(
+        &csv,
+        (0..40).fold(String::from("episode_index,success\n"), |s, i| {
+            s + &format!("{i},0\n")
+        }),
+    )
+    .unwrap();
+    let none = dir.path().join("none.csv");
+    std::fs::write(&none, "episode_index,success\n").unwrap();
+    let mut args = curate_args(&demos, &rollouts, &out, &[]);
+    for c in [&none, &csv, &none, &none] {
+        args.extend(["--labels".to_string(), c.display().to_string()]);
+    }
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("rollouts_1") && err.contains("only failures"),
+        "{err}"
+    );
+    // Missing feature key.
+    let o = run(&curate_args(
+        &demos,
+        &rollouts,
+        &out,
+        &["--features", "observation.velocity"],
+    ));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("observation.velocity"));
+    assert!(!out.exists());
+}

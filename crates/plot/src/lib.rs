@@ -1,0 +1,249 @@
+//! # demo-score-plot
+//!
+//! The few charts demo-score draws (histograms with a threshold line, line
+//! charts), each written as PNG and SVG. The font (DejaVu Sans, see
+//! `assets/DejaVuSans-LICENSE.txt`) is compiled in, so plots render the same on
+//! any machine with no system font packages.
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The bundled font is valid; a failure here would only lose text.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Colours for series, in order (colour-blind-friendly Okabe–Ito palette).
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(240, 228, 66),
+    RGBColor(0, 0, 0),
+];
+
+pub type PlotResult = Result<(), String>;
+
+/// A histogram of several groups of values (bars side by side per bin), with an
+/// optional labelled vertical line (the threshold γ).
+pub struct Histogram<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub groups: Vec<(String, Vec<f32>)>,
+    pub bins: usize,
+    pub range: (f32, f32),
+    pub vline: Option<(String, f32)>,
+}
+
+/// A line chart of named series, with an optional marked point per series.
+pub struct LineChart<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
+    pub marks: Vec<(f64, f64)>,
+}
+
+/// Write `<stem>.png` and `<stem>.svg`.
+pub fn write_histogram(stem: &Path, h: &Histogram) -> PlotResult {
+    register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    draw_histogram(BitMapBackend::new(&png, (900, 520)).into_drawing_area(), h)?;
+    draw_histogram(SVGBackend::new(&svg, (900, 520)).into_drawing_area(), h)
+}
+
+pub fn write_line_chart(stem: &Path, c: &LineChart) -> PlotResult {
+    register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    draw_lines(BitMapBackend::new(&png, (900, 520)).into_drawing_area(), c)?;
+    draw_lines(SVGBackend::new(&svg, (900, 520)).into_drawing_area(), c)
+}
+
+fn err<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
+}
+
+fn draw_histogram<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, h: &Histogram) -> PlotResult {
+    root.fill(&WHITE).map_err(err)?;
+    let bins = h.bins.max(1);
+    let (lo, hi) = (
+        h.range.0,
+        if h.range.1 > h.range.0 {
+            h.range.1
+        } else {
+            h.range.0 + 1.0
+        },
+    );
+    let width = (hi - lo) / bins as f32;
+    let counts: Vec<Vec<usize>> = h
+        .groups
+        .iter()
+        .map(|(_, v)| {
+            let mut c = vec![0usize; bins];
+            for &x in v {
+                let b = (((x - lo) / width).floor().max(0.0) as usize).min(bins - 1);
+                c[b] += 1;
+            }
+            c
+        })
+        .collect();
+    let ymax = counts.iter().flatten().copied().max().unwrap_or(1).max(1) as f32 * 1.15;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(h.title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(lo..hi, 0f32..ymax)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(h.x_label)
+        .y_desc("count")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    let groups = h.groups.len().max(1) as f32;
+    for (g, ((name, _), c)) in h.groups.iter().zip(&counts).enumerate() {
+        let color = PALETTE[g % PALETTE.len()];
+        let bars = c.iter().enumerate().map(move |(b, &n)| {
+            let x0 = lo + b as f32 * width + width * g as f32 / groups;
+            let x1 = x0 + width / groups * 0.9;
+            Rectangle::new([(x0, 0.0), (x1, n as f32)], color.mix(0.85).filled())
+        });
+        chart
+            .draw_series(bars)
+            .map_err(err)?
+            .label(name.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 12, y + 6)], color.filled()));
+    }
+    if let Some((label, x)) = &h.vline {
+        let x = *x;
+        chart
+            .draw_series(LineSeries::new(
+                vec![(x, 0.0), (x, ymax)],
+                BLACK.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(label.as_str())
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], BLACK.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+fn draw_lines<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, c: &LineChart) -> PlotResult {
+    root.fill(&WHITE).map_err(err)?;
+    let pts = c.series.iter().flat_map(|(_, s)| s.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in pts {
+        if y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = ((y1 - y0) * 0.08).max(1e-6);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(c.title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(x0..x1.max(x0 + 1.0), (y0 - pad)..(y1 + pad))
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(c.x_label)
+        .y_desc(c.y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    for (i, (name, s)) in c.series.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(s.iter().copied(), color.stroke_width(2)))
+            .map_err(err)?
+            .label(name.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(2))
+            });
+        if let Some(&m) = c.marks.get(i) {
+            chart
+                .draw_series(std::iter::once(Circle::new(m, 5, color.filled())))
+                .map_err(err)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_png_and_svg() {
+        let dir = std::env::temp_dir().join(format!("demo-score-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let h = Histogram {
+            title: "scores",
+            x_label: "score",
+            groups: vec![("a".into(), vec![0.1, 0.2, 0.8]), ("b".into(), vec![0.5])],
+            bins: 10,
+            range: (0.0, 1.0),
+            vline: Some(("γ".into(), 0.4)),
+        };
+        write_histogram(&dir.join("hist"), &h).unwrap();
+        let c = LineChart {
+            title: "loss",
+            x_label: "epoch",
+            y_label: "BCE",
+            series: vec![("c0".into(), vec![(0.0, 0.7), (1.0, 0.5)])],
+            marks: vec![(1.0, 0.5)],
+        };
+        write_line_chart(&dir.join("loss"), &c).unwrap();
+        for f in ["hist.png", "hist.svg", "loss.png", "loss.svg"] {
+            assert!(
+                std::fs::metadata(dir.join(f)).unwrap().len() > 1000,
+                "{f} is empty"
+            );
+        }
+        let svg = std::fs::read_to_string(dir.join("hist.svg")).unwrap();
+        assert!(svg.contains("scores"), "title text in the SVG");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
