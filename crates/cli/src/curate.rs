@@ -256,9 +256,7 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         for c in &result.candidates {
             println!(
                 "  candidate {}: best held-out BCE {:.4} at epoch {}",
-                c.name,
-                c.best_loss,
-                c.best_epoch + 1
+                c.name, c.best_loss, c.best_epoch
             );
         }
         println!("demos kept {} / {}", s["demos_kept"], s["demos_total"]);

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 
 mod curate;
+mod demo;
 mod exit;
 mod inspect;
 
@@ -29,6 +30,8 @@ enum Command {
     Inspect(InspectArgs),
     /// Score demos with classifiers trained on labelled rollouts, and filter them.
     Curate(Box<curate::CurateArgs>),
+    /// The quick end-to-end demo on the built-in default.
+    Demo(demo::DemoArgs),
     /// Benchmarks that print their figures.
     Bench(BenchArgs),
 }
@@ -85,6 +88,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect(a) => inspect::run(&a.path, a.json, a.success_reward, a.labels),
         Command::Curate(a) => curate::run(*a),
+        Command::Demo(a) => demo::run(a),
         Command::Bench(b) => match b.which {
             BenchCommand::Io(a) => bench_io(a),
         },

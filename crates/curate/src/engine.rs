@@ -35,6 +35,7 @@ pub struct CandidateReport {
     pub train_rollouts: usize,
     pub train_states: usize,
     pub train_successes: usize,
+    /// 1-based epoch after which the held-out loss was lowest.
     pub best_epoch: usize,
     pub best_loss: f64,
     /// Held-out loss after every epoch.
@@ -199,7 +200,7 @@ fn train_candidate(
         curve.push(loss);
         // Strictly better only: ties keep the earlier epoch, deterministically.
         if loss < best.0 {
-            best = (loss, epoch, model.clone());
+            best = (loss, epoch + 1, model.clone());
         }
         progress(Progress {
             candidate: k,

@@ -363,7 +363,7 @@ fn write_plots(dir: &Path, demos: &Dataset, r: &CurateResult) -> Result<(), Stri
         .iter()
         .map(|c| {
             (
-                format!("{} (best epoch {})", c.name, c.best_epoch + 1),
+                format!("{} (best epoch {})", c.name, c.best_epoch),
                 c.curve
                     .iter()
                     .enumerate()
@@ -375,7 +375,7 @@ fn write_plots(dir: &Path, demos: &Dataset, r: &CurateResult) -> Result<(), Stri
     let marks = r
         .candidates
         .iter()
-        .map(|c| ((c.best_epoch + 1) as f64, c.best_loss))
+        .map(|c| ((c.best_epoch) as f64, c.best_loss))
         .collect();
     let title = match r.windows_total {
         0 => "Held-out BCE per candidate",

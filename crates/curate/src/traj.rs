@@ -238,7 +238,7 @@ pub(crate) fn train_and_score(
             });
             curve.push(loss);
             if loss < best.0 {
-                best = (loss, epoch);
+                best = (loss, epoch + 1);
                 best_vs
                     .copy(&vs)
                     .map_err(|e| DataError::runtime("saving the best epoch", e))?;
