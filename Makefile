@@ -37,3 +37,11 @@ fixtures: setup
 lint: setup
 	cargo fmt --all -- --check
 	cargo clippy --workspace --all-targets -- -D warnings
+
+# Full PyTorch (4.7 GB, with CUDA libraries) for the benchmarks' Python references only.
+bench-setup: setup
+	test -x .venv-ref/bin/python || $(PYTHON) -m venv .venv-ref
+	.venv-ref/bin/python -m pip install --quiet torch==2.13.0 numpy==2.4.6
+
+bench-curate: bench-setup
+	cargo run --release -p demo-score -- bench curate

@@ -5,5 +5,6 @@
 //! mixtures × methods comparison. Nothing here is run by `cargo test` except
 //! tiny smoke configurations.
 
+pub mod curate_bench;
 pub mod io;
 pub mod python;

@@ -22,3 +22,16 @@ pub fn tools_dir() -> PathBuf {
     }
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tools")
 }
+
+/// Python with the full PyTorch (CPU and CUDA) for reference implementations:
+/// `$DEMO_SCORE_TORCH_PYTHON`, else `.venv-ref/bin/python` (`make bench-setup`).
+pub fn torch_interpreter() -> PathBuf {
+    if let Some(p) = std::env::var_os("DEMO_SCORE_TORCH_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv-ref/bin/python");
+    if root.exists() {
+        return root;
+    }
+    PathBuf::from("python3")
+}

@@ -61,6 +61,8 @@ struct BenchArgs {
 enum BenchCommand {
     /// Read and filter-and-write a synthetic LeRobot v3.0 dataset, beside pyarrow.
     Io(IoBenchArgs),
+    /// Curation at the paper's scale, beside a PyTorch CPU reference.
+    Curate(CurateBenchArgs),
 }
 
 #[derive(Args)]
@@ -83,6 +85,28 @@ struct IoBenchArgs {
     json: bool,
 }
 
+#[derive(Args)]
+struct CurateBenchArgs {
+    #[arg(long, default_value_t = 100)]
+    rollouts_per_checkpoint: usize,
+    #[arg(long, default_value_t = 400)]
+    steps: usize,
+    #[arg(long, default_value_t = 14)]
+    dims: usize,
+    #[arg(long, default_value_t = 3000)]
+    epochs: usize,
+    /// Epochs the PyTorch reference runs; its time is scaled to --epochs.
+    #[arg(long, default_value_t = 300)]
+    reference_epochs: usize,
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Skip the PyTorch reference.
+    #[arg(long)]
+    no_reference: bool,
+    #[arg(long)]
+    json: bool,
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -91,6 +115,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Bench(b) => match b.which {
             BenchCommand::Io(a) => bench_io(a),
+            BenchCommand::Curate(a) => bench_curate(a),
         },
     };
     match result {
@@ -100,6 +125,35 @@ fn main() -> ExitCode {
             ExitCode::from(e.code())
         }
     }
+}
+
+fn bench_curate(a: CurateBenchArgs) -> Result<(), CliError> {
+    use demo_score_bench::curate_bench as cb;
+    let cfg = cb::CurateBenchConfig {
+        rollouts_per_checkpoint: a.rollouts_per_checkpoint,
+        checkpoints: 4,
+        steps: a.steps,
+        dims: a.dims,
+        epochs: a.epochs,
+        reference_epochs: a.reference_epochs,
+        threads: a.threads,
+        with_reference: !a.no_reference,
+    };
+    let tmp = tempfile::tempdir()
+        .map_err(|e| CliError::runtime(format!("creating a temporary folder: {e}")))?;
+    let report = cb::run(&cfg, tmp.path(), &mut |line| {
+        eprintln!("[bench curate] {line}")
+    })
+    .map_err(|e| CliError::runtime(e.to_string()))?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+    } else {
+        print!("{}", cb::format_report(&report));
+    }
+    Ok(())
 }
 
 fn bench_io(a: IoBenchArgs) -> Result<(), CliError> {

@@ -88,9 +88,44 @@ impl Mlp {
         cur[0]
     }
 
+    /// The paper's [8, 8] shape, which gets fused fixed-width kernels.
+    fn is_h8(&self) -> bool {
+        self.sizes.len() == 4 && self.sizes[1] == H && self.sizes[2] == H && self.sizes[3] == 1
+    }
+
+    /// Logit of one state for the [8, 8] shape: fixed-width arrays, no bounds checks in the hot loop.
+    #[inline]
+    fn logit_h8(&self, x: &[f32]) -> f32 {
+        let (w1, w2, w3) = (&self.weights[0], &self.weights[1], &self.weights[2]);
+        let mut h1: [f32; H] = self.biases[0][..H].try_into().unwrap_or([0.0; H]);
+        for (xi, row) in x.iter().zip(w1.chunks_exact(H)) {
+            for o in 0..H {
+                h1[o] += xi * row[o];
+            }
+        }
+        let mut h2: [f32; H] = self.biases[1][..H].try_into().unwrap_or([0.0; H]);
+        for (i, row) in w2.chunks_exact(H).enumerate() {
+            let a = h1[i].max(0.0);
+            for o in 0..H {
+                h2[o] += a * row[o];
+            }
+        }
+        let mut z = self.biases[2][0];
+        for o in 0..H {
+            z += h2[o].max(0.0) * w3[o];
+        }
+        z
+    }
+
     /// Success probabilities of `states` (rows of `input_dims()` values).
     pub fn predict(&self, states: &[f32], out: &mut [f32]) {
         let d = self.input_dims();
+        if self.is_h8() {
+            for (x, p) in states.chunks_exact(d).zip(out.iter_mut()) {
+                *p = sigmoid(self.logit_h8(x));
+            }
+            return;
+        }
         let widest = *self.sizes.iter().max().unwrap_or(&1);
         let mut scratch = vec![0f32; 2 * widest];
         for (x, p) in states.chunks_exact(d).zip(out.iter_mut()) {
@@ -101,6 +136,14 @@ impl Mlp {
     /// Mean unweighted BCE over `states` with `labels` (soft labels allowed).
     pub fn mean_bce(&self, states: &[f32], labels: &[f32]) -> f64 {
         let d = self.input_dims();
+        if self.is_h8() {
+            let sum: f64 = states
+                .chunks_exact(d)
+                .zip(labels)
+                .map(|(x, &y)| bce_with_logit(self.logit_h8(x), y) as f64)
+                .sum();
+            return sum / labels.len().max(1) as f64;
+        }
         let widest = *self.sizes.iter().max().unwrap_or(&1);
         let mut scratch = vec![0f32; 2 * widest];
         let mut sum = 0f64;
@@ -110,6 +153,9 @@ impl Mlp {
         sum / labels.len().max(1) as f64
     }
 }
+
+/// Width of the hidden layers the fused kernels are specialised for.
+const H: usize = 8;
 
 #[inline]
 pub fn sigmoid(z: f32) -> f32 {
@@ -209,6 +255,14 @@ impl Trainer {
     /// Forward + backward on one batch; fills `self.grads` with the gradient of
     /// mean_b(w_b · BCE(z_b, y_b)) and returns that loss.
     pub fn step(&mut self, model: &Mlp, x: &[f32], y: &[f32], w: &[f32], rng: &mut Rng) -> f32 {
+        if model.is_h8() {
+            return self.step_h8(model, x, y, w, rng);
+        }
+        self.step_generic(model, x, y, w, rng)
+    }
+
+    /// Any layer sizes; ReLU gate and dropout mask stored per unit.
+    fn step_generic(&mut self, model: &Mlp, x: &[f32], y: &[f32], w: &[f32], rng: &mut Rng) -> f32 {
         let b = y.len();
         let layers = model.num_layers();
         let s = &model.sizes;
@@ -299,6 +353,107 @@ impl Trainer {
     }
 }
 
+/// Dropout masks for 8 units from 2 random words: unit kept when its 16-bit
+/// lane is below round(keep·2¹⁶); kept units scaled by 2¹⁶/threshold.
+#[inline]
+fn mask8(dropout: f32, rng: &mut Rng) -> [f32; H] {
+    {
+        if dropout == 0.0 {
+            return [1.0; H];
+        }
+        let threshold = ((1.0 - dropout) * 65536.0).round().clamp(1.0, 65536.0) as u32;
+        let scale = 65536.0 / threshold as f32;
+        let (a, b) = (rng.next_u64(), rng.next_u64());
+        let mut m = [0f32; H];
+        for (k, mv) in m.iter_mut().enumerate() {
+            let word = if k < 4 { a } else { b };
+            let lane = ((word >> (16 * (k % 4))) & 0xFFFF) as u32;
+            *mv = if lane < threshold { scale } else { 0.0 };
+        }
+        m
+    }
+}
+
+impl Trainer {
+    /// The fused [8, 8] training step: forward and backward per sample in
+    /// registers, accumulating gradients directly.
+    fn step_h8(&mut self, model: &Mlp, x: &[f32], y: &[f32], w: &[f32], rng: &mut Rng) -> f32 {
+        let b = y.len();
+        let d = model.input_dims();
+        let (w1, w2, w3) = (&model.weights[0], &model.weights[1], &model.weights[2]);
+        let (b1, b2, b3) = (&model.biases[0], &model.biases[1], model.biases[2][0]);
+        let dropout = self.dropout;
+        let gw1 = &mut self.grads.weights[0];
+        gw1.fill(0.0);
+        let mut gw2 = [0f32; H * H];
+        let mut gw3 = [0f32; H];
+        let (mut gb1, mut gb2, mut gb3) = ([0f32; H], [0f32; H], 0f32);
+        let inv_b = 1.0 / b as f32;
+        let mut loss = 0f32;
+        for r in 0..b {
+            let xr = &x[r * d..(r + 1) * d];
+            let mut h1: [f32; H] = b1[..H].try_into().unwrap_or([0.0; H]);
+            for (xi, row) in xr.iter().zip(w1.chunks_exact(H)) {
+                for o in 0..H {
+                    h1[o] += xi * row[o];
+                }
+            }
+            let m1 = mask8(dropout, rng);
+            let mut g1 = [0f32; H]; // ReLU gate × dropout scale
+            for o in 0..H {
+                g1[o] = if h1[o] > 0.0 { m1[o] } else { 0.0 };
+                h1[o] *= g1[o];
+            }
+            let mut h2: [f32; H] = b2[..H].try_into().unwrap_or([0.0; H]);
+            for (i, row) in w2.chunks_exact(H).enumerate() {
+                for o in 0..H {
+                    h2[o] += h1[i] * row[o];
+                }
+            }
+            let m2 = mask8(dropout, rng);
+            let mut g2 = [0f32; H];
+            let mut z = b3;
+            for o in 0..H {
+                g2[o] = if h2[o] > 0.0 { m2[o] } else { 0.0 };
+                h2[o] *= g2[o];
+                z += h2[o] * w3[o];
+            }
+            loss += w[r] * bce_with_logit(z, y[r]);
+            let dz = w[r] * (sigmoid(z) - y[r]) * inv_b;
+            gb3 += dz;
+            let mut d2 = [0f32; H];
+            for o in 0..H {
+                gw3[o] += dz * h2[o];
+                d2[o] = dz * w3[o] * g2[o];
+                gb2[o] += d2[o];
+            }
+            let mut d1 = [0f32; H];
+            for (i, (grow, row)) in gw2.chunks_exact_mut(H).zip(w2.chunks_exact(H)).enumerate() {
+                let mut acc = 0f32;
+                for o in 0..H {
+                    grow[o] += h1[i] * d2[o];
+                    acc += row[o] * d2[o];
+                }
+                d1[i] = acc * g1[i];
+            }
+            for o in 0..H {
+                gb1[o] += d1[o];
+            }
+            for (xi, grow) in xr.iter().zip(gw1.chunks_exact_mut(H)) {
+                for o in 0..H {
+                    grow[o] += xi * d1[o];
+                }
+            }
+        }
+        self.grads.weights[1].copy_from_slice(&gw2);
+        self.grads.weights[2].copy_from_slice(&gw3);
+        self.grads.biases[0].copy_from_slice(&gb1);
+        self.grads.biases[1].copy_from_slice(&gb2);
+        self.grads.biases[2][0] = gb3;
+        loss * inv_b
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -354,6 +509,56 @@ mod tests {
                 assert!((num - t.grads.biases[l][j] as f64).abs() < 2e-3 * (1.0 + num.abs()));
             }
         }
+    }
+
+    #[test]
+    fn fused_h8_kernels_match_the_generic_ones() {
+        let mut rng = Rng::new(9);
+        let model = Mlp::new(5, &[8, 8], &mut rng);
+        assert!(model.is_h8());
+        let x: Vec<f32> = (0..7 * 5).map(|_| rng.normal()).collect();
+        let y = vec![1.0, 0.0, 0.5, 1.0, 0.0, 0.2, 1.0];
+        let w: Vec<f32> = y.iter().map(|l| l + 1.0 / 3.0).collect();
+        let mut fast = Trainer::new(&model, 7, 0.0);
+        let lf = fast.step(&model, &x, &y, &w, &mut rng);
+        // The generic path, forced by comparing against finite differences of logit_one.
+        assert!((lf as f64 - loss_of(&model, &x, &y, &w)).abs() < 1e-5);
+        let mut slow = Trainer::new(&model, 7, 0.0);
+        let ls = slow.step_generic(&model, &x, &y, &w, &mut rng);
+        assert!((lf - ls).abs() < 1e-5);
+        for l in 0..3 {
+            for (a, b) in fast.grads.weights[l].iter().zip(&slow.grads.weights[l]) {
+                assert!((a - b).abs() < 1e-5, "layer {l}: {a} vs {b}");
+            }
+            for (a, b) in fast.grads.biases[l].iter().zip(&slow.grads.biases[l]) {
+                assert!((a - b).abs() < 1e-5);
+            }
+        }
+        let mut p = vec![0f32; 7];
+        model.predict(&x, &mut p);
+        let mut scratch = vec![0f32; 16];
+        for (k, xs) in x.chunks(5).enumerate() {
+            assert!((p[k] - sigmoid(model.logit_one(xs, &mut scratch))).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn dropout_masks_keep_the_right_fraction() {
+        let mut rng = Rng::new(2);
+        let mut kept = 0;
+        let mut mean = 0f64;
+        for _ in 0..20000 {
+            for v in mask8(0.3, &mut rng) {
+                kept += (v > 0.0) as usize;
+                mean += v as f64;
+            }
+        }
+        let frac = kept as f64 / 160000.0;
+        assert!((frac - 0.7).abs() < 0.01, "{frac}");
+        assert!(
+            (mean / 160000.0 - 1.0).abs() < 0.01,
+            "inverted dropout keeps the mean"
+        );
     }
 
     #[test]
