@@ -194,13 +194,12 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             data: d,
         })
         .collect();
-    let (train, val): (&[RolloutSet], Option<&RolloutSet>) = if a.val.is_some() {
-        (&named[..named.len() - 1], named.last())
-    } else if cfg.cross_val && named.len() >= 2 {
-        (&named[..named.len() - 1], named.last())
-    } else {
-        (&named[..], None)
-    };
+    let (train, val): (&[RolloutSet], Option<&RolloutSet>) =
+        if a.val.is_some() || (cfg.cross_val && named.len() >= 2) {
+            (&named[..named.len() - 1], named.last())
+        } else {
+            (&named[..], None)
+        };
     let candidates = if cfg.cross_val { train.len() } else { 1 };
     let multi = MultiProgress::new();
     let style = ProgressStyle::with_template(

@@ -11,6 +11,9 @@ use crate::mlp::{AdamW, Mlp, Trainer};
 use crate::rng::Rng;
 use crate::traj;
 
+/// (rollout set, episodes in it).
+type EpisodeList = (usize, Vec<usize>);
+
 /// A labelled rollout dataset from one checkpoint.
 pub struct RolloutSet<'a> {
     /// How the set is named in reports (its path or checkpoint id).
@@ -363,7 +366,7 @@ pub fn curate(
 
     // Which (set, episodes) each candidate trains on, and the held-out ones.
     let every = |k: usize| (k, (0..set_m[k].episodes()).collect::<Vec<_>>());
-    let (cand_eps, val_eps): (Vec<(usize, Vec<usize>)>, (usize, Vec<usize>)) = if cfg.cross_val {
+    let (cand_eps, val_eps): (Vec<EpisodeList>, EpisodeList) = if cfg.cross_val {
         ((0..train.len()).map(every).collect(), every(train.len()))
     } else {
         let mut idx: Vec<usize> = (0..set_m[0].episodes()).collect();

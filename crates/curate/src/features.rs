@@ -121,8 +121,8 @@ impl Normalizer {
     pub fn apply(&self, s: &mut StateMatrix) {
         let d = self.mean.len();
         for row in s.values.chunks_exact_mut(d) {
-            for k in 0..d {
-                row[k] = (row[k] - self.mean[k]) / self.std[k];
+            for ((v, m), sd) in row.iter_mut().zip(&self.mean).zip(&self.std) {
+                *v = (*v - m) / sd;
             }
         }
     }

@@ -105,8 +105,16 @@ mod tests {
     fn success_replaces_previous_output() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("result");
-        write_dir(&out, |tmp| Ok(std::fs::write(tmp.join("a"), "1").unwrap())).unwrap();
-        write_dir(&out, |tmp| Ok(std::fs::write(tmp.join("b"), "2").unwrap())).unwrap();
+        write_dir(&out, |tmp| {
+            std::fs::write(tmp.join("a"), "1").unwrap();
+            Ok(())
+        })
+        .unwrap();
+        write_dir(&out, |tmp| {
+            std::fs::write(tmp.join("b"), "2").unwrap();
+            Ok(())
+        })
+        .unwrap();
         assert!(!out.join("a").exists());
         assert_eq!(std::fs::read_to_string(out.join("b")).unwrap(), "2");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);

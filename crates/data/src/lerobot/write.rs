@@ -73,6 +73,7 @@ struct Stats {
 }
 
 impl Stats {
+    #[allow(clippy::needless_range_loop)] // parallel per-dim arrays
     fn of(values: &[f64], dims: usize) -> Stats {
         let n = values.len() / dims.max(1);
         let mut s = Stats {
