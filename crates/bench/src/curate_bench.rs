@@ -263,3 +263,25 @@ pub fn format_report(r: &CurateBenchReport) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiny_curate_bench_reports_rates() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = CurateBenchConfig {
+            rollouts_per_checkpoint: 12,
+            steps: 20,
+            dims: 4,
+            epochs: 3,
+            with_reference: false,
+            ..Default::default()
+        };
+        let r = run(&cfg, dir.path(), &mut |_| {}).unwrap();
+        assert_eq!(r.states, 4 * 12 * 20);
+        assert!(r.states_trained_per_s > 0.0 && r.scoring_states_per_s > 0.0);
+        assert!(r.speedup.is_none());
+    }
+}

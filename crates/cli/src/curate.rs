@@ -73,7 +73,7 @@ pub struct CurateArgs {
     /// Worker threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Rollout label = 1 when the episode's reward reaches R.
+    /// Rollout label = 1 when the episode's final reward is at least R.
     #[arg(long, value_name = "R")]
     pub success_reward: Option<f32>,
     /// CSV `episode_index,success` per rollout set, in the order of --rollouts then --val.

@@ -43,7 +43,7 @@ struct InspectArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
-    /// Label episodes successful when their reward reaches this value.
+    /// Label episodes successful when their final reward is at least this value.
     #[arg(long, value_name = "R")]
     success_reward: Option<f32>,
     /// CSV sidecar with `episode_index,success` labels.

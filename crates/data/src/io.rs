@@ -13,8 +13,8 @@ use crate::{aloha, atomic, lerobot, robomimic};
 /// How to label rollouts, beyond what the files themselves say.
 #[derive(Debug, Clone, Default)]
 pub struct ReadOptions {
-    /// Label = 1 when the episode's reward reaches this value at any frame
-    /// (`next.reward` in LeRobot, `rewards` in robomimic).
+    /// Label = 1 when the episode's final reward is at least this value
+    /// (`next.reward` in LeRobot, `rewards` in robomimic; DESIGN.md §4.1).
     pub success_reward: Option<f32>,
     /// A CSV sidecar `episode_index,success` whose labels (0/1, true/false or a
     /// soft score in [0, 1]) override the files'.

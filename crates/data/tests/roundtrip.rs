@@ -249,7 +249,7 @@ fn labels_from_rewards_and_csv() {
         },
     )
     .unwrap();
-    // rewards ramp to episode+1: only episode 2 reaches 2.5
+    // rewards ramp to episode+1, so final rewards are 1, 2, 3: only episode 2 reaches 2.5
     assert_eq!(
         ds.episodes.iter().map(|e| e.success).collect::<Vec<_>>(),
         vec![Some(0.0), Some(0.0), Some(1.0)]
