@@ -8,3 +8,4 @@
 pub mod curate_bench;
 pub mod io;
 pub mod python;
+pub mod sim_bench;

@@ -1,19 +1,25 @@
 //! `demo-score demo`: the quick end-to-end demo on the built-in default.
 //!
-//! Until the simulator and policies land, the built-in default is the
-//! synthetic ground truth of `demo_score_curate::synthetic`: demos of three
-//! strategies (two reliable, one not), rollouts of four checkpoints of a policy
-//! trained on them, written as LeRobot datasets, then curated with the paper's
-//! defaults. It prints the keep rate per strategy and where everything is.
+//! On the fast built-in task (`gap-reach`): collect scripted demos of three
+//! strategies (two reliable, one not), roll out four "checkpoints", curate
+//! with the paper's defaults, and print the keep rate per strategy.
+//!
+//! The checkpoints are, for now, a stand-in for a policy trained on all demos:
+//! each rollout follows a strategy drawn in proportion to the demos, executed
+//! with imitation-like action noise that shrinks from checkpoint to checkpoint
+//! (see `demo_score_sim::collect::stand_in_rollouts`). With the policy crate,
+//! this becomes the real train → roll out → curate → retrain loop.
 
 use std::path::PathBuf;
 
 use clap::Args;
-use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
 use demo_score_data::{self as data, Format};
+use demo_score_sim::collect;
 
 use crate::curate::{ClassifierArg, CurateArgs, LevelArg};
 use crate::exit::CliError;
+
+const TASK: &str = "gap-reach";
 
 #[derive(Args)]
 pub struct DemoArgs {
@@ -25,47 +31,39 @@ pub struct DemoArgs {
 }
 
 pub fn run(a: DemoArgs) -> Result<(), CliError> {
-    let cfg = SyntheticConfig {
-        strategies: vec![
-            Strategy {
-                name: "steady".into(),
-                demos: 40,
-                success_rate: 0.9,
-            },
-            Strategy {
-                name: "risky".into(),
-                demos: 30,
-                success_rate: 0.15,
-            },
-            Strategy {
-                name: "wide".into(),
-                demos: 30,
-                success_rate: 0.85,
-            },
-        ],
-        state_dims: 6,
-        episode_len: 60,
-        checkpoints: 4,
-        rollouts_per_checkpoint: 50,
-        seed: a.seed,
-    };
-    eprintln!(
-        "[demo] generating {} demos and {} × {} labelled rollouts (synthetic ground truth)",
-        100, cfg.checkpoints, cfg.rollouts_per_checkpoint
-    );
-    let (demos, sets) = generate(&cfg);
+    let mixture: Vec<(String, usize)> = vec![
+        ("wide".into(), 40),
+        ("wide-loop".into(), 30),
+        ("narrow".into(), 30),
+    ];
     let data_dir = a.out.join("data");
+    eprintln!("[demo] collecting 100 scripted demos on {TASK}: wide 40, wide-loop 30, narrow 30");
+    let demos = collect::collect(TASK, &mixture, a.seed, &|_, _| {}).map_err(CliError::runtime)?;
     let demos_path = data_dir.join("demos");
     data::write_new(&demos, Format::LeRobot, &demos_path)?;
     let mut rollouts = Vec::new();
-    for (c, s) in sets.iter().enumerate() {
-        let p = data_dir.join(format!("rollouts_checkpoint_{c}"));
-        data::write_new(s, Format::LeRobot, &p)?;
-        let ok = s.episodes.iter().filter(|e| e.success == Some(1.0)).count();
+    for (c, noise) in [0.45f32, 0.38, 0.32, 0.28].into_iter().enumerate() {
+        let name = format!("checkpoint_{c}");
+        let ds = collect::stand_in_rollouts(
+            TASK,
+            &mixture,
+            noise,
+            60,
+            a.seed * 100 + c as u64 + 1,
+            &name,
+        )
+        .map_err(CliError::runtime)?;
+        let ok = ds
+            .episodes
+            .iter()
+            .filter(|e| e.success == Some(1.0))
+            .count();
         eprintln!(
-            "[demo] checkpoint {c}: {ok}/{} rollouts succeeded",
-            s.episodes.len()
+            "[demo] {name} (stand-in policy, action noise σ = {noise}): {ok}/{} rollouts succeeded",
+            ds.episodes.len()
         );
+        let p = data_dir.join(format!("rollouts_{name}"));
+        data::write_new(&ds, Format::LeRobot, &p)?;
         rollouts.push(p);
     }
     let out = a.out.join("curated");
@@ -74,7 +72,7 @@ pub fn run(a: DemoArgs) -> Result<(), CliError> {
         rollouts,
         val: None,
         out: out.clone(),
-        features: Vec::new(),
+        features: vec!["observation.state".into()],
         normalize: false,
         classifier: ClassifierArg::Step,
         hidden: vec![8, 8],
@@ -97,7 +95,7 @@ pub fn run(a: DemoArgs) -> Result<(), CliError> {
         dry_run: false,
         json: false,
     })?;
-    println!("expected: 'risky' mostly dropped, 'steady' and 'wide' mostly kept");
+    println!("expected: 'narrow' (unreliable under imitation error) mostly dropped, 'wide' and 'wide-loop' kept");
     println!(
         "plots: {} and {}",
         out.join("score_histogram.png").display(),

@@ -10,6 +10,7 @@ mod curate;
 mod demo;
 mod exit;
 mod inspect;
+mod sim_cmds;
 
 use exit::CliError;
 
@@ -30,6 +31,10 @@ enum Command {
     Inspect(InspectArgs),
     /// Score demos with classifiers trained on labelled rollouts, and filter them.
     Curate(Box<curate::CurateArgs>),
+    /// List the simulated tasks and their scripted strategies.
+    Tasks(sim_cmds::TasksArgs),
+    /// Collect scripted demonstrations with strategy labels.
+    Collect(sim_cmds::CollectArgs),
     /// The quick end-to-end demo on the built-in default.
     Demo(demo::DemoArgs),
     /// Benchmarks that print their figures.
@@ -63,6 +68,8 @@ enum BenchCommand {
     Io(IoBenchArgs),
     /// Curation at the paper's scale, beside a PyTorch CPU reference.
     Curate(CurateBenchArgs),
+    /// Environment steps/s and per-strategy success rates (scripted and with action noise).
+    Sim(SimBenchArgs),
 }
 
 #[derive(Args)]
@@ -107,15 +114,46 @@ struct CurateBenchArgs {
     json: bool,
 }
 
+#[derive(Args)]
+struct SimBenchArgs {
+    #[arg(long, default_value = "gap-reach")]
+    task: String,
+    /// Episodes per (strategy, noise) cell.
+    #[arg(long, default_value_t = 500)]
+    episodes: usize,
+    /// Action noise levels σ.
+    #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.2,0.3")]
+    noise: Vec<f32>,
+    #[arg(long)]
+    json: bool,
+}
+
+fn bench_sim(a: SimBenchArgs) -> Result<(), CliError> {
+    let r = demo_score_bench::sim_bench::run(&a.task, a.episodes, &a.noise)
+        .map_err(CliError::bad_input)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+    } else {
+        print!("{}", demo_score_bench::sim_bench::format_report(&r));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(a) => inspect::run(&a.path, a.json, a.success_reward, a.labels),
         Command::Curate(a) => curate::run(*a),
         Command::Demo(a) => demo::run(a),
+        Command::Tasks(a) => sim_cmds::tasks(a),
+        Command::Collect(a) => sim_cmds::collect(a),
         Command::Bench(b) => match b.which {
             BenchCommand::Io(a) => bench_io(a),
             BenchCommand::Curate(a) => bench_curate(a),
+            BenchCommand::Sim(a) => bench_sim(a),
         },
     };
     match result {

@@ -475,7 +475,10 @@ pub fn curate(
 
     let demo_probs = pool.install(|| score_states(model, &demo_m));
     if let Some(i) = demo_probs.iter().position(|p| !p.is_finite()) {
-        return Err(DataError::runtime("scoring demos", format!("the classifier produced a non-finite score at demo frame {i}; try --normalize or a smaller --lr")));
+        return Err(DataError::bad(
+            Location::file(demos.source.clone().unwrap_or_default()).field(keys.join(",")),
+            format!("the classifier produced a non-finite score at demo frame {i}; the inputs may be badly scaled: try --normalize or a smaller --lr"),
+        ));
     }
     let demo_scores = episode_means(&demo_probs, &demo_m.offsets);
     let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())

@@ -140,19 +140,6 @@ pub fn read(dir: &Path) -> Result<Dataset> {
     Ok(ds)
 }
 
-fn write_labels(loc: &hdf5::Location, ep: &Episode) -> Result<()> {
-    if let Some(s) = ep.success {
-        h5::write_number_attr(loc, "success", s as f64)?;
-    }
-    if let Some(s) = &ep.strategy {
-        h5::write_string_attr(loc, "strategy", s)?;
-    }
-    if let Some(c) = &ep.checkpoint {
-        h5::write_string_attr(loc, "checkpoint", c)?;
-    }
-    Ok(())
-}
-
 /// Write in-memory episodes as `episode_{k}.hdf5` files into `dir`.
 pub fn write_new(dir: &Path, ds: &Dataset) -> Result<()> {
     for (k, ep) in ds.episodes.iter().enumerate() {
@@ -186,7 +173,7 @@ pub fn write_new(dir: &Path, ds: &Dataset) -> Result<()> {
             };
             h5::write_numeric(&group, &name, values, ep.len, spec.dims, &spec.dtype, false)?;
         }
-        write_labels(&file, ep)?;
+        h5::write_episode_labels(&file, ep)?;
     }
     Ok(())
 }
@@ -221,7 +208,7 @@ pub fn write_subset(dir: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
                 .map_err(|e| DataError::io(format!("copying {}", from.display()), e))?;
             let file =
                 hdf5::File::open_rw(&to).map_err(h5err(format!("opening {}", to.display())))?;
-            write_labels(&file, ep)?;
+            h5::write_episode_labels(&file, ep)?;
             mapping.push(json!({"episode": k, "source": from.display().to_string(), "source_episode": ep.source_index}));
             k += 1;
         }

@@ -232,3 +232,18 @@ pub fn other_datasets(group: &Group, prefix: &str, out: &mut Vec<crate::model::O
         }
     }
 }
+
+/// demo-score's episode labels as attributes (`success`, `strategy`,
+/// `checkpoint`), read back by the robomimic and ALOHA readers.
+pub fn write_episode_labels(loc: &H5Location, ep: &crate::model::Episode) -> Result<()> {
+    if let Some(s) = ep.success {
+        write_number_attr(loc, "success", s as f64)?;
+    }
+    if let Some(s) = &ep.strategy {
+        write_string_attr(loc, "strategy", s)?;
+    }
+    if let Some(c) = &ep.checkpoint {
+        write_string_attr(loc, "checkpoint", c)?;
+    }
+    Ok(())
+}

@@ -183,7 +183,7 @@ pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
             h5::write_numeric(&group, &name, values, ep.len, spec.dims, &spec.dtype, one_d)?;
         }
         h5::write_number_attr(&demo, "num_samples", ep.len as i64)?;
-        write_labels(&demo, ep)?;
+        h5::write_episode_labels(&demo, ep)?;
     }
     h5::write_number_attr(&data, "total", ds.num_frames() as i64)?;
     h5::write_string_attr(
@@ -191,19 +191,6 @@ pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
         "env_args",
         ds.attrs.get("env_args").map(String::as_str).unwrap_or("{}"),
     )?;
-    Ok(())
-}
-
-fn write_labels(demo: &Group, ep: &Episode) -> Result<()> {
-    if let Some(s) = ep.success {
-        h5::write_number_attr(demo, "success", s as f64)?;
-    }
-    if let Some(s) = &ep.strategy {
-        h5::write_string_attr(demo, "strategy", s)?;
-    }
-    if let Some(c) = &ep.checkpoint {
-        h5::write_string_attr(demo, "checkpoint", c)?;
-    }
     Ok(())
 }
 
@@ -280,7 +267,7 @@ pub fn write_subset(out: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
             let dst_demo = dst_data
                 .group(&new_name)
                 .map_err(h5err("opening copied demo"))?;
-            write_labels(&dst_demo, ep)?;
+            h5::write_episode_labels(&dst_demo, ep)?;
             if p == 0 {
                 renamed.insert(name, new_name);
             }

@@ -1,0 +1,107 @@
+//! `demo-score tasks` and `demo-score collect`.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use demo_score_data::{self as data, Format};
+use demo_score_sim::collect;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::exit::CliError;
+
+#[derive(Args)]
+pub struct TasksArgs {
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn tasks(a: TasksArgs) -> Result<(), CliError> {
+    let tasks = demo_score_sim::tasks();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&tasks).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+        return Ok(());
+    }
+    for t in &tasks {
+        let obs: Vec<String> = t
+            .observation
+            .iter()
+            .map(|(k, d)| format!("{k} [{d}]"))
+            .collect();
+        println!("{}  —  {}", t.name, t.description);
+        println!(
+            "  observation {}   action [{}]   {} steps   mujoco: {}",
+            obs.join(", "),
+            t.action_dims,
+            t.max_steps,
+            if t.mujoco { "yes" } else { "no" }
+        );
+        for s in &t.strategies {
+            println!(
+                "  {:<10} {}{}",
+                s.name,
+                s.description,
+                if s.reliable { "" } else { "  (unreliable)" }
+            );
+        }
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct CollectArgs {
+    #[arg(long)]
+    pub task: String,
+    /// Strategies with optional demo counts: NAME[=COUNT][,...]
+    #[arg(long)]
+    pub strategy: String,
+    /// Total demos; strategies without a count share what the counts leave.
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value = "lerobot")]
+    pub format: String,
+}
+
+pub fn collect(a: CollectArgs) -> Result<(), CliError> {
+    let format = Format::parse(&a.format).ok_or_else(|| {
+        CliError::bad_input(format!(
+            "--format: expected lerobot, robomimic or aloha, got {:?}",
+            a.format
+        ))
+    })?;
+    let items = collect::parse_strategies(&a.strategy).map_err(CliError::bad_input)?;
+    let counts = collect::resolve_counts(&items, a.episodes).map_err(CliError::bad_input)?;
+    let total: usize = counts.iter().map(|c| c.1).sum();
+    if total == 0 {
+        return Err(CliError::bad_input(
+            "nothing to collect: every strategy count is 0",
+        ));
+    }
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("collect [{bar:30}] {pos}/{len} demos  {per_sec}  ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let ds = collect::collect(&a.task, &counts, a.seed, &|d, _| bar.set_position(d as u64))
+        .map_err(CliError::bad_input)?;
+    bar.finish_and_clear();
+    let ds = collect::for_format(ds, format);
+    data::write_new(&ds, format, &a.out)?;
+    let parts: Vec<String> = counts.iter().map(|(n, c)| format!("{n} {c}")).collect();
+    println!(
+        "wrote {} demos ({}) of {} as {} to {}",
+        ds.episodes.len(),
+        parts.join(", "),
+        a.task,
+        format,
+        a.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,304 @@
+//! Scripted demonstrations: `demo-score collect`. Runs each strategy's script
+//! on distinct seeds, keeps only successful episodes (as the ACT/ALOHA
+//! recorders do), and labels every episode with its strategy.
+
+use demo_score_data::{Dataset, Format};
+
+use crate::runner::{self, EpisodePlan};
+
+/// `name[=count]` items of `--strategy`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StrategyCount {
+    pub name: String,
+    pub count: Option<usize>,
+}
+
+/// Parse `wide=50,narrow=50` (counts optional).
+pub fn parse_strategies(s: &str) -> Result<Vec<StrategyCount>, String> {
+    s.split(',')
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| match p.split_once('=') {
+            Some((n, c)) => c
+                .trim()
+                .parse()
+                .map(|c| StrategyCount {
+                    name: n.trim().into(),
+                    count: Some(c),
+                })
+                .map_err(|_| format!("--strategy: {p:?}: count must be a non-negative integer")),
+            None => Ok(StrategyCount {
+                name: p.trim().into(),
+                count: None,
+            }),
+        })
+        .collect()
+}
+
+/// Demo counts per strategy: explicit counts, the rest of `episodes` split evenly.
+pub fn resolve_counts(
+    items: &[StrategyCount],
+    episodes: Option<usize>,
+) -> Result<Vec<(String, usize)>, String> {
+    let fixed: usize = items.iter().filter_map(|i| i.count).sum();
+    let open = items.iter().filter(|i| i.count.is_none()).count();
+    let rest = match (episodes, open) {
+        (_, 0) => 0,
+        (Some(n), _) if n >= fixed => n - fixed,
+        (Some(n), _) => {
+            return Err(format!(
+                "--episodes {n} is fewer than the {fixed} demos the counts ask for"
+            ))
+        }
+        (None, _) => {
+            return Err("give a count for every strategy (name=COUNT) or --episodes".into())
+        }
+    };
+    let mut out = Vec::new();
+    let mut k = 0;
+    for i in items {
+        let c = i.count.unwrap_or_else(|| {
+            let share = rest / open + usize::from(k < rest % open);
+            k += 1;
+            share
+        });
+        out.push((i.name.clone(), c));
+    }
+    if let (Some(n), 0) = (episodes, open) {
+        if n != fixed {
+            return Err(format!(
+                "--episodes {n} disagrees with the strategy counts, which sum to {fixed}"
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// Collect `counts` successful scripted demos of `task`, seeds starting at `seed`.
+pub fn collect(
+    task: &str,
+    counts: &[(String, usize)],
+    seed: u64,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Dataset, String> {
+    let env = crate::make_env(task)
+        .ok_or_else(|| format!("unknown task {task:?}; `demo-score tasks` lists them"))?;
+    let spec = env.spec();
+    for (name, _) in counts {
+        if crate::make_script(task, name, 0.0).is_none() {
+            let known: Vec<&str> = crate::tasks()
+                .into_iter()
+                .find(|t| t.name == task)
+                .map(|t| t.strategies.iter().map(|s| s.name).collect())
+                .unwrap_or_default();
+            return Err(format!(
+                "task {task} has no strategy {name:?}; it has: {}",
+                known.join(", ")
+            ));
+        }
+    }
+    let features = runner::features(&spec);
+    let mut out = Dataset::new(Format::LeRobot, features.clone());
+    out.fps = Some(spec.fps);
+    let mut next_seed = seed;
+    let total: usize = counts.iter().map(|c| c.1).sum();
+    for (name, count) in counts {
+        let mut kept = Vec::new();
+        let mut attempts = 0;
+        while kept.len() < *count {
+            let need = count - kept.len();
+            let plans: Vec<EpisodePlan> = (0..need)
+                .map(|i| EpisodePlan {
+                    seed: next_seed + i as u64,
+                    strategy: Some(name.clone()),
+                })
+                .collect();
+            next_seed += need as u64;
+            attempts += need;
+            let make = |_: &EpisodePlan| {
+                (
+                    crate::make_env(task).expect("checked above"),
+                    crate::make_script(task, name, 0.0).expect("checked above"),
+                )
+            };
+            let done_before = out.episodes.len() + kept.len();
+            let ds = runner::run(features.clone(), spec.fps, &plans, &make, &|d, _| {
+                progress(done_before + d, total)
+            });
+            kept.extend(ds.episodes.into_iter().filter(|e| e.success == Some(1.0)));
+            if attempts > 20 * count + 100 {
+                return Err(format!(
+                    "strategy {name}: only {} of {attempts} scripted episodes succeeded",
+                    kept.len()
+                ));
+            }
+        }
+        out.episodes.extend(kept);
+    }
+    for (i, ep) in out.episodes.iter_mut().enumerate() {
+        ep.source_index = i as i64;
+        ep.task = Some(task.to_string());
+    }
+    Ok(out)
+}
+
+/// Rename features to `format`'s conventions (robomimic: `obs/*`, `actions`,
+/// `rewards`; ALOHA: `observations/qpos`, `action`).
+pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
+    let rename = |k: &str| -> String {
+        match (format, k) {
+            (Format::LeRobot, k) => k.to_string(),
+            (Format::Robomimic, "action") => "actions".into(),
+            (Format::Robomimic, "next.reward") => "rewards".into(),
+            (Format::Robomimic, "next.success") => "success".into(),
+            (Format::Robomimic, k) => format!("obs/{}", k.trim_start_matches("observation.")),
+            (Format::Aloha, "observation.state") => "observations/qpos".into(),
+            (Format::Aloha, "action") => "action".into(),
+            (Format::Aloha, k) => format!(
+                "observations/{}",
+                k.trim_start_matches("observation.").replace('.', "_")
+            ),
+        }
+    };
+    for f in &mut ds.features {
+        f.key = rename(&f.key);
+    }
+    for ep in &mut ds.episodes {
+        ep.features = std::mem::take(&mut ep.features)
+            .into_iter()
+            .map(|(k, v)| (rename(&k), v))
+            .collect();
+    }
+    ds.format = format;
+    ds
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strategy_counts() {
+        let items = parse_strategies("wide=3,narrow").unwrap();
+        assert_eq!(
+            resolve_counts(&items, Some(10)).unwrap(),
+            vec![("wide".into(), 3), ("narrow".into(), 7)]
+        );
+        let items = parse_strategies("wide,narrow,wide-loop").unwrap();
+        assert_eq!(
+            resolve_counts(&items, Some(10))
+                .unwrap()
+                .iter()
+                .map(|c| c.1)
+                .collect::<Vec<_>>(),
+            vec![4, 3, 3]
+        );
+        assert!(resolve_counts(&parse_strategies("wide=3").unwrap(), Some(4)).is_err());
+        assert!(parse_strategies("wide=x").is_err());
+    }
+
+    #[test]
+    fn collects_labelled_successful_demos_deterministically() {
+        let counts = vec![("wide".to_string(), 3), ("narrow".to_string(), 2)];
+        let a = collect("gap-reach", &counts, 5, &|_, _| {}).unwrap();
+        let b = collect("gap-reach", &counts, 5, &|_, _| {}).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.episodes.len(), 5);
+        assert!(a.episodes.iter().all(|e| e.success == Some(1.0)));
+        assert_eq!(
+            a.episodes
+                .iter()
+                .filter(|e| e.strategy.as_deref() == Some("narrow"))
+                .count(),
+            2
+        );
+        a.validate().unwrap();
+        assert!(
+            collect("gap-reach", &[("diagonal".into(), 1)], 0, &|_, _| {})
+                .unwrap_err()
+                .contains("wide-loop")
+        );
+    }
+}
+
+/// Rollouts of a *stand-in* for a policy trained on a strategy mixture: each
+/// episode follows one strategy, drawn in proportion to `mixture`, executed by
+/// its script with Gaussian action noise σ = `noise` (imitation error). Until
+/// demo-score trains its own policies, this is how the quick demo gets
+/// checkpoint rollouts; labels are the environment's own success flags.
+pub fn stand_in_rollouts(
+    task: &str,
+    mixture: &[(String, usize)],
+    noise: f32,
+    episodes: usize,
+    seed: u64,
+    checkpoint: &str,
+) -> Result<Dataset, String> {
+    let env = crate::make_env(task).ok_or_else(|| format!("unknown task {task:?}"))?;
+    let spec = env.spec();
+    let total: usize = mixture.iter().map(|m| m.1).sum();
+    if total == 0 {
+        return Err("empty strategy mixture".into());
+    }
+    let mut rng = crate::rng::Rng::new(seed);
+    let plans: Vec<EpisodePlan> = (0..episodes)
+        .map(|i| {
+            let mut pick = (rng.next_u64() % total as u64) as usize;
+            let mut k = 0;
+            while pick >= mixture[k].1 {
+                pick -= mixture[k].1;
+                k += 1;
+            }
+            EpisodePlan {
+                seed: seed.wrapping_mul(1_000_003).wrapping_add(i as u64),
+                strategy: Some(mixture[k].0.clone()),
+            }
+        })
+        .collect();
+    let make = |p: &EpisodePlan| {
+        let name = p.strategy.as_deref().unwrap_or("");
+        (
+            crate::make_env(task).expect("checked above"),
+            crate::make_script(task, name, noise).expect("strategy from the mixture"),
+        )
+    };
+    let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, &|_, _| {});
+    for ep in &mut ds.episodes {
+        ep.checkpoint = Some(checkpoint.to_string());
+        ep.task = Some(task.to_string());
+    }
+    Ok(ds)
+}
+
+#[cfg(test)]
+mod stand_in_tests {
+    use super::*;
+
+    #[test]
+    fn stand_in_rollouts_fail_more_on_the_narrow_strategy() {
+        let mix = vec![("wide".to_string(), 1), ("narrow".to_string(), 1)];
+        let ds = stand_in_rollouts("gap-reach", &mix, 0.3, 200, 1, "c0").unwrap();
+        let rate = |s: &str| {
+            let eps: Vec<_> = ds
+                .episodes
+                .iter()
+                .filter(|e| e.strategy.as_deref() == Some(s))
+                .collect();
+            eps.iter().filter(|e| e.success == Some(1.0)).count() as f32 / eps.len() as f32
+        };
+        assert!(
+            rate("wide") > rate("narrow") + 0.3,
+            "wide {} narrow {}",
+            rate("wide"),
+            rate("narrow")
+        );
+        assert!(ds
+            .episodes
+            .iter()
+            .all(|e| e.checkpoint.as_deref() == Some("c0")));
+        assert_eq!(
+            ds,
+            stand_in_rollouts("gap-reach", &mix, 0.3, 200, 1, "c0").unwrap(),
+            "deterministic"
+        );
+    }
+}
