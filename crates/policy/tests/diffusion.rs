@@ -1,0 +1,103 @@
+//! Diffusion Policy on the fast task: imitation, checkpoint reload, resume.
+
+use demo_score_policy::diffusion::{Actor, DiffusionConfig, Loaded};
+use demo_score_policy::train::{
+    checkpoint_path, even_checkpoints, saved_checkpoints, train, TrainRequest,
+};
+use demo_score_sim::collect::collect;
+use demo_score_sim::runner::rollout;
+
+fn small() -> DiffusionConfig {
+    DiffusionConfig {
+        hidden: vec![128, 128],
+        batch: 64,
+        lr: 1e-3,
+        warmup_steps: 50,
+        ..DiffusionConfig::cpu()
+    }
+}
+
+fn request(steps: usize) -> TrainRequest {
+    TrainRequest {
+        config: small(),
+        steps,
+        checkpoints: even_checkpoints(steps, 2),
+        obs_keys: vec!["observation.state".into()],
+        action_key: "action".into(),
+        seed: 3,
+    }
+}
+
+fn success_rate(dir: &std::path::Path, episodes: u64) -> f32 {
+    let mut ok = 0;
+    for seed in 0..episodes {
+        let mut env = demo_score_sim::make_env("gap-reach").unwrap();
+        let mut actor = Actor::new(Loaded::load(dir).unwrap(), 1);
+        ok += (rollout(env.as_mut(), &mut actor, 10_000 + seed).success == Some(1.0)) as usize;
+    }
+    ok as f32 / episodes as f32
+}
+
+#[test]
+fn imitates_one_strategy_on_the_fast_task() {
+    // One intra-op thread: deterministic reductions, and no oversubscription when tests run in parallel.
+    tch::set_num_threads(1);
+    let demos = collect("gap-reach", &[("wide".into(), 30)], 0, &|_, _| {}).unwrap();
+    let run = tempfile::tempdir().unwrap();
+    let steps: usize = std::env::var("DP_STEPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3000);
+    let saved = train(&demos, &request(steps), run.path(), None, &mut |_| {}).unwrap();
+    assert_eq!(saved, vec![steps / 2, steps]);
+    let rate = success_rate(&checkpoint_path(run.path(), None).unwrap(), 20);
+    eprintln!("gap-reach, 30 `wide` demos, {steps} steps: success {rate}");
+    assert!(rate >= 0.9, "success {rate}");
+}
+
+#[test]
+fn reload_is_deterministic_and_training_resumes() {
+    tch::set_num_threads(1);
+    let demos = collect(
+        "gap-reach",
+        &[("wide".into(), 5), ("narrow".into(), 5)],
+        0,
+        &|_, _| {},
+    )
+    .unwrap();
+    let run = tempfile::tempdir().unwrap();
+    train(&demos, &request(100), run.path(), None, &mut |_| {}).unwrap();
+    let dir = checkpoint_path(run.path(), Some(100)).unwrap();
+    let act = |seed| {
+        let mut env = demo_score_sim::make_env("gap-reach").unwrap();
+        let mut actor = Actor::new(Loaded::load(&dir).unwrap(), 1);
+        rollout(env.as_mut(), &mut actor, seed)
+            .feature("action")
+            .unwrap()
+            .to_vec()
+    };
+    assert_eq!(act(4), act(4), "same checkpoint, same seed, same actions");
+    assert_ne!(act(4), act(5));
+
+    // Kill after the first checkpoint: the rerun resumes from step 50.
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(saved_checkpoints(run.path()), vec![50]);
+    let mut first_step = None;
+    train(&demos, &request(100), run.path(), None, &mut |p| {
+        first_step.get_or_insert(p.step);
+    })
+    .unwrap();
+    assert_eq!(saved_checkpoints(run.path()), vec![50, 100]);
+    assert_eq!(
+        first_step,
+        Some(100),
+        "progress reported from the resumed step on"
+    );
+    // A different request in the same folder is refused.
+    let mut other = request(100);
+    other.seed = 9;
+    assert!(train(&demos, &other, run.path(), None, &mut |_| {})
+        .unwrap_err()
+        .to_string()
+        .contains("different settings"));
+}
