@@ -10,6 +10,7 @@ mod curate;
 mod demo;
 mod exit;
 mod inspect;
+mod policy_cmds;
 mod sim_cmds;
 
 use exit::CliError;
@@ -35,6 +36,12 @@ enum Command {
     Tasks(sim_cmds::TasksArgs),
     /// Collect scripted demonstrations with strategy labels.
     Collect(sim_cmds::CollectArgs),
+    /// Train a behaviour-cloning policy with checkpoints.
+    Train(policy_cmds::TrainArgs),
+    /// Roll out a checkpoint and write a labelled rollout dataset (LeRobot).
+    Rollout(policy_cmds::RolloutArgs),
+    /// Success rate of a checkpoint with a 90% confidence interval.
+    Eval(policy_cmds::EvalArgs),
     /// The quick end-to-end demo on the built-in default.
     Demo(demo::DemoArgs),
     /// Benchmarks that print their figures.
@@ -149,6 +156,9 @@ fn main() -> ExitCode {
         Command::Curate(a) => curate::run(*a),
         Command::Demo(a) => demo::run(a),
         Command::Tasks(a) => sim_cmds::tasks(a),
+        Command::Train(a) => policy_cmds::train_cmd(a),
+        Command::Rollout(a) => policy_cmds::rollout_cmd(a),
+        Command::Eval(a) => policy_cmds::eval_cmd(a),
         Command::Collect(a) => sim_cmds::collect(a),
         Command::Bench(b) => match b.which {
             BenchCommand::Io(a) => bench_io(a),

@@ -31,7 +31,9 @@ pub struct DiffusionConfig {
 }
 
 impl DiffusionConfig {
-    /// Small enough to train on two CPU cores.
+    /// Small enough to train on two CPU cores in seconds. The learning rate is
+    /// 10× Diffusion Policy's 1e-4 because this preset trains for thousands of
+    /// steps, not hundreds of epochs.
     pub fn cpu() -> Self {
         DiffusionConfig {
             obs_horizon: 2,
@@ -41,7 +43,7 @@ impl DiffusionConfig {
             inference_steps: 10,
             hidden: vec![256, 256, 256],
             timestep_embedding: 64,
-            lr: 1e-4,
+            lr: 1e-3,
             weight_decay: 1e-6,
             warmup_steps: 500,
             batch: 256,

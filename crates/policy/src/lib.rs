@@ -12,6 +12,7 @@
 //! Planned: the temporal U-Net (`paper` preset) and ACT.
 
 pub mod diffusion;
+pub mod evaluate;
 pub mod normalize;
 pub mod rng;
 pub mod schedule;

@@ -14,6 +14,7 @@ use crate::{Env, EnvSpec, Observation, Policy, Step, StrategyInfo, TaskInfo};
 
 pub const NAME: &str = "gap-reach";
 const DT: f32 = 0.05;
+const FPS: f64 = 20.0;
 const V_MAX: f32 = 1.0;
 /// Fraction of the velocity error closed per step.
 const LAG: f32 = 0.5;
@@ -97,7 +98,7 @@ impl Env for GapReach {
             observation: vec![("observation.state", 4)],
             action_dims: 2,
             max_steps: MAX_STEPS,
-            fps: 1.0 / DT as f64,
+            fps: FPS,
         }
     }
 

@@ -7,6 +7,9 @@ use rayon::prelude::*;
 
 use crate::{Env, Policy};
 
+/// Builds the environment and policy for one planned episode.
+pub type MakeEpisode<'a> = dyn Fn(&EpisodePlan) -> (Box<dyn Env>, Box<dyn Policy>) + Sync + 'a;
+
 /// What to run: seeds and a label per episode.
 pub struct EpisodePlan {
     pub seed: u64,
@@ -58,7 +61,7 @@ pub fn run(
     task_features: Vec<FeatureSpec>,
     fps: f64,
     plans: &[EpisodePlan],
-    make: &(dyn Fn(&EpisodePlan) -> (Box<dyn Env>, Box<dyn Policy>) + Sync),
+    make: &MakeEpisode,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Dataset {
     let done = std::sync::atomic::AtomicUsize::new(0);

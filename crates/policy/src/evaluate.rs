@@ -1,0 +1,104 @@
+//! Rolling out checkpoints in simulation: labelled rollout datasets and
+//! success rates with confidence intervals.
+
+use std::path::Path;
+
+use demo_score_data::Dataset;
+use demo_score_sim::runner::{self, EpisodePlan};
+use serde::Serialize;
+
+use crate::diffusion::{Actor, Loaded};
+
+/// Roll out the checkpoint in `dir` on `task` for `episodes` episodes with
+/// seeds `seed..seed+episodes`, in parallel (one LibTorch thread per worker).
+pub fn rollouts(
+    dir: &Path,
+    task: &str,
+    episodes: usize,
+    seed: u64,
+    checkpoint_label: &str,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Dataset, String> {
+    let env = demo_score_sim::make_env(task)
+        .ok_or_else(|| format!("unknown task {task:?}; `demo-score tasks` lists them"))?;
+    let spec = env.spec();
+    let probe = Loaded::load(dir)?;
+    if probe.meta.shapes.obs_dims != spec.observation.iter().map(|o| o.1).sum::<usize>()
+        || probe.meta.shapes.action_dims != spec.action_dims
+    {
+        return Err(format!(
+            "{}: the policy's observation/action sizes {:?} do not match task {task}",
+            dir.display(),
+            probe.meta.shapes
+        ));
+    }
+    tch::set_num_threads(1);
+    let plans: Vec<EpisodePlan> = (0..episodes)
+        .map(|i| EpisodePlan {
+            seed: seed + i as u64,
+            strategy: None,
+        })
+        .collect();
+    let make = |p: &EpisodePlan| -> (
+        Box<dyn demo_score_sim::Env>,
+        Box<dyn demo_score_sim::Policy>,
+    ) {
+        let policy = Loaded::load(dir).expect("loaded once above");
+        (
+            demo_score_sim::make_env(task).expect("checked above"),
+            Box::new(Actor::new(policy, p.seed)),
+        )
+    };
+    let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress);
+    for ep in &mut ds.episodes {
+        ep.checkpoint = Some(checkpoint_label.to_string());
+        ep.task = Some(task.to_string());
+    }
+    Ok(ds)
+}
+
+/// A success rate with its 90% Wilson score interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SuccessRate {
+    pub successes: usize,
+    pub episodes: usize,
+    pub rate: f64,
+    pub ci90_low: f64,
+    pub ci90_high: f64,
+}
+
+/// Wilson score interval at 90% (z = 1.6449): well behaved at 0 and 1 and for
+/// small counts, unlike the normal approximation.
+pub fn wilson90(successes: usize, episodes: usize) -> SuccessRate {
+    let n = episodes.max(1) as f64;
+    let p = successes as f64 / n;
+    let z = 1.644_853_6_f64;
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
+    SuccessRate {
+        successes,
+        episodes,
+        rate: p,
+        ci90_low: (centre - half).max(0.0),
+        ci90_high: (centre + half).min(1.0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_matches_known_values() {
+        // 8/10 at 90%: [0.541, 0.931] (standard tables).
+        let r = wilson90(8, 10);
+        assert!(
+            (r.ci90_low - 0.541).abs() < 2e-3 && (r.ci90_high - 0.931).abs() < 2e-3,
+            "{r:?}"
+        );
+        let r = wilson90(0, 20);
+        assert_eq!(r.ci90_low, 0.0);
+        assert!(r.ci90_high > 0.0 && r.ci90_high < 0.15);
+    }
+}
