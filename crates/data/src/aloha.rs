@@ -144,8 +144,7 @@ pub fn read(dir: &Path) -> Result<Dataset> {
 pub fn write_new(dir: &Path, ds: &Dataset) -> Result<()> {
     for (k, ep) in ds.episodes.iter().enumerate() {
         let path = dir.join(format!("episode_{k}.hdf5"));
-        let file =
-            hdf5::File::create(&path).map_err(h5err(format!("creating {}", path.display())))?;
+        let file = h5::create(&path).map_err(h5err(format!("creating {}", path.display())))?;
         h5::write_number_attr(&file, "sim", true)?;
         for spec in &ds.features {
             let values = ep.feature(&spec.key).ok_or_else(|| {
@@ -206,8 +205,7 @@ pub fn write_subset(dir: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
             let to = dir.join(format!("episode_{k}.hdf5"));
             std::fs::copy(&from, &to)
                 .map_err(|e| DataError::io(format!("copying {}", from.display()), e))?;
-            let file =
-                hdf5::File::open_rw(&to).map_err(h5err(format!("opening {}", to.display())))?;
+            let file = h5::open_rw(&to).map_err(h5err(format!("opening {}", to.display())))?;
             h5::write_episode_labels(&file, ep)?;
             mapping.push(json!({"episode": k, "source": from.display().to_string(), "source_episode": ep.source_index}));
             k += 1;

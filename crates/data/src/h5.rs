@@ -15,8 +15,34 @@ pub fn h5err(context: impl Into<String>) -> impl FnOnce(hdf5::Error) -> DataErro
     move |e| DataError::runtime(context, e)
 }
 
+/// Why file locking is off: demo-score writes HDF5 only to private temporary
+/// paths that are renamed into place, so HDF5's advisory lock protects nothing;
+/// and since the C library opens files without close-on-exec, a lock taken
+/// while any thread spawns a process (a benchmark's Python reference, a test's
+/// CLI run) lives on in that child and makes later opens of the file fail.
+fn options() -> hdf5::FileBuilder {
+    let mut b = hdf5::File::with_options();
+    b.with_fapl(|p| p.file_locking(false));
+    b
+}
+
+/// Open read-only (file locking off, see [`options`]).
+pub fn open_ro(path: &Path) -> hdf5::Result<hdf5::File> {
+    options().open(path)
+}
+
+/// Open read-write (file locking off).
+pub fn open_rw(path: &Path) -> hdf5::Result<hdf5::File> {
+    options().open_rw(path)
+}
+
+/// Create, truncating (file locking off).
+pub fn create(path: &Path) -> hdf5::Result<hdf5::File> {
+    options().create(path)
+}
+
 pub fn open_read(path: &Path) -> Result<hdf5::File> {
-    hdf5::File::open(path)
+    open_ro(path)
         .map_err(|e| DataError::bad(Location::file(path), format!("cannot open as HDF5: {e}")))
 }
 

@@ -54,7 +54,7 @@ fn feature_datasets(demo: &Group) -> Vec<(String, hdf5::Dataset)> {
 
 pub fn is_robomimic(path: &Path) -> bool {
     path.is_file()
-        && hdf5::File::open(path)
+        && h5::open_ro(path)
             .map(|f| f.group("data").is_ok())
             .unwrap_or(false)
 }
@@ -158,7 +158,7 @@ pub fn read(path: &Path) -> Result<Dataset> {
 
 /// Write a new robomimic file from in-memory episodes (demos renumbered 0..K−1).
 pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
-    let file = hdf5::File::create(out).map_err(h5err(format!("creating {}", out.display())))?;
+    let file = h5::create(out).map_err(h5err(format!("creating {}", out.display())))?;
     let data = file
         .create_group("data")
         .map_err(h5err("creating data group"))?;
@@ -212,7 +212,7 @@ fn ensure_group(parent: &Group, path: &str) -> Result<Group> {
 /// `next_obs`, compression all survive), `data@total` updated, and the filter
 /// keys of the first part restricted to kept demos and renamed.
 pub fn write_subset(out: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
-    let dst = hdf5::File::create(out).map_err(h5err(format!("creating {}", out.display())))?;
+    let dst = h5::create(out).map_err(h5err(format!("creating {}", out.display())))?;
     let dst_data = dst
         .create_group("data")
         .map_err(h5err("creating data group"))?;
@@ -311,7 +311,7 @@ pub fn write_with_mask(out: &Path, ds: &Dataset, keep: &[usize], key: &str) -> R
         DataError::runtime("writing a filter key", "the dataset was not read from disk")
     })?;
     std::fs::copy(src, out).map_err(|e| DataError::io(format!("copying {}", src.display()), e))?;
-    let file = hdf5::File::open_rw(out).map_err(h5err(format!("opening {}", out.display())))?;
+    let file = h5::open_rw(out).map_err(h5err(format!("opening {}", out.display())))?;
     let mask = match file.group("mask") {
         Ok(m) => m,
         Err(_) => file
