@@ -57,9 +57,11 @@ pub fn python() -> PathBuf {
 
 pub fn run_check(args: &[&str]) -> serde_json::Value {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/check_output.py");
+    // h5py honours this; without it a lock inherited by another test's child process can refuse the open.
     let out = std::process::Command::new(python())
         .arg(script)
         .args(args)
+        .env("HDF5_USE_FILE_LOCKING", "FALSE")
         .output()
         .unwrap();
     assert!(
