@@ -8,4 +8,5 @@
 pub mod curate_bench;
 pub mod io;
 pub mod python;
+pub mod rollouts;
 pub mod sim_bench;

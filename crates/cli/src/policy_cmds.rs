@@ -3,9 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
+use demo_score_bench::rollouts::{rollouts, wilson90};
 use demo_score_data::{self as data, Format, ReadOptions};
 use demo_score_policy::diffusion::DiffusionConfig;
-use demo_score_policy::evaluate::{rollouts, wilson90};
 use demo_score_policy::train::{checkpoint_path, even_checkpoints, train, TrainRequest};
 use indicatif::{ProgressBar, ProgressStyle};
 

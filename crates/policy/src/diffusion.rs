@@ -1,5 +1,5 @@
 //! Diffusion Policy (low-dim): the denoiser network, DDIM sampling, and a
-//! checkpoint loaded as a `demo_score_sim::Policy`.
+//! checkpoint acting step by step ([`Actor`]).
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -188,9 +188,10 @@ impl Loaded {
     }
 }
 
-/// A checkpoint acting in an environment: keeps the observation history and
+/// A checkpoint acting step by step: keeps the observation history and
 /// executes `action_horizon` actions of each sampled chunk (those starting at
-/// the current step, index obs_horizon − 1 of the chunk).
+/// the current step, index obs_horizon − 1 of the chunk). Simulator-agnostic;
+/// `demo-score-bench` adapts it to `demo_score_sim::Policy`.
 pub struct Actor {
     policy: Loaded,
     history: VecDeque<Vec<f32>>,
@@ -209,19 +210,18 @@ impl Actor {
             seed_salt,
         }
     }
-}
 
-impl demo_score_sim::Policy for Actor {
-    fn reset(&mut self, seed: u64) {
+    /// Start an episode; the sampling noise of the episode follows from `seed`.
+    pub fn reset(&mut self, seed: u64) {
         self.history.clear();
         self.queue.clear();
         self.rng = Rng::new(seed ^ self.seed_salt.rotate_left(17));
     }
 
-    fn act(&mut self, obs: &demo_score_sim::Observation, action: &mut [f32]) {
+    /// `obs`: the observation features concatenated (unnormalised).
+    pub fn act(&mut self, obs: &[f32], action: &mut [f32]) {
         let meta = &self.policy.meta;
-        let mut o: Vec<f32> = obs.0.iter().flatten().copied().collect();
-        o.truncate(meta.shapes.obs_dims);
+        let mut o: Vec<f32> = obs.iter().take(meta.shapes.obs_dims).copied().collect();
         meta.obs_norm.normalize(&mut o);
         if self.history.is_empty() {
             for _ in 0..meta.config.obs_horizon {
@@ -247,5 +247,9 @@ impl demo_score_sim::Policy for Actor {
                 *dst = v;
             }
         }
+    }
+
+    pub fn meta(&self) -> &CheckpointMeta {
+        &self.policy.meta
     }
 }

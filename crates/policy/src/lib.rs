@@ -1,8 +1,9 @@
 //! # demo-score-policy
 //!
 //! Behaviour-cloning policies trained on a `Dataset`, with self-contained
-//! checkpoints (weights as safetensors, normalisation, config), and an adapter
-//! that runs a checkpoint as a `demo_score_sim::Policy`.
+//! checkpoints (weights as safetensors, normalisation, config), and an
+//! [`diffusion::Actor`] that runs a checkpoint step by step. It knows nothing
+//! of simulators: `demo-score-bench` connects the two.
 //!
 //! Implemented so far: Diffusion Policy (low-dim) with an MLP denoiser (the
 //! `cpu` preset): observation horizon 2, prediction horizon 16, 8 executed
@@ -12,7 +13,6 @@
 //! Planned: the temporal U-Net (`paper` preset) and ACT.
 
 pub mod diffusion;
-pub mod evaluate;
 pub mod normalize;
 pub mod rng;
 pub mod schedule;

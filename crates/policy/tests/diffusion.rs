@@ -7,6 +7,18 @@ use demo_score_policy::train::{
 use demo_score_sim::collect::collect;
 use demo_score_sim::runner::rollout;
 
+/// The fast task's observation is one feature, so the actor sees it as is.
+struct Sim(Actor);
+
+impl demo_score_sim::Policy for Sim {
+    fn reset(&mut self, seed: u64) {
+        self.0.reset(seed);
+    }
+    fn act(&mut self, obs: &demo_score_sim::Observation, action: &mut [f32]) {
+        self.0.act(&obs.0[0], action);
+    }
+}
+
 fn small() -> DiffusionConfig {
     DiffusionConfig {
         hidden: vec![128, 128],
@@ -32,7 +44,7 @@ fn success_rate(dir: &std::path::Path, episodes: u64) -> f32 {
     let mut ok = 0;
     for seed in 0..episodes {
         let mut env = demo_score_sim::make_env("gap-reach").unwrap();
-        let mut actor = Actor::new(Loaded::load(dir).unwrap(), 1);
+        let mut actor = Sim(Actor::new(Loaded::load(dir).unwrap(), 1));
         ok += (rollout(env.as_mut(), &mut actor, 10_000 + seed).success == Some(1.0)) as usize;
     }
     ok as f32 / episodes as f32
@@ -70,7 +82,7 @@ fn reload_is_deterministic_and_training_resumes() {
     let dir = checkpoint_path(run.path(), Some(100)).unwrap();
     let act = |seed| {
         let mut env = demo_score_sim::make_env("gap-reach").unwrap();
-        let mut actor = Actor::new(Loaded::load(&dir).unwrap(), 1);
+        let mut actor = Sim(Actor::new(Loaded::load(&dir).unwrap(), 1));
         rollout(env.as_mut(), &mut actor, seed)
             .feature("action")
             .unwrap()

@@ -7,7 +7,20 @@ use demo_score_data::Dataset;
 use demo_score_sim::runner::{self, EpisodePlan};
 use serde::Serialize;
 
-use crate::diffusion::{Actor, Loaded};
+use demo_score_policy::diffusion::{Actor, Loaded};
+
+/// A policy checkpoint as a simulator policy.
+pub struct SimActor(pub Actor);
+
+impl demo_score_sim::Policy for SimActor {
+    fn reset(&mut self, seed: u64) {
+        self.0.reset(seed);
+    }
+    fn act(&mut self, obs: &demo_score_sim::Observation, action: &mut [f32]) {
+        let flat: Vec<f32> = obs.0.iter().flatten().copied().collect();
+        self.0.act(&flat, action);
+    }
+}
 
 /// Roll out the checkpoint in `dir` on `task` for `episodes` episodes with
 /// seeds `seed..seed+episodes`, in parallel (one LibTorch thread per worker).
@@ -46,7 +59,7 @@ pub fn rollouts(
         let policy = Loaded::load(dir).expect("loaded once above");
         (
             demo_score_sim::make_env(task).expect("checked above"),
-            Box::new(Actor::new(policy, p.seed)),
+            Box::new(SimActor(Actor::new(policy, p.seed))),
         )
     };
     let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress);
