@@ -193,13 +193,22 @@ fn bench_curate(a: CurateBenchArgs) -> Result<(), CliError> {
         eprintln!("[bench curate] {line}")
     })
     .map_err(|e| CliError::runtime(e.to_string()))?;
-    if a.json {
+    print_report(a.json, &report, cb::format_report)
+}
+
+/// A benchmark report as JSON (`--json`) or as its table.
+fn print_report<R: serde::Serialize>(
+    json: bool,
+    report: &R,
+    table: fn(&R) -> String,
+) -> Result<(), CliError> {
+    if json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| CliError::runtime(e.to_string()))?
+            serde_json::to_string_pretty(report).map_err(|e| CliError::runtime(e.to_string()))?
         );
     } else {
-        print!("{}", cb::format_report(&report));
+        print!("{}", table(report));
     }
     Ok(())
 }
@@ -225,13 +234,5 @@ fn bench_io(a: IoBenchArgs) -> Result<(), CliError> {
     };
     let report = io::run(&cfg, &work, &mut |line| eprintln!("[bench io] {line}"))
         .map_err(|e| CliError::runtime(e.to_string()))?;
-    if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| CliError::runtime(e.to_string()))?
-        );
-    } else {
-        print!("{}", io::format_report(&report));
-    }
-    Ok(())
+    print_report(a.json, &report, io::format_report)
 }

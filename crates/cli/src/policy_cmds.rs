@@ -157,18 +157,38 @@ fn bar(n: usize, what: &str) -> ProgressBar {
     b
 }
 
-pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
-    let dir = resolve(&a.run, &a.checkpoint)?;
+/// Roll out a run's checkpoint with a progress bar: (checkpoint label, rollouts).
+fn roll_out_checkpoint(
+    run: &Path,
+    checkpoint: &str,
+    task: &str,
+    episodes: usize,
+    seed: u64,
+    what: &str,
+) -> Result<(String, demo_score_data::Dataset), CliError> {
+    let dir = resolve(run, checkpoint)?;
     let label = dir
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let b = bar(a.episodes, "rollout");
-    let ds = rollouts(&dir, &a.task, a.episodes, a.seed, &label, &|d, _| {
+    let b = bar(episodes, what);
+    let ds = rollouts(&dir, task, episodes, seed, &label, &|d, _| {
         b.set_position(d as u64)
     })
     .map_err(CliError::bad_input)?;
     b.finish_and_clear();
+    Ok((label, ds))
+}
+
+pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
+    let (label, ds) = roll_out_checkpoint(
+        &a.run,
+        &a.checkpoint,
+        &a.task,
+        a.episodes,
+        a.seed,
+        "rollout",
+    )?;
     data::write_new(&ds, Format::LeRobot, &a.out)?;
     let ok = ds
         .episodes
@@ -200,17 +220,8 @@ pub struct EvalArgs {
 }
 
 pub fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
-    let dir = resolve(&a.run, &a.checkpoint)?;
-    let label = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let b = bar(a.episodes, "eval");
-    let ds = rollouts(&dir, &a.task, a.episodes, a.seed, &label, &|d, _| {
-        b.set_position(d as u64)
-    })
-    .map_err(CliError::bad_input)?;
-    b.finish_and_clear();
+    let (label, ds) =
+        roll_out_checkpoint(&a.run, &a.checkpoint, &a.task, a.episodes, a.seed, "eval")?;
     let ok = ds
         .episodes
         .iter()
