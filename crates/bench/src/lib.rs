@@ -1,12 +1,13 @@
 //! # demo-score-bench
 //!
 //! Benchmarks and experiments that print their figures: the I/O benchmark
-//! ([`io`]) against pyarrow, and (with later crates) curation and the
-//! mixtures × methods comparison. Nothing here is run by `cargo test` except
+//! ([`io`]) against pyarrow, curation ([`curate_bench`]) and policies
+//! ([`policy_bench`]) against PyTorch, the simulator ([`sim_bench`]). Nothing here is run by `cargo test` except
 //! tiny smoke configurations.
 
 pub mod curate_bench;
 pub mod io;
+pub mod policy_bench;
 pub mod python;
 pub mod rollouts;
 pub mod sim_bench;

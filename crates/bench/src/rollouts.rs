@@ -7,7 +7,7 @@ use demo_score_data::Dataset;
 use demo_score_sim::runner::{self, EpisodePlan};
 use serde::Serialize;
 
-use demo_score_policy::diffusion::{Actor, Loaded};
+use demo_score_policy::{Actor, Loaded};
 
 /// A policy checkpoint as a simulator policy.
 pub struct SimActor(pub Actor);

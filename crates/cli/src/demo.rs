@@ -17,10 +17,10 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use demo_score_bench::rollouts::{rollouts, wilson90, SuccessRate};
 use demo_score_data::{self as data, Format, ReadOptions};
-use demo_score_policy::diffusion::DiffusionConfig;
 use demo_score_policy::train::{
     checkpoint_path, even_checkpoints, saved_checkpoints, train, TrainRequest,
 };
+use demo_score_policy::PolicyConfig;
 use demo_score_sim::collect;
 
 use crate::curate::{ClassifierArg, CurateArgs, LevelArg};
@@ -61,19 +61,20 @@ fn train_stage(
     }
     let ds = data::open(data_path, &ReadOptions::default())?;
     let req = TrainRequest {
-        config: DiffusionConfig::cpu(),
+        config: PolicyConfig::Diffusion(demo_score_policy::DiffusionConfig::cpu()),
         steps,
         checkpoints: even_checkpoints(steps, checkpoints),
         obs_keys: vec!["observation.state".into()],
         action_key: "action".into(),
         seed,
+        success_flag: false,
     };
     log(&format!(
         "training a diffusion policy on {} demos for {steps} steps → {}",
         ds.episodes.len(),
         run.display()
     ));
-    train(&ds, &req, run, None, &mut |p| {
+    train(&ds, &req, run, None, tch::Device::Cpu, &mut |p| {
         if p.step % 1000 == 0 {
             log(&format!(
                 "  step {}/{}  loss {:.4}  {:.0} steps/s",

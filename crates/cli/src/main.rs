@@ -42,6 +42,8 @@ enum Command {
     Rollout(policy_cmds::RolloutArgs),
     /// Success rate of a checkpoint with a 90% confidence interval.
     Eval(policy_cmds::EvalArgs),
+    /// Each episode's mean training loss under a checkpoint (the loss-weighting baseline's input).
+    Losses(policy_cmds::LossesArgs),
     /// The quick end-to-end demo on the built-in default.
     Demo(demo::DemoArgs),
     /// Benchmarks that print their figures.
@@ -77,6 +79,67 @@ enum BenchCommand {
     Curate(CurateBenchArgs),
     /// Environment steps/s and per-strategy success rates (scripted and with action noise).
     Sim(SimBenchArgs),
+    /// Policy training steps/s, peak memory and inference latency, beside PyTorch.
+    Policy(PolicyBenchArgs),
+}
+
+#[derive(Args)]
+struct PolicyBenchArgs {
+    /// Networks to measure (diffusion-mlp-cpu, diffusion-unet-paper, act-cpu, act-paper).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "diffusion-mlp-cpu,diffusion-unet-paper,act-cpu,act-paper"
+    )]
+    networks: Vec<String>,
+    /// Timed training steps per network (default 100; 5 for the paper presets).
+    #[arg(long)]
+    steps: Option<usize>,
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Skip the PyTorch reference.
+    #[arg(long)]
+    no_reference: bool,
+    #[arg(long)]
+    json: bool,
+    /// Internal: measure one network in this process and print JSON.
+    #[arg(long, hide = true)]
+    one: Option<String>,
+    #[arg(long, hide = true, default_value_t = 3)]
+    warmup: usize,
+    #[arg(long, hide = true, default_value_t = 20)]
+    infer: usize,
+}
+
+fn bench_policy(a: PolicyBenchArgs) -> Result<(), CliError> {
+    use demo_score_bench::{policy_bench as pb, python};
+    tch::set_num_threads(a.threads as i32);
+    if let Some(name) = &a.one {
+        let steps = a.steps.unwrap_or_else(|| pb::default_steps(name));
+        let m = pb::measure(name, steps, a.warmup, a.infer).map_err(CliError::bad_input)?;
+        println!(
+            "{}",
+            serde_json::to_string(&m).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+        return Ok(());
+    }
+    let exe = std::env::current_exe()
+        .map_err(|e| CliError::runtime(format!("locating this executable: {e}")))?;
+    let py = python::torch_interpreter();
+    let rows = pb::run(
+        &exe,
+        &a.networks,
+        a.steps,
+        a.threads,
+        (!a.no_reference).then_some(py.as_path()),
+        &python::tools_dir(),
+        &|line| eprintln!("[bench policy] {line}"),
+    )
+    .map_err(CliError::runtime)?;
+    let threads = a.threads;
+    print_report(a.json, &rows, |r: &Vec<pb::Row>| {
+        pb::format_report(r, threads)
+    })
 }
 
 #[derive(Args)]
@@ -159,11 +222,13 @@ fn main() -> ExitCode {
         Command::Train(a) => policy_cmds::train_cmd(a),
         Command::Rollout(a) => policy_cmds::rollout_cmd(a),
         Command::Eval(a) => policy_cmds::eval_cmd(a),
+        Command::Losses(a) => policy_cmds::losses_cmd(a),
         Command::Collect(a) => sim_cmds::collect(a),
         Command::Bench(b) => match b.which {
             BenchCommand::Io(a) => bench_io(a),
             BenchCommand::Curate(a) => bench_curate(a),
             BenchCommand::Sim(a) => bench_sim(a),
+            BenchCommand::Policy(a) => bench_policy(a),
         },
     };
     match result {
@@ -200,7 +265,7 @@ fn bench_curate(a: CurateBenchArgs) -> Result<(), CliError> {
 fn print_report<R: serde::Serialize>(
     json: bool,
     report: &R,
-    table: fn(&R) -> String,
+    table: impl Fn(&R) -> String,
 ) -> Result<(), CliError> {
     if json {
         println!(

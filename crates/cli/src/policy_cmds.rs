@@ -5,8 +5,10 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use demo_score_bench::rollouts::{rollouts, wilson90};
 use demo_score_data::{self as data, Format, ReadOptions};
-use demo_score_policy::diffusion::DiffusionConfig;
-use demo_score_policy::train::{checkpoint_path, even_checkpoints, train, TrainRequest};
+use demo_score_policy::train::{
+    checkpoint_path, episode_losses, even_checkpoints, train, TrainRequest,
+};
+use demo_score_policy::{parse_device, PolicyConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::CliError;
@@ -16,10 +18,10 @@ pub struct TrainArgs {
     /// Demonstrations (any supported format).
     #[arg(long)]
     pub data: PathBuf,
-    /// Policy class (diffusion; ACT is planned).
+    /// Policy class: diffusion | act.
     #[arg(long, default_value = "diffusion")]
     pub policy: String,
-    /// cpu (MLP denoiser); the paper's U-Net preset is planned.
+    /// cpu (MLP denoiser / small ACT) | paper (U-Net [256, 512, 1024] / LeRobot's ACT; for GPUs).
     #[arg(long, default_value = "cpu")]
     pub preset: String,
     #[arg(long, default_value_t = 20000)]
@@ -40,61 +42,70 @@ pub struct TrainArgs {
     pub batch: Option<usize>,
     #[arg(long)]
     pub lr: Option<f64>,
-    /// cpu only for now (CUDA needs libtorch_cuda linked; planned).
-    #[arg(long, default_value = "cpu")]
+    /// Condition on each episode's success label (return-conditioned policy; set to 1 when acting).
+    #[arg(long)]
+    pub success_flag: bool,
+    /// ACT only: temporal ensembling with this coefficient (ACT uses 0.01).
+    #[arg(long)]
+    pub temporal_ensemble: Option<f64>,
+    /// cpu | cuda | auto (CUDA when LibTorch sees a GPU).
+    #[arg(long, default_value = "auto")]
     pub device: String,
     /// LibTorch intra-op threads (0 = LibTorch's default).
     #[arg(long, default_value_t = 0)]
     pub threads: i32,
 }
 
+fn default_keys(
+    ds: &demo_score_data::Dataset,
+    obs: &[String],
+    action: &str,
+) -> (Vec<String>, String) {
+    let obs = if obs.is_empty() {
+        vec![ds.format.default_state_key().to_string()]
+    } else {
+        obs.to_vec()
+    };
+    let action = if ds.format == Format::Robomimic && action == "action" {
+        "actions".to_string()
+    } else {
+        action.to_string()
+    };
+    (obs, action)
+}
+
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
-    if a.policy != "diffusion" {
-        return Err(CliError::bad_input(format!(
-            "--policy {}: only `diffusion` is implemented so far (ACT is planned)",
-            a.policy
-        )));
-    }
-    if a.preset != "cpu" {
-        return Err(CliError::bad_input(format!(
-            "--preset {}: only `cpu` (MLP denoiser) is implemented so far",
-            a.preset
-        )));
-    }
-    if a.device != "cpu" && a.device != "auto" {
-        return Err(CliError::bad_input(format!(
-            "--device {}: only cpu is supported so far",
-            a.device
-        )));
-    }
+    let mut config = PolicyConfig::preset(&a.policy, &a.preset).map_err(CliError::bad_input)?;
+    let device = parse_device(&a.device).map_err(CliError::bad_input)?;
     if a.threads > 0 {
         tch::set_num_threads(a.threads);
     }
     let ds = data::open(&a.data, &ReadOptions::default())?;
-    let mut config = DiffusionConfig::cpu();
     if let Some(b) = a.batch {
-        config.batch = b.max(1);
+        config.optim_mut().batch = b.max(1);
     }
     if let Some(lr) = a.lr {
-        config.lr = lr;
+        config.optim_mut().lr = lr;
     }
-    let obs = if a.obs.is_empty() {
-        vec![ds.format.default_state_key().to_string()]
-    } else {
-        a.obs.clone()
-    };
-    let action = if ds.format == Format::Robomimic && a.action == "action" {
-        "actions".to_string()
-    } else {
-        a.action.clone()
-    };
+    if let Some(k) = a.temporal_ensemble {
+        match &mut config {
+            PolicyConfig::Act(c) => c.temporal_ensemble_coeff = Some(k),
+            PolicyConfig::Diffusion(_) => {
+                return Err(CliError::bad_input(
+                    "--temporal-ensemble applies to --policy act only",
+                ))
+            }
+        }
+    }
+    let (obs_keys, action_key) = default_keys(&ds, &a.obs, &a.action);
     let req = TrainRequest {
         config,
         steps: a.steps,
         checkpoints: even_checkpoints(a.steps, a.checkpoints),
-        obs_keys: obs,
-        action_key: action,
+        obs_keys,
+        action_key,
         seed: a.seed,
+        success_flag: a.success_flag,
     };
     let bar = ProgressBar::new(a.steps as u64);
     bar.set_style(
@@ -102,17 +113,69 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
-    let saved = train(&ds, &req, &a.out, None, &mut |p| {
+    let saved = train(&ds, &req, &a.out, None, device, &mut |p| {
         bar.set_position(p.step as u64);
         bar.set_message(format!("loss {:.4}  {:.0} steps/s", p.loss, p.steps_per_s));
     })?;
     bar.finish_and_clear();
     println!(
-        "trained {} steps on {} demos; checkpoints at steps {saved:?} in {}",
+        "trained {} ({}, {}) for {} steps on {} demos on {device:?}; checkpoints at steps {saved:?} in {}",
+        a.policy,
+        a.preset,
+        if a.success_flag { "success-conditioned" } else { "unconditioned" },
         a.steps,
         ds.episodes.len(),
         a.out.join("checkpoints").display()
     );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct LossesArgs {
+    /// A training run folder.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// A checkpoint step, or `last`.
+    #[arg(long, default_value = "last")]
+    pub checkpoint: String,
+    /// The episodes to score (usually the demos the run trained on).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Draws of the training noise per frame (8, as DESIGN §5 sets for diffusion).
+    #[arg(long, default_value_t = 8)]
+    pub draws: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write `episode_index,mean_loss` here (stdout when absent).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+}
+
+/// `demo-score losses`: each episode's mean training loss under a checkpoint.
+pub fn losses_cmd(a: LossesArgs) -> Result<(), CliError> {
+    let device = parse_device(&a.device).map_err(CliError::bad_input)?;
+    let dir = resolve(&a.run, &a.checkpoint)?;
+    let ds = data::open(&a.data, &ReadOptions::default())?;
+    let losses = episode_losses(&ds, &dir, a.draws, a.seed, device)?;
+    let mut csv = String::from("episode_index,mean_loss\n");
+    for (ep, l) in ds.episodes.iter().zip(&losses) {
+        csv.push_str(&format!("{},{l:.6}\n", ep.source_index));
+    }
+    match &a.out {
+        Some(p) => {
+            data::atomic::write_file(p, |tmp| {
+                std::fs::write(tmp, &csv).map_err(|e| data::DataError::io("writing losses", e))
+            })?;
+            println!(
+                "{} episodes' mean training loss in {}",
+                losses.len(),
+                p.display()
+            );
+        }
+        None => print!("{csv}"),
+    }
     Ok(())
 }
 

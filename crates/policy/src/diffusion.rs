@@ -1,72 +1,13 @@
-//! Diffusion Policy (low-dim): the denoiser network, DDIM sampling, and a
-//! checkpoint acting step by step ([`Actor`]).
+//! Diffusion Policy (low-dim): ε-prediction training loss and DDIM sampling
+//! around one of two denoisers (MLP or the temporal U-Net).
 
-use std::collections::VecDeque;
-use std::path::Path;
-
-use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
-use crate::normalize::MinMax;
+use crate::config::{Denoiser, DiffusionConfig};
 use crate::rng::Rng;
 use crate::schedule::{alphas_cumprod, ddim_timesteps};
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DiffusionConfig {
-    pub obs_horizon: usize,
-    pub pred_horizon: usize,
-    pub action_horizon: usize,
-    pub train_timesteps: usize,
-    pub inference_steps: usize,
-    /// MLP denoiser hidden widths (the `cpu` preset).
-    pub hidden: Vec<i64>,
-    pub timestep_embedding: i64,
-    pub lr: f64,
-    pub weight_decay: f64,
-    pub warmup_steps: usize,
-    pub batch: usize,
-    pub ema_power: f64,
-    pub ema_max: f64,
-}
-
-impl DiffusionConfig {
-    /// Small enough to train on two CPU cores in seconds. The learning rate is
-    /// 10× Diffusion Policy's 1e-4 because this preset trains for thousands of
-    /// steps, not hundreds of epochs.
-    pub fn cpu() -> Self {
-        DiffusionConfig {
-            obs_horizon: 2,
-            pred_horizon: 16,
-            action_horizon: 8,
-            train_timesteps: 100,
-            inference_steps: 10,
-            hidden: vec![256, 256, 256],
-            timestep_embedding: 64,
-            lr: 1e-3,
-            weight_decay: 1e-6,
-            warmup_steps: 500,
-            batch: 256,
-            ema_power: 0.75,
-            ema_max: 0.9999,
-        }
-    }
-}
-
-/// Sizes fixed by the data: observation and action widths.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Shapes {
-    pub obs_dims: usize,
-    pub action_dims: usize,
-}
-
-/// The ε-prediction network: an MLP over [noisy action chunk, observation
-/// history, sinusoidal timestep embedding], with Mish activations.
-#[derive(Debug)]
-pub struct MlpDenoiser {
-    layers: Vec<nn::Linear>,
-    temb: i64,
-}
+use crate::unet::ConditionalUnet1d;
 
 pub fn timestep_embedding(t: &Tensor, dims: i64) -> Tensor {
     let half = dims / 2;
@@ -77,25 +18,27 @@ pub fn timestep_embedding(t: &Tensor, dims: i64) -> Tensor {
     Tensor::cat(&[args.sin(), args.cos()], -1)
 }
 
+/// The MLP denoiser (`cpu` preset): [noisy chunk, observation history,
+/// sinusoidal timestep embedding] → ε, Mish between layers.
+#[derive(Debug)]
+pub struct MlpDenoiser {
+    layers: Vec<nn::Linear>,
+    temb: i64,
+}
+
 impl MlpDenoiser {
-    pub fn new(p: &nn::Path, cfg: &DiffusionConfig, shapes: &Shapes) -> Self {
-        let x = (cfg.pred_horizon * shapes.action_dims) as i64;
-        let cond = (cfg.obs_horizon * shapes.obs_dims) as i64;
-        let mut sizes = vec![x + cond + cfg.timestep_embedding];
-        sizes.extend(&cfg.hidden);
-        sizes.push(x);
+    pub fn new(p: &nn::Path, chunk: i64, cond: i64, hidden: &[i64], temb: i64) -> Self {
+        let mut sizes = vec![chunk + cond + temb];
+        sizes.extend(hidden);
+        sizes.push(chunk);
         let layers = sizes
             .windows(2)
             .enumerate()
-            .map(|(i, w)| nn::linear(p / "net" / i, w[0], w[1], Default::default()))
+            .map(|(i, w)| nn::linear(p / "diffusion" / "mlp" / i, w[0], w[1], Default::default()))
             .collect();
-        MlpDenoiser {
-            layers,
-            temb: cfg.timestep_embedding,
-        }
+        MlpDenoiser { layers, temb }
     }
 
-    /// `x`: (B, H·A) noisy actions; `t`: (B) timesteps; `cond`: (B, To·O).
     pub fn forward(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
         let mut h = Tensor::cat(
             &[
@@ -116,60 +59,119 @@ impl MlpDenoiser {
     }
 }
 
-/// What a checkpoint folder holds besides the weights.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CheckpointMeta {
-    pub policy: String,
-    pub config: DiffusionConfig,
-    pub shapes: Shapes,
-    pub obs_keys: Vec<String>,
-    pub action_key: String,
-    pub obs_norm: MinMax,
-    pub action_norm: MinMax,
-    pub step: usize,
+#[derive(Debug)]
+enum Net {
+    Mlp(MlpDenoiser),
+    Unet(Box<ConditionalUnet1d>),
 }
 
-/// A checkpoint ready for inference.
-pub struct Loaded {
-    pub meta: CheckpointMeta,
-    _vs: nn::VarStore,
-    net: MlpDenoiser,
+/// The denoiser with its noise schedule.
+#[derive(Debug)]
+pub struct DiffusionModel {
+    cfg: DiffusionConfig,
+    net: Net,
+    chunk: usize,
     alphas: Vec<f64>,
 }
 
-impl Loaded {
-    pub fn load(dir: &Path) -> Result<Loaded, String> {
-        let text = std::fs::read_to_string(dir.join("config.json"))
-            .map_err(|e| format!("{}: {e}", dir.join("config.json").display()))?;
-        let meta: CheckpointMeta = serde_json::from_str(&text)
-            .map_err(|e| format!("{}: {e}", dir.join("config.json").display()))?;
-        let mut vs = nn::VarStore::new(Device::Cpu);
-        let net = MlpDenoiser::new(&vs.root(), &meta.config, &meta.shapes);
-        vs.load(dir.join("model.safetensors"))
-            .map_err(|e| format!("{}: {e}", dir.join("model.safetensors").display()))?;
-        let alphas = alphas_cumprod(meta.config.train_timesteps);
-        Ok(Loaded {
-            meta,
-            _vs: vs,
+impl DiffusionModel {
+    /// `cond_dims`: the flattened observation history (plus a success flag).
+    pub fn new(
+        p: &nn::Path,
+        cfg: &DiffusionConfig,
+        cond_dims: usize,
+        action_dims: usize,
+    ) -> Result<DiffusionModel, String> {
+        let chunk = cfg.pred_horizon * action_dims;
+        let net = match &cfg.denoiser {
+            Denoiser::Mlp {
+                hidden,
+                timestep_embedding,
+            } => Net::Mlp(MlpDenoiser::new(
+                p,
+                chunk as i64,
+                cond_dims as i64,
+                hidden,
+                *timestep_embedding,
+            )),
+            Denoiser::Unet(u) => {
+                let (down_dims, n_groups) = (&u.down_dims, u.n_groups);
+                let halvings = down_dims.len().saturating_sub(1) as u32;
+                if down_dims.is_empty() || !cfg.pred_horizon.is_multiple_of(2usize.pow(halvings)) {
+                    return Err(format!(
+                        "U-Net with {} levels needs a prediction horizon divisible by {} (got {})",
+                        down_dims.len(),
+                        2usize.pow(halvings),
+                        cfg.pred_horizon
+                    ));
+                }
+                if down_dims.iter().any(|d| d % n_groups != 0) {
+                    return Err(format!(
+                        "U-Net widths {down_dims:?} must be multiples of n_groups {n_groups}"
+                    ));
+                }
+                Net::Unet(Box::new(ConditionalUnet1d::new(
+                    p,
+                    action_dims as i64,
+                    cond_dims as i64,
+                    u,
+                )))
+            }
+        };
+        Ok(DiffusionModel {
+            cfg: cfg.clone(),
             net,
-            alphas,
+            chunk,
+            alphas: alphas_cumprod(cfg.train_timesteps),
         })
     }
 
-    /// DDIM-sample an action chunk (pred_horizon × action_dims, unnormalised)
-    /// given the normalised observation history, with noise from `rng`.
-    pub fn sample(&self, obs_history: &[f32], rng: &mut Rng) -> Vec<f32> {
-        let c = &self.meta.config;
-        let n = c.pred_horizon * self.meta.shapes.action_dims;
-        let cond = Tensor::from_slice(obs_history).view([1, -1]);
-        let mut x = Tensor::from_slice(&rng.normals(n)).view([1, n as i64]);
+    fn eps(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
+        match &self.net {
+            Net::Mlp(m) => m.forward(x, t, cond),
+            Net::Unet(u) => u.forward(x, t, cond),
+        }
+    }
+
+    /// Per-sample ε-prediction MSE for clean chunks `x0` (B, H·A) given
+    /// `cond` (B, C); timesteps and noise come from `rng`.
+    pub fn per_sample_loss(&self, x0: &Tensor, cond: &Tensor, rng: &mut Rng) -> Tensor {
+        let b = x0.size()[0] as usize;
+        let dev = x0.device();
+        let ts: Vec<i64> = (0..b)
+            .map(|_| rng.below(self.cfg.train_timesteps) as i64)
+            .collect();
+        let noise = rng.normal_tensor(&[b as i64, self.chunk as i64], dev);
+        let coef = |f: &dyn Fn(f64) -> f64| {
+            Tensor::from_slice(
+                &ts.iter()
+                    .map(|&t| f(self.alphas[t as usize]) as f32)
+                    .collect::<Vec<_>>(),
+            )
+            .unsqueeze(-1)
+            .to_device(dev)
+        };
+        let xt = x0 * coef(&|a| a.sqrt()) + &noise * coef(&|a| (1.0 - a).sqrt());
+        let pred = self.eps(&xt, &Tensor::from_slice(&ts).to_device(dev), cond);
+        (pred - noise)
+            .square()
+            .mean_dim([1i64].as_slice(), false, Kind::Float)
+    }
+
+    /// DDIM-sample normalised chunks (B, H·A) given `cond` (B, C).
+    pub fn sample(&self, cond: &Tensor, rng: &mut Rng) -> Tensor {
+        let b = cond.size()[0];
+        let dev = cond.device();
+        let c = &self.cfg;
+        let mut x = Tensor::from_slice(&rng.normals(b as usize * self.chunk))
+            .view([b, self.chunk as i64])
+            .to_device(dev);
         let steps = ddim_timesteps(c.train_timesteps, c.inference_steps);
         let ratio = (c.train_timesteps / steps.len().max(1)) as i64;
         tch::no_grad(|| {
             for &t in &steps {
-                let eps = self
-                    .net
-                    .forward(&x, &Tensor::from_slice(&[t as i64]), &cond);
+                let tt = Tensor::from_slice(&vec![t as i64; b as usize]).to_device(dev);
+                let eps = self.eps(&x, &tt, cond);
                 let a_t = self.alphas[t];
                 let prev = t as i64 - ratio;
                 let a_prev = if prev >= 0 {
@@ -182,74 +184,6 @@ impl Loaded {
                 x = &x0 * a_prev.sqrt() + eps * (1.0 - a_prev).sqrt();
             }
         });
-        let mut out = Vec::<f32>::try_from(x.view([-1])).unwrap_or_else(|_| vec![0.0; n]);
-        self.meta.action_norm.unnormalize(&mut out);
-        out
-    }
-}
-
-/// A checkpoint acting step by step: keeps the observation history and
-/// executes `action_horizon` actions of each sampled chunk (those starting at
-/// the current step, index obs_horizon − 1 of the chunk). Simulator-agnostic;
-/// `demo-score-bench` adapts it to `demo_score_sim::Policy`.
-pub struct Actor {
-    policy: Loaded,
-    history: VecDeque<Vec<f32>>,
-    queue: VecDeque<Vec<f32>>,
-    rng: Rng,
-    seed_salt: u64,
-}
-
-impl Actor {
-    pub fn new(policy: Loaded, seed_salt: u64) -> Actor {
-        Actor {
-            policy,
-            history: VecDeque::new(),
-            queue: VecDeque::new(),
-            rng: Rng::new(seed_salt),
-            seed_salt,
-        }
-    }
-
-    /// Start an episode; the sampling noise of the episode follows from `seed`.
-    pub fn reset(&mut self, seed: u64) {
-        self.history.clear();
-        self.queue.clear();
-        self.rng = Rng::new(seed ^ self.seed_salt.rotate_left(17));
-    }
-
-    /// `obs`: the observation features concatenated (unnormalised).
-    pub fn act(&mut self, obs: &[f32], action: &mut [f32]) {
-        let meta = &self.policy.meta;
-        let mut o: Vec<f32> = obs.iter().take(meta.shapes.obs_dims).copied().collect();
-        meta.obs_norm.normalize(&mut o);
-        if self.history.is_empty() {
-            for _ in 0..meta.config.obs_horizon {
-                self.history.push_back(o.clone());
-            }
-        } else {
-            self.history.push_back(o);
-            while self.history.len() > meta.config.obs_horizon {
-                self.history.pop_front();
-            }
-        }
-        if self.queue.is_empty() {
-            let hist: Vec<f32> = self.history.iter().flatten().copied().collect();
-            let chunk = self.policy.sample(&hist, &mut self.rng);
-            let a = meta.shapes.action_dims;
-            let start = meta.config.obs_horizon - 1;
-            for k in start..(start + meta.config.action_horizon).min(meta.config.pred_horizon) {
-                self.queue.push_back(chunk[k * a..(k + 1) * a].to_vec());
-            }
-        }
-        if let Some(a) = self.queue.pop_front() {
-            for (dst, v) in action.iter_mut().zip(a) {
-                *dst = v;
-            }
-        }
-    }
-
-    pub fn meta(&self) -> &CheckpointMeta {
-        &self.policy.meta
+        x
     }
 }

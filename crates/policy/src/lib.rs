@@ -1,19 +1,36 @@
 //! # demo-score-policy
 //!
 //! Behaviour-cloning policies trained on a `Dataset`, with self-contained
-//! checkpoints (weights as safetensors, normalisation, config), and an
-//! [`diffusion::Actor`] that runs a checkpoint step by step. It knows nothing
-//! of simulators: `demo-score-bench` connects the two.
+//! checkpoints (weights as safetensors named like LeRobot's modules,
+//! normalisation, config), and an [`actor::Actor`] that runs a checkpoint
+//! step by step. It knows nothing of simulators: `demo-score-bench` connects
+//! the two.
 //!
-//! Implemented so far: Diffusion Policy (low-dim) with an MLP denoiser (the
-//! `cpu` preset): observation horizon 2, prediction horizon 16, 8 executed
-//! actions, DDPM training (100 steps, squared-cosine schedule, ε-prediction),
-//! DDIM sampling with clipping, EMA weights, AdamW with warm-up + cosine
-//! schedule, min-max normalisation to [−1, 1], per-sample loss weights.
-//! Planned: the temporal U-Net (`paper` preset) and ACT.
+//! - **Diffusion Policy** (low-dim, [`diffusion`]): observation horizon 2,
+//!   prediction horizon 16, 8 executed actions, DDPM training (100 steps,
+//!   squared-cosine schedule, ε-prediction), DDIM sampling with clipping, EMA
+//!   weights, AdamW with warm-up + cosine schedule. Denoisers: an MLP (`cpu`
+//!   preset) or the conditional temporal U-Net with FiLM ([`unet`], `paper`
+//!   preset, widths [256, 512, 1024]).
+//! - **ACT** ([`act`]): CVAE with a transformer encoder and a decoder of
+//!   action queries, L1 + KL (weight 10), optional temporal ensembling;
+//!   LeRobot's sizes as `paper`, a small `cpu` preset.
+//!
+//! Both share the training loop ([`train`]: min-max normalisation to [−1, 1],
+//! per-sample loss weights, an optional success-flag input, checkpoints that
+//! resume, per-episode training losses) and run on CPU or CUDA.
 
+pub mod act;
+pub mod actor;
+pub mod config;
 pub mod diffusion;
+pub mod model;
 pub mod normalize;
 pub mod rng;
 pub mod schedule;
 pub mod train;
+pub mod unet;
+
+pub use actor::Actor;
+pub use config::{ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, UnetConfig};
+pub use model::{parse_device, CheckpointMeta, Loaded};

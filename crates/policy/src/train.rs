@@ -1,11 +1,11 @@
-//! Training a diffusion policy on a `Dataset`, with checkpoints at chosen
-//! steps that resume after a crash.
+//! Training either policy on a `Dataset`, with checkpoints at chosen steps
+//! that resume after a crash, and per-demo training losses.
 //!
 //! Run folder: `run.json` (the training request) and
-//! `checkpoints/step_XXXXXXX/{model.safetensors (EMA weights), raw.safetensors,
-//! config.json}`, each written atomically. A rerun with the same folder resumes
-//! from the latest checkpoint (weights and EMA restored; AdamW moments restart,
-//! which is recorded in `run.json`).
+//! `checkpoints/step_XXXXXXX/{model.safetensors (the weights to act with: EMA
+//! for diffusion), raw.safetensors (the trained weights), config.json}`, each
+//! written atomically. A rerun with the same folder resumes from the latest
+//! checkpoint (weights and EMA restored; AdamW moments restart).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -15,20 +15,24 @@ use serde::{Deserialize, Serialize};
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-use crate::diffusion::{CheckpointMeta, DiffusionConfig, MlpDenoiser, Shapes};
+use crate::config::PolicyConfig;
+use crate::model::{Batch, CheckpointMeta, Model, Shapes};
 use crate::normalize::MinMax;
 use crate::rng::Rng;
-use crate::schedule::alphas_cumprod;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainRequest {
-    pub config: DiffusionConfig,
+    pub config: PolicyConfig,
     pub steps: usize,
     /// Steps after which a checkpoint is saved (the last step always is).
     pub checkpoints: Vec<usize>,
     pub obs_keys: Vec<String>,
     pub action_key: String,
     pub seed: u64,
+    /// Feed each episode's success label as an extra input (return-conditioned
+    /// policy); actors set it to 1.
+    #[serde(default)]
+    pub success_flag: bool,
 }
 
 /// `c` evenly spaced checkpoints ending at `steps`.
@@ -45,11 +49,14 @@ pub struct TrainProgress {
     pub steps_per_s: f64,
 }
 
-/// Training windows: (episode, start frame); obs at t−1..t, actions t−1..t+H−2,
-/// clamped at the episode's ends (Diffusion Policy's padding).
+/// Normalised episodes and the (episode, frame) training samples. A sample at
+/// frame t sees observations t−To+1..t and predicts actions from t−To+1 on,
+/// clamped at the episode's ends (Diffusion Policy's padding; ACT masks the
+/// actions past the end).
 struct Windows {
     obs: Vec<Vec<f32>>,
     act: Vec<Vec<f32>>,
+    flag: Vec<f32>,
     index: Vec<(usize, usize)>,
     weights: Vec<f32>,
 }
@@ -63,23 +70,30 @@ fn bad(ds: &Dataset, field: &str, msg: impl Into<String>) -> DataError {
 
 fn windows(
     ds: &Dataset,
-    req: &TrainRequest,
-    obs_norm: &MinMax,
-    act_norm: &MinMax,
+    meta: &CheckpointMeta,
     frame_weights: Option<&[Vec<f32>]>,
 ) -> Result<Windows, DataError> {
     let mut w = Windows {
         obs: Vec::new(),
         act: Vec::new(),
+        flag: Vec::new(),
         index: Vec::new(),
         weights: Vec::new(),
     };
-    for e in 0..ds.episodes.len() {
-        let (mut o, _) = ds.episode_matrix(e, &req.obs_keys)?;
-        let (mut a, _) = ds.episode_matrix(e, std::slice::from_ref(&req.action_key))?;
-        obs_norm.normalize(&mut o);
-        act_norm.normalize(&mut a);
-        for t in 0..ds.episodes[e].len {
+    for (e, ep) in ds.episodes.iter().enumerate() {
+        let (mut o, _) = ds.episode_matrix(e, &meta.obs_keys)?;
+        let (mut a, _) = ds.episode_matrix(e, std::slice::from_ref(&meta.action_key))?;
+        meta.obs_norm.normalize(&mut o);
+        meta.action_norm.normalize(&mut a);
+        if meta.success_flag && ep.success.is_none() {
+            return Err(DataError::bad(
+                Location::file(ds.source.clone().unwrap_or_default())
+                    .episode(ep.source_index)
+                    .field("success"),
+                "conditioning on success needs every episode labelled",
+            ));
+        }
+        for t in 0..ep.len {
             let wt = frame_weights
                 .map(|fw| fw[e].get(t).copied().unwrap_or(0.0))
                 .unwrap_or(1.0);
@@ -90,45 +104,52 @@ fn windows(
         }
         w.obs.push(o);
         w.act.push(a);
+        w.flag.push(ep.success.unwrap_or(1.0));
     }
     if w.index.is_empty() {
         return Err(bad(
             ds,
-            &req.action_key,
+            &meta.action_key,
             "no training samples (every episode empty or weighted 0)",
         ));
     }
     Ok(w)
 }
 
-fn batch(
-    w: &Windows,
-    picks: &[usize],
-    cfg: &DiffusionConfig,
-    shapes: &Shapes,
-) -> (Tensor, Tensor, Tensor) {
-    let (od, ad) = (shapes.obs_dims, shapes.action_dims);
-    let mut obs = Vec::with_capacity(picks.len() * cfg.obs_horizon * od);
-    let mut act = Vec::with_capacity(picks.len() * cfg.pred_horizon * ad);
+fn batch(w: &Windows, picks: &[usize], meta: &CheckpointMeta, device: Device) -> (Batch, Tensor) {
+    let (od, ad) = (meta.shapes.obs_dims, meta.shapes.action_dims);
+    let to = meta.config.obs_horizon();
+    let h = meta.config.pred_horizon();
+    let mut obs = Vec::with_capacity(picks.len() * to * meta.cond_dims());
+    let mut act = Vec::with_capacity(picks.len() * h * ad);
+    let mut pad = Vec::with_capacity(picks.len() * h);
     let mut wts = Vec::with_capacity(picks.len());
     for &p in picks {
         let (e, t) = w.index[p];
         let len = w.obs[e].len() / od;
-        for k in 0..cfg.obs_horizon {
-            let f = (t + k + 1).saturating_sub(cfg.obs_horizon).min(len - 1);
+        for k in 0..to {
+            let f = (t + k + 1).saturating_sub(to).min(len - 1);
             obs.extend_from_slice(&w.obs[e][f * od..(f + 1) * od]);
+            if meta.success_flag {
+                obs.push(w.flag[e]);
+            }
         }
-        for k in 0..cfg.pred_horizon {
-            let f = (t + k).saturating_sub(cfg.obs_horizon - 1).min(len - 1);
+        for k in 0..h {
+            let raw = (t + k).saturating_sub(to - 1);
+            let f = raw.min(len - 1);
             act.extend_from_slice(&w.act[e][f * ad..(f + 1) * ad]);
+            pad.push(raw > len - 1);
         }
         wts.push(w.weights[p]);
     }
     let b = picks.len() as i64;
     (
-        Tensor::from_slice(&obs).view([b, -1]),
-        Tensor::from_slice(&act).view([b, -1]),
-        Tensor::from_slice(&wts),
+        Batch {
+            obs: Tensor::from_slice(&obs).view([b, -1]).to_device(device),
+            actions: Tensor::from_slice(&act).view([b, -1]).to_device(device),
+            is_pad: Tensor::from_slice(&pad).view([b, -1]).to_device(device),
+        },
+        Tensor::from_slice(&wts).to_device(device),
     )
 }
 
@@ -173,98 +194,232 @@ pub fn checkpoint_path(run: &Path, step: Option<usize>) -> Result<PathBuf, Strin
     Ok(checkpoint_dir(run, step))
 }
 
-fn lr_at(cfg: &DiffusionConfig, step: usize, total: usize) -> f64 {
-    if step < cfg.warmup_steps {
-        return cfg.lr * (step + 1) as f64 / cfg.warmup_steps as f64;
-    }
-    let span = total.saturating_sub(cfg.warmup_steps).max(1) as f64;
-    let progress = (step - cfg.warmup_steps) as f64 / span;
-    cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos())
-}
-
-/// Train (or resume) into `run`. `frame_weights[e][t]` weights each training
-/// sample (0 drops it): the loss-weighting baseline and chunk-level curation.
-pub fn train(
-    ds: &Dataset,
-    req: &TrainRequest,
-    run: &Path,
-    frame_weights: Option<&[Vec<f32>]>,
-    progress: &mut dyn FnMut(TrainProgress),
-) -> Result<Vec<usize>, DataError> {
-    let cfg = &req.config;
-    let rt = |ctx: &str| {
-        let ctx = ctx.to_string();
-        move |e: tch::TchError| DataError::runtime(ctx.clone(), e)
-    };
-    std::fs::create_dir_all(run)
-        .map_err(|e| DataError::io(format!("creating {}", run.display()), e))?;
-    let run_json = run.join("run.json");
-    if let Ok(text) = std::fs::read_to_string(&run_json) {
-        let prev: TrainRequest = serde_json::from_str(&text)
-            .map_err(|e| DataError::bad(Location::file(&run_json), e.to_string()))?;
-        if &prev != req {
-            return Err(DataError::bad(Location::file(&run_json), "this run folder was started with different settings; use a new --out or the same settings to resume"));
-        }
-    } else {
-        std::fs::write(
-            &run_json,
-            serde_json::to_string_pretty(req).unwrap_or_default(),
-        )
-        .map_err(|e| DataError::io("writing run.json", e))?;
-    }
+/// Normalisation and shapes fitted on `ds` for `req`.
+fn fit_meta(ds: &Dataset, req: &TrainRequest) -> Result<CheckpointMeta, DataError> {
     let obs_dims = ds.feature_dims(&req.obs_keys)?;
     let action_dims = ds.feature_dims(std::slice::from_ref(&req.action_key))?;
-    let shapes = Shapes {
-        obs_dims,
-        action_dims,
-    };
     let all = |keys: &[String]| -> Result<Vec<f32>, DataError> {
         Ok((0..ds.episodes.len())
             .map(|e| ds.episode_matrix(e, keys).map(|m| m.0))
             .collect::<Result<Vec<_>, _>>()?
             .concat())
     };
-    let obs_norm = MinMax::fit(&all(&req.obs_keys)?, obs_dims);
-    let act_norm = MinMax::fit(&all(std::slice::from_ref(&req.action_key))?, action_dims);
-    let w = windows(ds, req, &obs_norm, &act_norm, frame_weights)?;
-
-    tch::manual_seed(req.seed as i64);
-    let mut vs = nn::VarStore::new(Device::Cpu);
-    let net = MlpDenoiser::new(&vs.root(), cfg, &shapes);
-    let mut ema = nn::VarStore::new(Device::Cpu);
-    let _ema_net = MlpDenoiser::new(&ema.root(), cfg, &shapes);
-    ema.copy(&vs).map_err(rt("initialising EMA"))?;
-    let mut start = 0;
-    if let Some(&last) = saved_checkpoints(run).last() {
-        let dir = checkpoint_dir(run, last);
-        vs.load(dir.join("raw.safetensors"))
-            .map_err(rt("resuming raw weights"))?;
-        ema.load(dir.join("model.safetensors"))
-            .map_err(rt("resuming EMA weights"))?;
-        start = last;
-    }
-    let mut opt = nn::AdamW {
-        beta1: 0.95,
-        beta2: 0.999,
-        wd: cfg.weight_decay,
-        ..Default::default()
-    }
-    .build(&vs, cfg.lr)
-    .map_err(rt("building AdamW"))?;
-    let alphas = alphas_cumprod(cfg.train_timesteps);
-    let sqrt_a: Vec<f32> = alphas.iter().map(|a| a.sqrt() as f32).collect();
-    let sqrt_1ma: Vec<f32> = alphas.iter().map(|a| (1.0 - a).sqrt() as f32).collect();
-    let mut rng = Rng::new(req.seed.wrapping_add(start as u64 * 7919));
-    let meta = |step: usize| CheckpointMeta {
-        policy: "diffusion".into(),
-        config: cfg.clone(),
-        shapes: shapes.clone(),
+    Ok(CheckpointMeta {
+        config: req.config.clone(),
+        shapes: Shapes {
+            obs_dims,
+            action_dims,
+        },
         obs_keys: req.obs_keys.clone(),
         action_key: req.action_key.clone(),
-        obs_norm: obs_norm.clone(),
-        action_norm: act_norm.clone(),
-        step,
-    };
+        obs_norm: MinMax::fit(&all(&req.obs_keys)?, obs_dims),
+        action_norm: MinMax::fit(&all(std::slice::from_ref(&req.action_key))?, action_dims),
+        success_flag: req.success_flag,
+        step: 0,
+    })
+}
+
+/// One training run in memory: data windows, network, EMA, optimiser.
+/// [`train`] drives it with checkpoints; benchmarks time [`Trainer::step`].
+pub struct Trainer {
+    req: TrainRequest,
+    meta: CheckpointMeta,
+    windows: Windows,
+    model: Model,
+    vs: nn::VarStore,
+    ema: Option<(nn::VarStore, f64, f64)>,
+    /// (EMA tensor, trained tensor) pairs, matched by name once.
+    ema_pairs: Vec<(Tensor, Tensor)>,
+    opt: nn::Optimizer,
+    rng: Rng,
+    device: Device,
+    /// Steps taken so far (including those restored by [`Trainer::resume`]).
+    pub step: usize,
+}
+
+fn tch_err(ctx: &str) -> impl Fn(tch::TchError) -> DataError {
+    let ctx = ctx.to_string();
+    move |e| DataError::runtime(ctx.clone(), e)
+}
+
+impl Trainer {
+    pub fn new(
+        ds: &Dataset,
+        req: &TrainRequest,
+        frame_weights: Option<&[Vec<f32>]>,
+        device: Device,
+    ) -> Result<Trainer, DataError> {
+        let meta = fit_meta(ds, req)?;
+        let windows = windows(ds, &meta, frame_weights)?;
+        let net_err =
+            |e: String| DataError::bad(Location::file("the policy config").field("config"), e);
+        // LibTorch's generator is global: hold it while seeding and initialising
+        // so concurrent trainings in one process (tests, baselines) stay seeded.
+        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let init = INIT.lock().unwrap_or_else(|p| p.into_inner());
+        tch::manual_seed(req.seed as i64);
+        let vs = nn::VarStore::new(device);
+        let model = Model::new(
+            &vs.root(),
+            &req.config,
+            meta.cond_dims(),
+            meta.shapes.action_dims,
+        )
+        .map_err(net_err)?;
+        let ema = match &req.config {
+            PolicyConfig::Diffusion(c) => {
+                let mut e = nn::VarStore::new(device);
+                Model::new(
+                    &e.root(),
+                    &req.config,
+                    meta.cond_dims(),
+                    meta.shapes.action_dims,
+                )
+                .map_err(net_err)?;
+                e.copy(&vs).map_err(tch_err("initialising EMA"))?;
+                Some((e, c.ema_power, c.ema_max))
+            }
+            PolicyConfig::Act(_) => None,
+        };
+        drop(init);
+        let ema_pairs = match &ema {
+            Some((e, _, _)) => {
+                let src = vs.variables();
+                e.variables()
+                    .into_iter()
+                    .filter_map(|(name, v)| Some((v, src.get(&name)?.shallow_clone())))
+                    .collect()
+            }
+            None => Vec::new(),
+        };
+        let optim = req.config.optim();
+        let opt = nn::AdamW {
+            beta1: optim.beta1,
+            beta2: optim.beta2,
+            wd: optim.weight_decay,
+            ..Default::default()
+        }
+        .build(&vs, optim.lr)
+        .map_err(tch_err("building AdamW"))?;
+        Ok(Trainer {
+            req: req.clone(),
+            meta,
+            windows,
+            model,
+            vs,
+            ema,
+            ema_pairs,
+            opt,
+            rng: Rng::new(req.seed),
+            device,
+            step: 0,
+        })
+    }
+
+    /// Continue from a saved checkpoint (weights and EMA; AdamW restarts).
+    fn resume(&mut self, dir: &Path, step: usize) -> Result<(), DataError> {
+        self.vs
+            .load(dir.join("raw.safetensors"))
+            .map_err(tch_err("resuming raw weights"))?;
+        if let Some((e, _, _)) = self.ema.as_mut() {
+            e.load(dir.join("model.safetensors"))
+                .map_err(tch_err("resuming EMA weights"))?;
+        }
+        self.step = step;
+        self.rng = Rng::new(self.req.seed.wrapping_add(step as u64 * 7919));
+        Ok(())
+    }
+
+    /// One optimiser step on a fresh batch; returns the batch loss.
+    pub fn step(&mut self) -> f64 {
+        let optim = self.req.config.optim();
+        self.opt.set_lr(optim.lr_at(self.step, self.req.steps));
+        let n = self.windows.index.len();
+        let picks: Vec<usize> = (0..optim.batch).map(|_| self.rng.below(n)).collect();
+        let (b, wts) = batch(&self.windows, &picks, &self.meta, self.device);
+        let per_sample = self.model.per_sample_loss(&b, &mut self.rng, true);
+        let loss = (per_sample * &wts).sum(Kind::Float) / wts.sum(Kind::Float);
+        self.opt.backward_step(&loss);
+        if let Some((_, power, max)) = &self.ema {
+            // Diffusion Policy's EMA schedule: decay = 1 − (1 + step)^−power;
+            // in place, ema ← ema + (1 − decay)·(θ − ema).
+            let decay = (1.0 - (1.0 + self.step as f64).powf(-*power)).clamp(0.0, *max);
+            tch::no_grad(|| {
+                for (e, p) in &mut self.ema_pairs {
+                    let _ = e.lerp_(p, 1.0 - decay);
+                }
+            });
+        }
+        self.step += 1;
+        loss.double_value(&[])
+    }
+
+    /// Write a self-contained checkpoint folder (atomically).
+    pub fn save(&self, dir: &Path) -> Result<(), DataError> {
+        let m = CheckpointMeta {
+            step: self.step,
+            ..self.meta.clone()
+        };
+        atomic::write_dir(dir, |tmp| {
+            self.ema
+                .as_ref()
+                .map(|e| &e.0)
+                .unwrap_or(&self.vs)
+                .save(tmp.join("model.safetensors"))
+                .map_err(|e| DataError::runtime("saving weights", e))?;
+            self.vs
+                .save(tmp.join("raw.safetensors"))
+                .map_err(|e| DataError::runtime("saving weights", e))?;
+            std::fs::write(
+                tmp.join("config.json"),
+                serde_json::to_string_pretty(&m).unwrap_or_default(),
+            )
+            .map_err(|e| DataError::io("writing config.json", e))
+        })
+    }
+
+    /// The network's trainable parameter count.
+    pub fn parameters(&self) -> i64 {
+        self.vs
+            .trainable_variables()
+            .iter()
+            .map(|t| t.numel() as i64)
+            .sum()
+    }
+}
+
+/// Train (or resume) into `run` on `device`. `frame_weights[e][t]` weights
+/// each training sample (0 drops it): the loss-weighting baseline and
+/// chunk-level curation.
+pub fn train(
+    ds: &Dataset,
+    req: &TrainRequest,
+    run: &Path,
+    frame_weights: Option<&[Vec<f32>]>,
+    device: Device,
+    progress: &mut dyn FnMut(TrainProgress),
+) -> Result<Vec<usize>, DataError> {
+    std::fs::create_dir_all(run)
+        .map_err(|e| DataError::io(format!("creating {}", run.display()), e))?;
+    let run_json = run.join("run.json");
+    if let Ok(text) = std::fs::read_to_string(&run_json) {
+        let same = serde_json::from_str::<TrainRequest>(&text)
+            .map(|prev| &prev == req)
+            .unwrap_or(false);
+        if !same {
+            return Err(DataError::bad(Location::file(&run_json), "this run folder was started with different settings; use a new --out or the same settings to resume"));
+        }
+    } else {
+        atomic::write_file(&run_json, |tmp| {
+            std::fs::write(tmp, serde_json::to_string_pretty(req).unwrap_or_default())
+                .map_err(|e| DataError::io("writing run.json", e))
+        })?;
+    }
+    let mut trainer = Trainer::new(ds, req, frame_weights, device)?;
+    if let Some(&last) = saved_checkpoints(run).last() {
+        trainer.resume(&checkpoint_dir(run, last), last)?;
+    }
+    let start = trainer.step;
     let mut saves: Vec<usize> = req
         .checkpoints
         .iter()
@@ -276,43 +431,14 @@ pub fn train(
     }
     let timer = Instant::now();
     let mut loss_avg = 0f64;
-    for step in start..req.steps {
-        opt.set_lr(lr_at(cfg, step, req.steps));
-        let picks: Vec<usize> = (0..cfg.batch).map(|_| rng.below(w.index.len())).collect();
-        let (obs, x0, wts) = batch(&w, &picks, cfg, &shapes);
-        let ts: Vec<i64> = (0..picks.len())
-            .map(|_| rng.below(cfg.train_timesteps) as i64)
-            .collect();
-        let noise = Tensor::from_slice(&rng.normals(picks.len() * cfg.pred_horizon * action_dims))
-            .view([picks.len() as i64, -1]);
-        let sa = Tensor::from_slice(&ts.iter().map(|&t| sqrt_a[t as usize]).collect::<Vec<_>>())
-            .unsqueeze(-1);
-        let s1 = Tensor::from_slice(&ts.iter().map(|&t| sqrt_1ma[t as usize]).collect::<Vec<_>>())
-            .unsqueeze(-1);
-        let xt = &x0 * sa + &noise * s1;
-        let pred = net.forward(&xt, &Tensor::from_slice(&ts), &obs);
-        let per_sample = (pred - noise)
-            .square()
-            .mean_dim([1i64].as_slice(), false, Kind::Float);
-        let loss = (per_sample * &wts).sum(Kind::Float) / wts.sum(Kind::Float);
-        opt.backward_step(&loss);
-        // EMA of weights (Diffusion Policy's schedule: decay = 1 − (1 + step)^−power).
-        let decay = (1.0 - (1.0 + step as f64).powf(-cfg.ema_power)).clamp(0.0, cfg.ema_max);
-        tch::no_grad(|| {
-            let src = vs.variables();
-            for (name, mut e) in ema.variables() {
-                if let Some(p) = src.get(&name) {
-                    e.copy_(&(&e * decay + p * (1.0 - decay)));
-                }
-            }
-        });
-        let l = loss.double_value(&[]);
-        loss_avg = if step == start {
+    while trainer.step < req.steps {
+        let l = trainer.step();
+        let done = trainer.step;
+        loss_avg = if done == start + 1 {
             l
         } else {
             0.98 * loss_avg + 0.02 * l
         };
-        let done = step + 1;
         if done % 50 == 0 || done == req.steps {
             progress(TrainProgress {
                 step: done,
@@ -322,20 +448,76 @@ pub fn train(
             });
         }
         if saves.contains(&done) {
-            let dir = checkpoint_dir(run, done);
-            let m = meta(done);
-            atomic::write_dir(&dir, |tmp| {
-                ema.save(tmp.join("model.safetensors"))
-                    .map_err(|e| DataError::runtime("saving EMA weights", e))?;
-                vs.save(tmp.join("raw.safetensors"))
-                    .map_err(|e| DataError::runtime("saving weights", e))?;
-                std::fs::write(
-                    tmp.join("config.json"),
-                    serde_json::to_string_pretty(&m).unwrap_or_default(),
-                )
-                .map_err(|e| DataError::io("writing config.json", e))
-            })?;
+            trainer.save(&checkpoint_dir(run, done))?;
         }
     }
     Ok(saved_checkpoints(run))
+}
+
+/// Each episode's mean training loss under the checkpoint in `dir` (weights
+/// it acts with, dropout off), averaged over every frame and `draws` draws of
+/// the training noise (diffusion timesteps and noise; ACT's posterior
+/// sample). The loss-weighting baseline turns these into demo weights.
+pub fn episode_losses(
+    ds: &Dataset,
+    dir: &Path,
+    draws: usize,
+    seed: u64,
+    device: Device,
+) -> Result<Vec<f64>, DataError> {
+    let cfg_path = dir.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path)
+        .map_err(|e| DataError::io(format!("reading {}", cfg_path.display()), e))?;
+    let meta: CheckpointMeta = serde_json::from_str(&text)
+        .map_err(|e| DataError::bad(Location::file(&cfg_path), e.to_string()))?;
+    let dims = ds.feature_dims(&meta.obs_keys)?;
+    if dims != meta.shapes.obs_dims {
+        return Err(bad(
+            ds,
+            &meta.obs_keys.join(","),
+            format!(
+                "{dims} observation dims, the checkpoint in {} expects {}",
+                dir.display(),
+                meta.shapes.obs_dims
+            ),
+        ));
+    }
+    let mut vs = nn::VarStore::new(device);
+    let model = Model::new(
+        &vs.root(),
+        &meta.config,
+        meta.cond_dims(),
+        meta.shapes.action_dims,
+    )
+    .map_err(|e| DataError::bad(Location::file(&cfg_path), e))?;
+    vs.load(dir.join("model.safetensors"))
+        .map_err(|e| DataError::runtime(format!("loading {}", dir.display()), e))?;
+    let w = windows(ds, &meta, None)?;
+    let mut rng = Rng::new(seed);
+    let mut sums = vec![0f64; ds.episodes.len()];
+    let mut counts = vec![0usize; ds.episodes.len()];
+    let all: Vec<usize> = (0..w.index.len()).collect();
+    tch::no_grad(|| {
+        for _ in 0..draws.max(1) {
+            for picks in all.chunks(1024) {
+                let (b, _) = batch(&w, picks, &meta, device);
+                let l = Vec::<f32>::try_from(
+                    model
+                        .per_sample_loss(&b, &mut rng, false)
+                        .to_device(Device::Cpu),
+                )
+                .unwrap_or_default();
+                for (&p, v) in picks.iter().zip(l) {
+                    let e = w.index[p].0;
+                    sums[e] += v as f64;
+                    counts[e] += 1;
+                }
+            }
+        }
+    });
+    Ok(sums
+        .iter()
+        .zip(&counts)
+        .map(|(s, &c)| if c == 0 { f64::NAN } else { s / c as f64 })
+        .collect())
 }

@@ -1,9 +1,10 @@
 //! Diffusion Policy on the fast task: imitation, checkpoint reload, resume.
 
-use demo_score_policy::diffusion::{Actor, DiffusionConfig, Loaded};
+use demo_score_policy::config::{ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig};
 use demo_score_policy::train::{
     checkpoint_path, even_checkpoints, saved_checkpoints, train, TrainRequest,
 };
+use demo_score_policy::{Actor, Loaded};
 use demo_score_sim::collect::collect;
 use demo_score_sim::runner::rollout;
 
@@ -19,24 +20,35 @@ impl demo_score_sim::Policy for Sim {
     }
 }
 
-fn small() -> DiffusionConfig {
-    DiffusionConfig {
-        hidden: vec![128, 128],
-        batch: 64,
-        lr: 1e-3,
-        warmup_steps: 50,
+fn small() -> PolicyConfig {
+    PolicyConfig::Diffusion(DiffusionConfig {
+        denoiser: Denoiser::Mlp {
+            hidden: vec![128, 128],
+            timestep_embedding: 64,
+        },
+        optim: OptimConfig {
+            batch: 64,
+            lr: 1e-3,
+            warmup_steps: 50,
+            ..DiffusionConfig::cpu().optim
+        },
         ..DiffusionConfig::cpu()
-    }
+    })
 }
 
 fn request(steps: usize) -> TrainRequest {
+    request_for(small(), steps)
+}
+
+fn request_for(config: PolicyConfig, steps: usize) -> TrainRequest {
     TrainRequest {
-        config: small(),
+        config,
         steps,
         checkpoints: even_checkpoints(steps, 2),
         obs_keys: vec!["observation.state".into()],
         action_key: "action".into(),
         seed: 3,
+        success_flag: false,
     }
 }
 
@@ -60,7 +72,15 @@ fn imitates_one_strategy_on_the_fast_task() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(3000);
-    let saved = train(&demos, &request(steps), run.path(), None, &mut |_| {}).unwrap();
+    let saved = train(
+        &demos,
+        &request(steps),
+        run.path(),
+        None,
+        tch::Device::Cpu,
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(saved, vec![steps / 2, steps]);
     let rate = success_rate(&checkpoint_path(run.path(), None).unwrap(), 20);
     eprintln!("gap-reach, 30 `wide` demos, {steps} steps: success {rate}");
@@ -78,7 +98,15 @@ fn reload_is_deterministic_and_training_resumes() {
     )
     .unwrap();
     let run = tempfile::tempdir().unwrap();
-    train(&demos, &request(100), run.path(), None, &mut |_| {}).unwrap();
+    train(
+        &demos,
+        &request(100),
+        run.path(),
+        None,
+        tch::Device::Cpu,
+        &mut |_| {},
+    )
+    .unwrap();
     let dir = checkpoint_path(run.path(), Some(100)).unwrap();
     let act = |seed| {
         let mut env = demo_score_sim::make_env("gap-reach").unwrap();
@@ -95,9 +123,16 @@ fn reload_is_deterministic_and_training_resumes() {
     std::fs::remove_dir_all(&dir).unwrap();
     assert_eq!(saved_checkpoints(run.path()), vec![50]);
     let mut first_step = None;
-    train(&demos, &request(100), run.path(), None, &mut |p| {
-        first_step.get_or_insert(p.step);
-    })
+    train(
+        &demos,
+        &request(100),
+        run.path(),
+        None,
+        tch::Device::Cpu,
+        &mut |p| {
+            first_step.get_or_insert(p.step);
+        },
+    )
     .unwrap();
     assert_eq!(saved_checkpoints(run.path()), vec![50, 100]);
     assert_eq!(
@@ -108,8 +143,53 @@ fn reload_is_deterministic_and_training_resumes() {
     // A different request in the same folder is refused.
     let mut other = request(100);
     other.seed = 9;
-    assert!(train(&demos, &other, run.path(), None, &mut |_| {})
-        .unwrap_err()
-        .to_string()
-        .contains("different settings"));
+    assert!(train(
+        &demos,
+        &other,
+        run.path(),
+        None,
+        tch::Device::Cpu,
+        &mut |_| {}
+    )
+    .unwrap_err()
+    .to_string()
+    .contains("different settings"));
+}
+
+#[test]
+fn act_imitates_one_strategy_on_the_fast_task() {
+    tch::set_num_threads(1);
+    let demos = collect("gap-reach", &[("wide".into(), 30)], 0, &|_, _| {}).unwrap();
+    let run = tempfile::tempdir().unwrap();
+    let steps = 800;
+    let config = PolicyConfig::Act(ActConfig {
+        optim: OptimConfig {
+            lr: 1e-3,
+            ..ActConfig::cpu().optim
+        },
+        ..ActConfig::cpu()
+    });
+    train(
+        &demos,
+        &request_for(config, steps),
+        run.path(),
+        None,
+        tch::Device::Cpu,
+        &mut |_| {},
+    )
+    .unwrap();
+    let dir = checkpoint_path(run.path(), None).unwrap();
+    let rate = success_rate(&dir, 20);
+    eprintln!("gap-reach, 30 `wide` demos, ACT cpu, {steps} steps: success {rate}");
+    assert!(rate >= 0.9, "success {rate}");
+    // ACT acts with the prior's mean: reloads act identically whatever the seed.
+    let act = |seed| {
+        let mut env = demo_score_sim::make_env("gap-reach").unwrap();
+        let mut actor = Sim(Actor::new(Loaded::load(&dir).unwrap(), 1));
+        rollout(env.as_mut(), &mut actor, seed)
+            .feature("action")
+            .unwrap()
+            .to_vec()
+    };
+    assert_eq!(act(4), act(4));
 }

@@ -1,0 +1,285 @@
+//! `demo-score bench policy`: training steps/s, peak memory and inference
+//! latency per action chunk for each policy and preset (batch 256 for
+//! diffusion, 64 for ACT; 14-d observations and actions, ALOHA's sizes),
+//! beside a PyTorch-from-Python reference of the same network
+//! (`tools/bench_policy_torch.py`).
+//!
+//! Every measurement runs in its own process (this binary re-invoked with
+//! `--one`, or the Python script), so each peak RSS (VmHWM) is that network's
+//! alone, LibTorch or PyTorch included.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use demo_score_data::{Dataset, Episode, FeatureSpec, Format};
+use demo_score_policy::config::{ActConfig, DiffusionConfig, PolicyConfig};
+use demo_score_policy::rng::Rng;
+use demo_score_policy::train::{TrainRequest, Trainer};
+use demo_score_policy::Loaded;
+use serde::{Deserialize, Serialize};
+
+pub const NETWORKS: [&str; 4] = [
+    "diffusion-mlp-cpu",
+    "diffusion-unet-paper",
+    "act-cpu",
+    "act-paper",
+];
+
+const DIMS: usize = 14;
+
+/// The network's config at the benchmark's batch size.
+pub fn network(name: &str) -> Result<PolicyConfig, String> {
+    let mut c = match name {
+        "diffusion-mlp-cpu" => PolicyConfig::Diffusion(DiffusionConfig::cpu()),
+        "diffusion-unet-paper" => PolicyConfig::Diffusion(DiffusionConfig::paper()),
+        "act-cpu" => PolicyConfig::Act(ActConfig::cpu()),
+        "act-paper" => PolicyConfig::Act(ActConfig::paper()),
+        other => return Err(format!("unknown network {other:?} (one of {NETWORKS:?})")),
+    };
+    c.optim_mut().batch = match c {
+        PolicyConfig::Diffusion(_) => 256,
+        PolicyConfig::Act(_) => 64,
+    };
+    Ok(c)
+}
+
+/// Default timed steps: the paper presets take seconds per step on a CPU.
+pub fn default_steps(name: &str) -> usize {
+    if name.ends_with("paper") {
+        5
+    } else {
+        100
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Measurement {
+    pub network: String,
+    pub parameters: i64,
+    pub steps_per_s: f64,
+    pub infer_ms_per_chunk: f64,
+    pub peak_rss_mb: f64,
+}
+
+fn synthetic(frames_per_episode: usize, episodes: usize) -> Dataset {
+    let mut ds = Dataset::new(
+        Format::LeRobot,
+        vec![
+            FeatureSpec::new("observation.state", DIMS),
+            FeatureSpec::new("action", DIMS),
+        ],
+    );
+    let mut rng = Rng::new(0);
+    for e in 0..episodes {
+        let n = frames_per_episode * DIMS;
+        ds.episodes.push(Episode {
+            source_index: e as i64,
+            len: frames_per_episode,
+            features: BTreeMap::from([
+                ("observation.state".to_string(), rng.normals(n)),
+                ("action".to_string(), rng.normals(n)),
+            ]),
+            ..Default::default()
+        });
+    }
+    ds
+}
+
+pub fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map(|kb| kb / 1024.0)
+        .unwrap_or(f64::NAN)
+}
+
+/// Measure one network in this process (what `--one` runs).
+pub fn measure(
+    name: &str,
+    steps: usize,
+    warmup: usize,
+    infer: usize,
+) -> Result<Measurement, String> {
+    let config = network(name)?;
+    let ds = synthetic(100, 50);
+    let req = TrainRequest {
+        config,
+        steps: warmup + steps,
+        checkpoints: vec![],
+        obs_keys: vec!["observation.state".into()],
+        action_key: "action".into(),
+        seed: 0,
+        success_flag: false,
+    };
+    let mut trainer = Trainer::new(&ds, &req, None, tch::Device::Cpu).map_err(|e| e.to_string())?;
+    for _ in 0..warmup {
+        trainer.step();
+    }
+    let t = Instant::now();
+    for _ in 0..steps {
+        trainer.step();
+    }
+    let steps_per_s = steps as f64 / t.elapsed().as_secs_f64();
+    let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let ckpt = dir.path().join("ckpt");
+    trainer.save(&ckpt).map_err(|e| e.to_string())?;
+    let policy = Loaded::load(&ckpt)?;
+    let history = vec![0.1f32; policy.meta.config.obs_horizon() * DIMS];
+    let mut rng = Rng::new(1);
+    policy.sample(&history, &mut rng);
+    let t = Instant::now();
+    for _ in 0..infer {
+        policy.sample(&history, &mut rng);
+    }
+    Ok(Measurement {
+        network: name.to_string(),
+        parameters: trainer.parameters(),
+        steps_per_s,
+        infer_ms_per_chunk: 1000.0 * t.elapsed().as_secs_f64() / infer.max(1) as f64,
+        peak_rss_mb: peak_rss_mb(),
+    })
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    pub network: String,
+    pub steps: usize,
+    pub ours: Measurement,
+    pub reference: Option<Measurement>,
+    /// ours / reference steps per second.
+    pub train_speedup: Option<f64>,
+    /// reference / ours latency.
+    pub infer_speedup: Option<f64>,
+}
+
+fn run_json(cmd: &mut Command, what: &str) -> Result<Measurement, String> {
+    let out = cmd
+        .output()
+        .map_err(|e| format!("{what}: could not start: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "{what} failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or("");
+    serde_json::from_str(line).map_err(|e| format!("{what}: unreadable output ({e}): {text}"))
+}
+
+/// Measure `networks`, each in a child process of `exe`, and the PyTorch
+/// reference with `python` (skipped when `None`).
+pub fn run(
+    exe: &Path,
+    networks: &[String],
+    steps: Option<usize>,
+    threads: usize,
+    python: Option<&Path>,
+    tools: &Path,
+    log: &dyn Fn(&str),
+) -> Result<Vec<Row>, String> {
+    let mut rows = Vec::new();
+    for name in networks {
+        network(name)?;
+        let steps = steps.unwrap_or_else(|| default_steps(name));
+        let warmup = 3.min(steps);
+        let infer = if name.ends_with("paper") { 5 } else { 50 };
+        log(&format!("{name}: demo-score, {steps} steps ..."));
+        let ours = run_json(
+            Command::new(exe)
+                .args(["bench", "policy", "--one", name, "--threads"])
+                .arg(threads.to_string())
+                .arg("--steps")
+                .arg(steps.to_string())
+                .arg("--warmup")
+                .arg(warmup.to_string())
+                .arg("--infer")
+                .arg(infer.to_string()),
+            &format!("demo-score on {name}"),
+        )?;
+        let reference = match python {
+            Some(py) => {
+                log(&format!("{name}: PyTorch reference ..."));
+                Some(run_json(
+                    Command::new(py)
+                        .arg(tools.join("bench_policy_torch.py"))
+                        .args(["--network", name, "--threads"])
+                        .arg(threads.to_string())
+                        .arg("--steps")
+                        .arg(steps.to_string())
+                        .arg("--warmup")
+                        .arg(warmup.to_string())
+                        .arg("--infer")
+                        .arg(infer.to_string()),
+                    &format!("PyTorch reference on {name} (`make bench-setup` installs it)"),
+                )?)
+            }
+            None => None,
+        };
+        rows.push(Row {
+            network: name.clone(),
+            steps,
+            train_speedup: reference.as_ref().map(|r| ours.steps_per_s / r.steps_per_s),
+            infer_speedup: reference
+                .as_ref()
+                .map(|r| r.infer_ms_per_chunk / ours.infer_ms_per_chunk),
+            ours,
+            reference,
+        });
+    }
+    Ok(rows)
+}
+
+pub fn format_report(rows: &[Row], threads: usize) -> String {
+    let mut s = format!(
+        "policy training and inference, {threads} threads, CPU (14-d observations and actions; batch 256 diffusion, 64 ACT)\n\n\
+         | network | params | steps/s ours | steps/s PyTorch | × | peak RSS ours / PyTorch (MB) | ms/chunk ours | ms/chunk PyTorch | × |\n\
+         |---|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        let (rs, rm, ri) = match &r.reference {
+            Some(m) => (
+                format!("{:.2}", m.steps_per_s),
+                format!("{:.0}", m.peak_rss_mb),
+                format!("{:.2}", m.infer_ms_per_chunk),
+            ),
+            None => ("–".into(), "–".into(), "–".into()),
+        };
+        let x = |v: Option<f64>| v.map(|v| format!("{v:.2}")).unwrap_or_else(|| "–".into());
+        s.push_str(&format!(
+            "| {} | {:.2} M | {:.2} | {rs} | {} | {:.0} / {rm} | {:.2} | {ri} | {} |\n",
+            r.network,
+            r.ours.parameters as f64 / 1e6,
+            r.ours.steps_per_s,
+            x(r.train_speedup),
+            r.ours.peak_rss_mb,
+            r.ours.infer_ms_per_chunk,
+            x(r.infer_speedup),
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn measures_a_small_network() {
+        tch::set_num_threads(1);
+        let m = measure("act-cpu", 2, 1, 2).unwrap();
+        assert!(m.steps_per_s > 0.0 && m.infer_ms_per_chunk > 0.0);
+        assert!(m.parameters > 10_000 && m.peak_rss_mb > 1.0);
+        assert!(network("resnet").is_err());
+    }
+}

@@ -1,0 +1,314 @@
+//! Policy configurations as plain data: which network, its sizes, its
+//! optimiser. Presets: `cpu` (small, trains on two cores in seconds to
+//! minutes) and `paper` (the sizes the Demo-SCORE paper and LeRobot use; for
+//! GPUs).
+
+use serde::{Deserialize, Serialize};
+
+/// AdamW with linear warm-up, then cosine decay to 0 (or a constant rate).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OptimConfig {
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub warmup_steps: usize,
+    /// Cosine decay after warm-up (Diffusion Policy); false keeps `lr` (ACT).
+    pub cosine: bool,
+    pub batch: usize,
+}
+
+impl OptimConfig {
+    pub fn lr_at(&self, step: usize, total: usize) -> f64 {
+        if step < self.warmup_steps {
+            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        if !self.cosine {
+            return self.lr;
+        }
+        let span = total.saturating_sub(self.warmup_steps).max(1) as f64;
+        let progress = (step - self.warmup_steps) as f64 / span;
+        self.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos())
+    }
+}
+
+/// The ε-prediction network of Diffusion Policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Denoiser {
+    /// An MLP over [noisy chunk, observation history, timestep embedding]
+    /// with Mish activations (the `cpu` preset).
+    Mlp {
+        hidden: Vec<i64>,
+        timestep_embedding: i64,
+    },
+    /// Diffusion Policy's conditional 1-D temporal U-Net with FiLM
+    /// (the `paper` preset: widths [256, 512, 1024], kernel 5, 8 groups).
+    Unet(UnetConfig),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnetConfig {
+    /// Channel widths per level; the horizon halves after each but the last.
+    pub down_dims: Vec<i64>,
+    pub kernel_size: i64,
+    pub n_groups: i64,
+    pub diffusion_step_embed_dim: i64,
+    /// FiLM with a per-channel scale as well as a bias (LeRobot's default).
+    pub film_scale: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DiffusionConfig {
+    pub obs_horizon: usize,
+    pub pred_horizon: usize,
+    pub action_horizon: usize,
+    pub train_timesteps: usize,
+    pub inference_steps: usize,
+    pub denoiser: Denoiser,
+    pub optim: OptimConfig,
+    pub ema_power: f64,
+    pub ema_max: f64,
+}
+
+impl DiffusionConfig {
+    /// Small enough to train on two CPU cores in seconds. The learning rate is
+    /// 10× Diffusion Policy's 1e-4 because this preset trains for thousands of
+    /// steps, not hundreds of epochs.
+    pub fn cpu() -> Self {
+        DiffusionConfig {
+            obs_horizon: 2,
+            pred_horizon: 16,
+            action_horizon: 8,
+            train_timesteps: 100,
+            inference_steps: 10,
+            denoiser: Denoiser::Mlp {
+                hidden: vec![256, 256, 256],
+                timestep_embedding: 64,
+            },
+            optim: OptimConfig {
+                lr: 1e-3,
+                weight_decay: 1e-6,
+                beta1: 0.95,
+                beta2: 0.999,
+                warmup_steps: 500,
+                cosine: true,
+                batch: 256,
+            },
+            ema_power: 0.75,
+            ema_max: 0.9999,
+        }
+    }
+
+    /// Diffusion Policy's low-dim U-Net (Chi et al.), as the paper trains it.
+    pub fn paper() -> Self {
+        DiffusionConfig {
+            denoiser: Denoiser::Unet(UnetConfig {
+                down_dims: vec![256, 512, 1024],
+                kernel_size: 5,
+                n_groups: 8,
+                diffusion_step_embed_dim: 128,
+                film_scale: true,
+            }),
+            optim: OptimConfig {
+                lr: 1e-4,
+                weight_decay: 1e-6,
+                beta1: 0.95,
+                beta2: 0.999,
+                warmup_steps: 500,
+                cosine: true,
+                batch: 256,
+            },
+            inference_steps: 16,
+            ..DiffusionConfig::cpu()
+        }
+    }
+}
+
+/// ACT (Zhao et al.): a CVAE whose decoder predicts a chunk of actions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActConfig {
+    pub chunk_size: usize,
+    /// Actions executed from each chunk (ignored with temporal ensembling).
+    pub n_action_steps: usize,
+    pub dim_model: i64,
+    pub n_heads: i64,
+    pub dim_feedforward: i64,
+    pub n_vae_encoder_layers: usize,
+    pub n_encoder_layers: usize,
+    pub n_decoder_layers: usize,
+    pub latent_dim: i64,
+    pub dropout: f64,
+    pub kl_weight: f64,
+    /// ACT's temporal ensembling: query every step, average the overlapping
+    /// chunks' predictions with weights exp(−coeff·i), oldest first.
+    pub temporal_ensemble_coeff: Option<f64>,
+    /// Draw the latent from the prior at inference instead of using its
+    /// mean (0, ACT's default): lets the policy pick among modes.
+    pub sample_latent: bool,
+    pub optim: OptimConfig,
+}
+
+impl ActConfig {
+    /// LeRobot's ACT defaults (one decoder layer, as LeRobot keeps from the
+    /// original implementation).
+    pub fn paper() -> Self {
+        ActConfig {
+            chunk_size: 100,
+            n_action_steps: 100,
+            dim_model: 512,
+            n_heads: 8,
+            dim_feedforward: 3200,
+            n_vae_encoder_layers: 4,
+            n_encoder_layers: 4,
+            n_decoder_layers: 1,
+            latent_dim: 32,
+            dropout: 0.1,
+            kl_weight: 10.0,
+            temporal_ensemble_coeff: None,
+            sample_latent: false,
+            optim: OptimConfig {
+                lr: 1e-5,
+                weight_decay: 1e-4,
+                beta1: 0.9,
+                beta2: 0.999,
+                warmup_steps: 0,
+                cosine: false,
+                batch: 8,
+            },
+        }
+    }
+
+    /// A small ACT for CPUs: chunk 16 (8 executed), d 64, 2+2 encoder layers.
+    pub fn cpu() -> Self {
+        ActConfig {
+            chunk_size: 16,
+            n_action_steps: 8,
+            dim_model: 64,
+            n_heads: 4,
+            dim_feedforward: 256,
+            n_vae_encoder_layers: 2,
+            n_encoder_layers: 2,
+            n_decoder_layers: 1,
+            latent_dim: 16,
+            dropout: 0.1,
+            kl_weight: 10.0,
+            temporal_ensemble_coeff: None,
+            sample_latent: false,
+            optim: OptimConfig {
+                lr: 5e-4,
+                weight_decay: 1e-4,
+                beta1: 0.9,
+                beta2: 0.999,
+                warmup_steps: 200,
+                cosine: true,
+                batch: 64,
+            },
+        }
+    }
+}
+
+/// One policy of either class; serialised with a `policy` tag.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "policy", rename_all = "snake_case")]
+pub enum PolicyConfig {
+    Diffusion(DiffusionConfig),
+    Act(ActConfig),
+}
+
+impl PolicyConfig {
+    /// `policy`: diffusion | act; `preset`: cpu | paper.
+    pub fn preset(policy: &str, preset: &str) -> Result<PolicyConfig, String> {
+        match (policy, preset) {
+            ("diffusion", "cpu") => Ok(PolicyConfig::Diffusion(DiffusionConfig::cpu())),
+            ("diffusion", "paper") => Ok(PolicyConfig::Diffusion(DiffusionConfig::paper())),
+            ("act", "cpu") => Ok(PolicyConfig::Act(ActConfig::cpu())),
+            ("act", "paper") => Ok(PolicyConfig::Act(ActConfig::paper())),
+            ("diffusion" | "act", p) => Err(format!("unknown preset {p:?} (cpu, paper)")),
+            (p, _) => Err(format!("unknown policy {p:?} (diffusion, act)")),
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            PolicyConfig::Diffusion(_) => "diffusion",
+            PolicyConfig::Act(_) => "act",
+        }
+    }
+
+    pub fn optim(&self) -> &OptimConfig {
+        match self {
+            PolicyConfig::Diffusion(c) => &c.optim,
+            PolicyConfig::Act(c) => &c.optim,
+        }
+    }
+
+    pub fn optim_mut(&mut self) -> &mut OptimConfig {
+        match self {
+            PolicyConfig::Diffusion(c) => &mut c.optim,
+            PolicyConfig::Act(c) => &mut c.optim,
+        }
+    }
+
+    /// Observation frames the policy sees (t−To+1 … t).
+    pub fn obs_horizon(&self) -> usize {
+        match self {
+            PolicyConfig::Diffusion(c) => c.obs_horizon,
+            PolicyConfig::Act(_) => 1,
+        }
+    }
+
+    /// Actions in one predicted chunk.
+    pub fn pred_horizon(&self) -> usize {
+        match self {
+            PolicyConfig::Diffusion(c) => c.pred_horizon,
+            PolicyConfig::Act(c) => c.chunk_size,
+        }
+    }
+
+    /// Actions executed from each chunk before predicting the next.
+    pub fn action_horizon(&self) -> usize {
+        match self {
+            PolicyConfig::Diffusion(c) => c.action_horizon,
+            PolicyConfig::Act(c) => {
+                if c.temporal_ensemble_coeff.is_some() {
+                    1
+                } else {
+                    c.n_action_steps.min(c.chunk_size)
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_round_trip_through_json() {
+        for (p, s) in [
+            ("diffusion", "cpu"),
+            ("diffusion", "paper"),
+            ("act", "cpu"),
+            ("act", "paper"),
+        ] {
+            let c = PolicyConfig::preset(p, s).unwrap();
+            let text = serde_json::to_string(&c).unwrap();
+            assert!(text.contains(&format!("\"policy\":\"{p}\"")));
+            assert_eq!(serde_json::from_str::<PolicyConfig>(&text).unwrap(), c);
+        }
+        assert!(PolicyConfig::preset("bc", "cpu").is_err());
+        assert!(PolicyConfig::preset("act", "huge").is_err());
+    }
+
+    #[test]
+    fn warmup_then_cosine() {
+        let o = DiffusionConfig::cpu().optim;
+        assert!((o.lr_at(0, 1000) - o.lr / 500.0).abs() < 1e-12);
+        assert!((o.lr_at(500, 1000) - o.lr).abs() < 1e-12);
+        assert!(o.lr_at(999, 1000) < o.lr * 1e-3);
+        let a = ActConfig::paper().optim;
+        assert_eq!(a.lr_at(10_000, 20), a.lr);
+    }
+}
