@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench-io fixtures lint
+.PHONY: setup demo test bench-io bench-setup bench-curate bench-policy cuda cpu fixtures lint
 
 setup: $(STAMP)
 
@@ -45,3 +45,16 @@ bench-setup: setup
 
 bench-curate: bench-setup
 	cargo run --release -p demo-score -- bench curate
+
+bench-policy: bench-setup
+	cargo run --release -p demo-score -- bench policy
+
+# Build against the full CUDA torch wheel (in .venv-ref) instead of the lean CPU
+# libraries; `make cpu` switches back. Each relinks torch-sys and what uses it.
+cuda: bench-setup
+	ln -sfn "$$(.venv-ref/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/torch" .deps/libtorch
+	cargo clean -p torch-sys
+
+cpu: setup
+	ln -sfn "$$($(VENV)/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/torch" .deps/libtorch
+	cargo clean -p torch-sys

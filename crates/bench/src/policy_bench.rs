@@ -116,6 +116,7 @@ pub fn measure(
         action_key: "action".into(),
         seed: 0,
         success_flag: false,
+        init_from: None,
     };
     let mut trainer = Trainer::new(&ds, &req, None, tch::Device::Cpu).map_err(|e| e.to_string())?;
     for _ in 0..warmup {

@@ -10,7 +10,9 @@ mod curate;
 mod demo;
 mod exit;
 mod inspect;
+mod pipeline;
 mod policy_cmds;
+mod report;
 mod sim_cmds;
 
 use exit::CliError;
@@ -42,6 +44,8 @@ enum Command {
     Rollout(policy_cmds::RolloutArgs),
     /// Success rate of a checkpoint with a 90% confidence interval.
     Eval(policy_cmds::EvalArgs),
+    /// Algorithm 1 end to end with the baselines: train, roll out, curate, retrain, evaluate, report.
+    Pipeline(Box<pipeline::PipelineArgs>),
     /// Each episode's mean training loss under a checkpoint (the loss-weighting baseline's input).
     Losses(policy_cmds::LossesArgs),
     /// The quick end-to-end demo on the built-in default.
@@ -223,6 +227,7 @@ fn main() -> ExitCode {
         Command::Rollout(a) => policy_cmds::rollout_cmd(a),
         Command::Eval(a) => policy_cmds::eval_cmd(a),
         Command::Losses(a) => policy_cmds::losses_cmd(a),
+        Command::Pipeline(a) => pipeline::run(&a).map(|r| pipeline::print_summary(&a.out, &r)),
         Command::Collect(a) => sim_cmds::collect(a),
         Command::Bench(b) => match b.which {
             BenchCommand::Io(a) => bench_io(a),

@@ -106,6 +106,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         action_key,
         seed: a.seed,
         success_flag: a.success_flag,
+        init_from: None,
     };
     let bar = ProgressBar::new(a.steps as u64);
     bar.set_style(

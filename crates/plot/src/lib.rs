@@ -56,6 +56,162 @@ pub struct LineChart<'a> {
     pub marks: Vec<(f64, f64)>,
 }
 
+/// Bars with an error interval each (success rates with confidence intervals).
+pub struct BarChart<'a> {
+    pub title: &'a str,
+    pub y_label: &'a str,
+    /// (label, value, interval low, interval high).
+    pub bars: Vec<(String, f64, f64, f64)>,
+    pub y_range: (f64, f64),
+}
+
+/// One trajectory: (x, y) points.
+pub type Trajectory = Vec<(f64, f64)>;
+
+/// Many trajectories per class, one colour per class (e.g. successful vs
+/// failed rollouts), one legend entry per class.
+pub struct Trajectories<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    /// (class name, trajectories of (x, y) points).
+    pub classes: Vec<(String, Vec<Trajectory>)>,
+}
+
+pub fn write_bar_chart(stem: &Path, c: &BarChart) -> PlotResult {
+    register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    draw_bars(BitMapBackend::new(&png, (900, 520)).into_drawing_area(), c)?;
+    draw_bars(SVGBackend::new(&svg, (900, 520)).into_drawing_area(), c)
+}
+
+pub fn write_trajectories(stem: &Path, c: &Trajectories) -> PlotResult {
+    register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    draw_trajectories(BitMapBackend::new(&png, (700, 440)).into_drawing_area(), c)?;
+    draw_trajectories(SVGBackend::new(&svg, (700, 440)).into_drawing_area(), c)
+}
+
+fn draw_bars<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, c: &BarChart) -> PlotResult {
+    root.fill(&WHITE).map_err(err)?;
+    let n = c.bars.len().max(1);
+    let labels: Vec<String> = c.bars.iter().map(|b| b.0.clone()).collect();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(c.title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(60)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..n as f64, c.y_range.0..c.y_range.1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n * 2 + 1)
+        .x_label_formatter(&|x| {
+            let i = x.floor() as usize;
+            if (x - x.floor() - 0.5).abs() < 0.01 {
+                labels.get(i).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(c.y_label)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    for (i, (_, v, lo, hi)) in c.bars.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        let x = i as f64;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x + 0.15, c.y_range.0), (x + 0.85, *v)],
+                color.mix(0.8).filled(),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(x + 0.5, *lo), (x + 0.5, *hi)],
+                BLACK.stroke_width(2),
+            )))
+            .map_err(err)?;
+        for y in [*lo, *hi] {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(x + 0.4, y), (x + 0.6, y)],
+                    BLACK.stroke_width(2),
+                )))
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)
+}
+
+fn draw_trajectories<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    c: &Trajectories,
+) -> PlotResult {
+    root.fill(&WHITE).map_err(err)?;
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in c.classes.iter().flat_map(|(_, t)| t.iter().flatten()) {
+        if x.is_finite() && y.is_finite() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = ((y1 - y0) * 0.08).max(1e-6);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(c.title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x0..x1.max(x0 + 1.0), (y0 - pad)..(y1 + pad))
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(c.x_label)
+        .y_desc(c.y_label)
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    for (i, (name, trajs)) in c.classes.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        for (k, t) in trajs.iter().enumerate() {
+            let s = chart
+                .draw_series(LineSeries::new(
+                    t.iter().copied(),
+                    color.mix(0.45).stroke_width(1),
+                ))
+                .map_err(err)?;
+            if k == 0 {
+                s.label(format!("{name} ({})", trajs.len()))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(3))
+                    });
+            }
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
 /// Write `<stem>.png` and `<stem>.svg`.
 pub fn write_histogram(stem: &Path, h: &Histogram) -> PlotResult {
     register_font();
@@ -236,7 +392,30 @@ mod tests {
             marks: vec![(1.0, 0.5)],
         };
         write_line_chart(&dir.join("loss"), &c).unwrap();
-        for f in ["hist.png", "hist.svg", "loss.png", "loss.svg"] {
+        let b = BarChart {
+            title: "success",
+            y_label: "rate",
+            bars: vec![
+                ("base".into(), 0.3, 0.2, 0.4),
+                ("ours".into(), 0.9, 0.85, 0.95),
+            ],
+            y_range: (0.0, 1.0),
+        };
+        write_bar_chart(&dir.join("bars"), &b).unwrap();
+        let t = Trajectories {
+            title: "pc1",
+            x_label: "step",
+            y_label: "PC1",
+            classes: vec![
+                ("ok".into(), vec![vec![(0.0, 1.0), (1.0, 2.0)]]),
+                ("fail".into(), vec![]),
+            ],
+        };
+        write_trajectories(&dir.join("traj"), &t).unwrap();
+        for f in [
+            "hist.png", "hist.svg", "loss.png", "loss.svg", "bars.png", "bars.svg", "traj.png",
+            "traj.svg",
+        ] {
             assert!(
                 std::fs::metadata(dir.join(f)).unwrap().len() > 1000,
                 "{f} is empty"

@@ -64,17 +64,17 @@ impl Attention {
         let w = self.in_w.chunk(3, 0);
         let bb = self.in_b.chunk(3, 0);
         let proj = |x: &Tensor, i: usize, l: i64| {
-            (x.matmul(&w[i].tr()) + &bb[i])
+            x.linear(&w[i], Some(&bb[i]))
                 .view([b, l, self.heads, dh])
                 .transpose(1, 2)
         };
         let (qh, kh, vh) = (proj(q, 0, lq), proj(k, 1, lk), proj(v, 2, lk));
-        let mut scores = qh.matmul(&kh.transpose(-2, -1)) / (dh as f64).sqrt();
-        if let Some(pad) = pad {
-            scores = scores.masked_fill(&pad.view([b, 1, 1, lk]), f64::NEG_INFINITY);
-        }
-        let attn = scores.softmax(-1, Kind::Float).dropout(self.dropout, train);
-        let h = attn.matmul(&vh).transpose(1, 2).reshape([b, lq, d]);
+        // LibTorch's fused attention; a boolean mask is true where attending.
+        let keep = pad.map(|p| p.logical_not().view([b, 1, 1, lk]));
+        let p = if train { self.dropout } else { 0.0 };
+        let h = Tensor::scaled_dot_product_attention(&qh, &kh, &vh, keep, p, false, None, false)
+            .transpose(1, 2)
+            .reshape([b, lq, d]);
         self.out.forward(&h)
     }
 }

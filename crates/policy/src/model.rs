@@ -103,7 +103,7 @@ pub fn parse_device(s: &str) -> Result<Device, String> {
             if tch::Cuda::is_available() {
                 Ok(Device::Cuda(0))
             } else {
-                Err("--device cuda: LibTorch sees no CUDA device (this build's LibTorch is CPU-only unless LIBTORCH points at a CUDA LibTorch; see README)".into())
+                Err("--device cuda: LibTorch sees no CUDA device (no GPU visible, or this build links the CPU-only LibTorch: `make cuda` relinks against the CUDA wheel)".into())
             }
         }
         "auto" => Ok(Device::cuda_if_available()),

@@ -33,6 +33,10 @@ pub struct TrainRequest {
     /// policy); actors set it to 1.
     #[serde(default)]
     pub success_flag: bool,
+    /// Fine-tune: start from this checkpoint's weights and keep its
+    /// normalisation (its shapes and policy config must match).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
 }
 
 /// `c` evenly spaced checkpoints ending at `steps`.
@@ -249,7 +253,29 @@ impl Trainer {
         frame_weights: Option<&[Vec<f32>]>,
         device: Device,
     ) -> Result<Trainer, DataError> {
-        let meta = fit_meta(ds, req)?;
+        let mut meta = fit_meta(ds, req)?;
+        let init_dir = match &req.init_from {
+            Some(dir) => {
+                let path = dir.join("config.json");
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|e| DataError::io(format!("reading {}", path.display()), e))?;
+                let base: CheckpointMeta = serde_json::from_str(&text)
+                    .map_err(|e| DataError::bad(Location::file(&path), e.to_string()))?;
+                if base.shapes != meta.shapes
+                    || base.config != meta.config
+                    || base.success_flag != meta.success_flag
+                {
+                    return Err(DataError::bad(
+                        Location::file(&path),
+                        "cannot fine-tune from this checkpoint: its policy config, shapes or success flag differ",
+                    ));
+                }
+                meta.obs_norm = base.obs_norm;
+                meta.action_norm = base.action_norm;
+                Some(dir.clone())
+            }
+            None => None,
+        };
         let windows = windows(ds, &meta, frame_weights)?;
         let net_err =
             |e: String| DataError::bad(Location::file("the policy config").field("config"), e);
@@ -301,6 +327,16 @@ impl Trainer {
         }
         .build(&vs, optim.lr)
         .map_err(tch_err("building AdamW"))?;
+        let mut vs = vs;
+        let mut ema = ema;
+        if let Some(dir) = init_dir {
+            vs.load(dir.join("raw.safetensors"))
+                .map_err(tch_err("loading the checkpoint to fine-tune"))?;
+            if let Some((e, _, _)) = ema.as_mut() {
+                e.load(dir.join("model.safetensors"))
+                    .map_err(tch_err("loading the checkpoint to fine-tune"))?;
+            }
+        }
         Ok(Trainer {
             req: req.clone(),
             meta,

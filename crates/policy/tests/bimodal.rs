@@ -25,6 +25,7 @@ fn modes(config: PolicyConfig, steps: usize) -> (f32, f32, f32) {
         action_key: "action".into(),
         seed: 1,
         success_flag: false,
+        init_from: None,
     };
     train(&ds, &req, run.path(), None, tch::Device::Cpu, &mut |_| {}).unwrap();
     let policy = Loaded::load(&checkpoint_path(run.path(), None).unwrap()).unwrap();

@@ -25,6 +25,7 @@ fn request(steps: usize, success_flag: bool) -> TrainRequest {
         action_key: "action".into(),
         seed: 2,
         success_flag,
+        init_from: None,
     }
 }
 

@@ -49,6 +49,7 @@ fn request_for(config: PolicyConfig, steps: usize) -> TrainRequest {
         action_key: "action".into(),
         seed: 3,
         success_flag: false,
+        init_from: None,
     }
 }
 

@@ -1,0 +1,323 @@
+//! The pipeline's report: `report.html` (self-contained: every chart inlined
+//! as SVG) and the same charts as PNG/SVG under `plots/`.
+//!
+//! Charts: success rate per method with 90% intervals; keep rate per strategy;
+//! Demo-SCORE's score histograms with γ; and the paper's Figure 5 view — step
+//! against the first principal component of the state, for rollouts of the
+//! first and last checkpoints (successful vs failed), for the demos (kept vs
+//! dropped) and for the curated policy's evaluation rollouts.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use demo_score_data::{self as data, atomic, DataError, Dataset, ReadOptions};
+use demo_score_plot as plot;
+use serde_json::Value;
+
+use crate::exit::CliError;
+use crate::pipeline::{MethodResult, PipelineConfig};
+
+const STATE: &str = "observation.state";
+
+/// First principal component of the rows (power iteration on the covariance).
+pub fn first_pc(rows: &[f32], dims: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = (rows.len() / dims.max(1)).max(1);
+    let mut mean = vec![0f64; dims];
+    for r in rows.chunks_exact(dims) {
+        for (m, &v) in mean.iter_mut().zip(r) {
+            *m += v as f64 / n as f64;
+        }
+    }
+    let mut cov = vec![0f64; dims * dims];
+    for r in rows.chunks_exact(dims) {
+        for i in 0..dims {
+            for j in 0..dims {
+                cov[i * dims + j] += (r[i] as f64 - mean[i]) * (r[j] as f64 - mean[j]);
+            }
+        }
+    }
+    let mut v = vec![1.0 / (dims as f64).sqrt(); dims];
+    for _ in 0..200 {
+        let mut w = vec![0f64; dims];
+        for i in 0..dims {
+            for j in 0..dims {
+                w[i] += cov[i * dims + j] * v[j];
+            }
+        }
+        let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm < 1e-30 {
+            break;
+        }
+        v = w.iter().map(|x| x / norm).collect();
+    }
+    (mean, v)
+}
+
+fn project(ds: &Dataset, e: usize, pc: &(Vec<f64>, Vec<f64>)) -> Vec<(f64, f64)> {
+    let Some(x) = ds.episodes[e].feature(STATE) else {
+        return Vec::new();
+    };
+    let d = pc.0.len();
+    x.chunks_exact(d)
+        .enumerate()
+        .map(|(t, r)| {
+            let p: f64 = r
+                .iter()
+                .zip(&pc.0)
+                .zip(&pc.1)
+                .map(|((&v, m), c)| (v as f64 - m) * c)
+                .sum();
+            (t as f64, p)
+        })
+        .collect()
+}
+
+fn by_success(ds: &Dataset, pc: &(Vec<f64>, Vec<f64>)) -> Vec<(String, Vec<plot::Trajectory>)> {
+    let mut ok = Vec::new();
+    let mut fail = Vec::new();
+    for e in 0..ds.episodes.len() {
+        let t = project(ds, e, pc);
+        if ds.episodes[e].success == Some(1.0) {
+            ok.push(t);
+        } else {
+            fail.push(t);
+        }
+    }
+    vec![("success".into(), ok), ("failure".into(), fail)]
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// The SVG text of a chart, without its XML prolog, to inline.
+fn inline_svg(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    match text.find("<svg") {
+        Some(i) => text[i..].to_string(),
+        None => format!(
+            "<p>(missing chart {})</p>",
+            esc(&path.display().to_string())
+        ),
+    }
+}
+
+pub fn write(
+    out: &Path,
+    demos: &Dataset,
+    sets: &[(PathBuf, Dataset)],
+    curated: &BTreeMap<String, PathBuf>,
+    results: &[MethodResult],
+    cfg: &PipelineConfig,
+) -> Result<(), CliError> {
+    let plots = out.join("plots");
+    let rt = |e: String| DataError::runtime("drawing the report", e);
+    let dims = demos.feature_spec(STATE).map(|f| f.dims).unwrap_or(0);
+    let demo_rows: Vec<f32> = demos
+        .episodes
+        .iter()
+        .filter_map(|e| e.feature(STATE))
+        .flatten()
+        .copied()
+        .collect();
+    let pc = first_pc(&demo_rows, dims.max(1));
+    // Which demo-score variant the Figure 5 view shows.
+    let variant = [
+        "demo-score",
+        "demo-score-chunk",
+        "demo-score-traj",
+        "demo-score-no-cv",
+    ]
+    .into_iter()
+    .find(|v| curated.contains_key(*v));
+    let keep: Option<Vec<bool>> = variant.and_then(|v| {
+        let text = std::fs::read_to_string(curated[v].join("scores.json")).ok()?;
+        let s: Value = serde_json::from_str(&text).ok()?;
+        Some(
+            s["demos"]
+                .as_array()?
+                .iter()
+                .map(|r| r["keep"].as_bool().unwrap_or(false))
+                .collect(),
+        )
+    });
+    let final_rollouts = variant
+        .map(|v| out.join("eval").join(v))
+        .filter(|p| p.exists())
+        .and_then(|p| data::open(&p, &ReadOptions::default()).ok());
+
+    atomic::write_dir(&plots, |tmp| {
+        plot::write_bar_chart(
+            &tmp.join("success"),
+            &plot::BarChart {
+                title: &format!("success on {} (90% Wilson intervals)", cfg.task),
+                y_label: "success rate",
+                bars: results
+                    .iter()
+                    .map(|r| {
+                        (
+                            r.method.clone(),
+                            r.success.rate,
+                            r.success.ci90_low,
+                            r.success.ci90_high,
+                        )
+                    })
+                    .collect(),
+                y_range: (0.0, 1.0),
+            },
+        )
+        .map_err(rt)?;
+        if dims > 0 {
+            if let (Some((_, first)), Some((_, last))) = (sets.first(), sets.last()) {
+                for (name, ds, title) in [
+                    ("fig5_early", first, "rollouts, first checkpoint"),
+                    ("fig5_late", last, "rollouts, last checkpoint"),
+                ] {
+                    plot::write_trajectories(
+                        &tmp.join(name),
+                        &plot::Trajectories {
+                            title,
+                            x_label: "step",
+                            y_label: "state PC1",
+                            classes: by_success(ds, &pc),
+                        },
+                    )
+                    .map_err(rt)?;
+                }
+            }
+            if let Some(keep) = &keep {
+                let mut kept = Vec::new();
+                let mut dropped = Vec::new();
+                for (e, k) in keep.iter().enumerate().take(demos.episodes.len()) {
+                    if *k {
+                        kept.push(project(demos, e, &pc));
+                    } else {
+                        dropped.push(project(demos, e, &pc));
+                    }
+                }
+                plot::write_trajectories(
+                    &tmp.join("fig5_demos"),
+                    &plot::Trajectories {
+                        title: "demos, kept vs dropped by Demo-SCORE",
+                        x_label: "step",
+                        y_label: "state PC1",
+                        classes: vec![("kept".into(), kept), ("dropped".into(), dropped)],
+                    },
+                )
+                .map_err(rt)?;
+            }
+            if let Some(ds) = &final_rollouts {
+                plot::write_trajectories(
+                    &tmp.join("fig5_final"),
+                    &plot::Trajectories {
+                        title: "curated policy, evaluation rollouts",
+                        x_label: "step",
+                        y_label: "state PC1",
+                        classes: by_success(ds, &pc),
+                    },
+                )
+                .map_err(rt)?;
+            }
+        }
+        Ok(())
+    })?;
+
+    let mut html = String::new();
+    html.push_str(&format!(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>demo-score report — {task}</title>\
+         <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}}\
+         table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:4px 8px;text-align:right}}\
+         th:first-child,td:first-child{{text-align:left}}.grid{{display:grid;grid-template-columns:1fr 1fr;gap:8px}}\
+         svg{{max-width:100%;height:auto}}</style></head><body>\
+         <h1>demo-score — {task}</h1><p>Mixture <code>{mix}</code>; {policy} ({preset}) policy, {steps} steps, \
+         {c} checkpoints × {m} rollouts, {n} evaluation episodes per method (the same seeds for every method), seed {seed}.</p>",
+        task = esc(&cfg.task),
+        mix = esc(cfg.demos.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| cfg.mixture.clone()).as_str()),
+        policy = esc(&cfg.policy),
+        preset = esc(&cfg.preset),
+        steps = cfg.steps,
+        c = cfg.checkpoints,
+        m = cfg.rollouts,
+        n = cfg.eval_episodes,
+        seed = cfg.seed
+    ));
+    html.push_str("<h2>Success rate per method</h2>");
+    html.push_str(&inline_svg(&plots.join("success.svg")));
+    html.push_str("<table><tr><th>method</th><th>success</th><th>90% CI</th><th>training episodes</th><th>rollouts used</th></tr>");
+    for r in results {
+        html.push_str(&format!(
+            "<tr><td>{}</td><td>{:.1}%</td><td>[{:.1}, {:.1}]</td><td>{}</td><td>{}</td></tr>",
+            esc(&r.method),
+            100.0 * r.success.rate,
+            100.0 * r.success.ci90_low,
+            100.0 * r.success.ci90_high,
+            r.train_episodes,
+            r.rollouts_used
+        ));
+    }
+    html.push_str("</table><h2>Demos kept per strategy</h2><table><tr><th>method</th><th>strategy</th><th>kept</th><th>keep rate</th></tr>");
+    for r in results
+        .iter()
+        .filter(|r| r.method != "base" && r.method != "auto-il" && r.method != "rcp")
+    {
+        for (s, (k, n)) in &r.demos_kept_per_strategy {
+            html.push_str(&format!(
+                "<tr><td>{}</td><td>{}</td><td>{k} of {n}</td><td>{:.0}%</td></tr>",
+                esc(&r.method),
+                esc(s),
+                100.0 * *k as f64 / (*n).max(1) as f64
+            ));
+        }
+    }
+    html.push_str("</table>");
+    if !curated.is_empty() {
+        html.push_str("<h2>Demo scores with γ</h2>");
+        let mut seen = std::collections::BTreeSet::new();
+        for (v, dir) in curated {
+            if !seen.insert(dir.clone()) {
+                continue;
+            }
+            html.push_str(&format!("<h3>{}</h3>", esc(v)));
+            html.push_str(&inline_svg(&dir.join("score_histogram.svg")));
+        }
+    }
+    html.push_str("<h2>States over time (the paper's Figure 5 view)</h2><p>Step against the first principal component of <code>observation.state</code> (fitted on the demos).</p><div class=\"grid\">");
+    for f in ["fig5_early", "fig5_late", "fig5_demos", "fig5_final"] {
+        let p = plots.join(format!("{f}.svg"));
+        if p.exists() {
+            html.push_str(&format!("<div>{}</div>", inline_svg(&p)));
+        }
+    }
+    html.push_str("</div></body></html>\n");
+    let path = out.join("report.html");
+    atomic::write_file(&path, |tmp| {
+        std::fs::write(tmp, &html)
+            .map_err(|e| DataError::io(format!("writing {}", path.display()), e))
+    })?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_pc_finds_the_long_axis() {
+        // Points along (1, 1) with a little spread along (1, −1).
+        let rows: Vec<f32> = (0..100)
+            .flat_map(|i| {
+                let t = i as f32 / 10.0;
+                let s = if i % 2 == 0 { 0.1 } else { -0.1 };
+                [t + s, t - s]
+            })
+            .collect();
+        let (_, v) = first_pc(&rows, 2);
+        assert!(
+            (v[0].abs() - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-3
+                && (v[0] - v[1]).abs() < 1e-3,
+            "{v:?}"
+        );
+    }
+}
