@@ -10,6 +10,7 @@ mod curate;
 mod demo;
 mod exit;
 mod inspect;
+mod mixtures;
 mod pipeline;
 mod policy_cmds;
 mod report;
@@ -69,10 +70,14 @@ struct InspectArgs {
     labels: Option<PathBuf>,
 }
 
+/// With no subcommand: the pipeline over mixtures × methods × seeds.
 #[derive(Args)]
+#[command(args_conflicts_with_subcommands = true)]
 struct BenchArgs {
     #[command(subcommand)]
-    which: BenchCommand,
+    which: Option<BenchCommand>,
+    #[command(flatten)]
+    mixtures: mixtures::MixtureBenchArgs,
 }
 
 #[derive(Subcommand)]
@@ -230,10 +235,11 @@ fn main() -> ExitCode {
         Command::Pipeline(a) => pipeline::run(&a).map(|r| pipeline::print_summary(&a.out, &r)),
         Command::Collect(a) => sim_cmds::collect(a),
         Command::Bench(b) => match b.which {
-            BenchCommand::Io(a) => bench_io(a),
-            BenchCommand::Curate(a) => bench_curate(a),
-            BenchCommand::Sim(a) => bench_sim(a),
-            BenchCommand::Policy(a) => bench_policy(a),
+            Some(BenchCommand::Io(a)) => bench_io(a),
+            Some(BenchCommand::Curate(a)) => bench_curate(a),
+            Some(BenchCommand::Sim(a)) => bench_sim(a),
+            Some(BenchCommand::Policy(a)) => bench_policy(a),
+            None => mixtures::run(&b.mixtures),
         },
     };
     match result {

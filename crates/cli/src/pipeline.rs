@@ -730,15 +730,21 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
                         }
                     }
                 }
-                let used: Vec<f32> = frames.iter().map(|f| f.iter().sum()).collect();
+                // Chunk level keeps windows, not demos: count kept windows per strategy.
+                let mut per: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+                for (e, f) in demos.episodes.iter().zip(&frames) {
+                    let s = per
+                        .entry(format!(
+                            "{} (windows)",
+                            e.strategy.as_deref().unwrap_or("demos")
+                        ))
+                        .or_default();
+                    s.0 += f.iter().filter(|&&w| w > 0.0).count();
+                    s.1 += f.len();
+                }
                 let req = ctx.request(ckpts, false, init);
                 let s = ctx.train_run(&demos, &req, &run, Some(&frames), m)?;
-                (
-                    demos.episodes.len(),
-                    strategies_all(&demos, Some(&used)),
-                    0,
-                    s,
-                )
+                (demos.episodes.len(), per, 0, s)
             }
             _ => {
                 // Episode-level Demo-SCORE variants: kept demos + kept successful rollouts.
