@@ -48,9 +48,9 @@ pub fn network(name: &str) -> Result<PolicyConfig, String> {
 /// Default timed steps: the paper presets take seconds per step on a CPU.
 pub fn default_steps(name: &str) -> usize {
     if name.ends_with("paper") {
-        5
+        8
     } else {
-        100
+        200
     }
 }
 
@@ -180,10 +180,12 @@ fn run_json(cmd: &mut Command, what: &str) -> Result<Measurement, String> {
 
 /// Measure `networks`, each in a child process of `exe`, and the PyTorch
 /// reference with `python` (skipped when `None`).
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     exe: &Path,
     networks: &[String],
     steps: Option<usize>,
+    repeats: usize,
     threads: usize,
     python: Option<&Path>,
     tools: &Path,
@@ -195,23 +197,42 @@ pub fn run(
         let steps = steps.unwrap_or_else(|| default_steps(name));
         let warmup = 3.min(steps);
         let infer = if name.ends_with("paper") { 5 } else { 50 };
-        log(&format!("{name}: demo-score, {steps} steps ..."));
-        let ours = run_json(
-            Command::new(exe)
-                .args(["bench", "policy", "--one", name, "--threads"])
-                .arg(threads.to_string())
-                .arg("--steps")
-                .arg(steps.to_string())
-                .arg("--warmup")
-                .arg(warmup.to_string())
-                .arg("--infer")
-                .arg(infer.to_string()),
-            &format!("demo-score on {name}"),
-        )?;
-        let reference = match python {
-            Some(py) => {
-                log(&format!("{name}: PyTorch reference ..."));
-                Some(run_json(
+        // Alternate ours and the reference `repeats` times and keep each one's
+        // best run: the usual guard against a noisy shared machine.
+        let mut ours: Option<Measurement> = None;
+        let mut reference: Option<Measurement> = None;
+        let best = |a: Option<Measurement>, b: Measurement| match a {
+            Some(a) if a.steps_per_s >= b.steps_per_s => Some(Measurement {
+                infer_ms_per_chunk: a.infer_ms_per_chunk.min(b.infer_ms_per_chunk),
+                ..a
+            }),
+            Some(a) => Some(Measurement {
+                infer_ms_per_chunk: a.infer_ms_per_chunk.min(b.infer_ms_per_chunk),
+                ..b
+            }),
+            None => Some(b),
+        };
+        for r in 0..repeats.max(1) {
+            log(&format!(
+                "{name}: demo-score, {steps} steps (run {}) ...",
+                r + 1
+            ));
+            let m = run_json(
+                Command::new(exe)
+                    .args(["bench", "policy", "--one", name, "--threads"])
+                    .arg(threads.to_string())
+                    .arg("--steps")
+                    .arg(steps.to_string())
+                    .arg("--warmup")
+                    .arg(warmup.to_string())
+                    .arg("--infer")
+                    .arg(infer.to_string()),
+                &format!("demo-score on {name}"),
+            )?;
+            ours = best(ours, m);
+            if let Some(py) = python {
+                log(&format!("{name}: PyTorch reference (run {}) ...", r + 1));
+                let m = run_json(
                     Command::new(py)
                         .arg(tools.join("bench_policy_torch.py"))
                         .args(["--network", name, "--threads"])
@@ -223,10 +244,11 @@ pub fn run(
                         .arg("--infer")
                         .arg(infer.to_string()),
                     &format!("PyTorch reference on {name} (`make bench-setup` installs it)"),
-                )?)
+                )?;
+                reference = best(reference, m);
             }
-            None => None,
-        };
+        }
+        let ours = ours.ok_or_else(|| format!("{name}: no measurement"))?;
         rows.push(Row {
             network: name.clone(),
             steps,

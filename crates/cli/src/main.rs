@@ -101,9 +101,12 @@ struct PolicyBenchArgs {
         default_value = "diffusion-mlp-cpu,diffusion-unet-paper,act-cpu,act-paper"
     )]
     networks: Vec<String>,
-    /// Timed training steps per network (default 100; 5 for the paper presets).
+    /// Timed training steps per network (default 200; 8 for the paper presets).
     #[arg(long)]
     steps: Option<usize>,
+    /// Alternate ours and the reference this many times; report each one's best run.
+    #[arg(long, default_value_t = 2)]
+    repeats: usize,
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Skip the PyTorch reference.
@@ -139,6 +142,7 @@ fn bench_policy(a: PolicyBenchArgs) -> Result<(), CliError> {
         &exe,
         &a.networks,
         a.steps,
+        a.repeats,
         a.threads,
         (!a.no_reference).then_some(py.as_path()),
         &python::tools_dir(),

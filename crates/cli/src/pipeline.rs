@@ -560,7 +560,37 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
         log(&format!("warning: {w}"));
     }
 
-    // 4. Curation variants.
+    // 4. Curation variants. A checkpoint whose rollouts all failed (or all
+    // succeeded) cannot train or validate a success classifier: leave it out.
+    let usable: Vec<(PathBuf, Dataset)> = sets
+        .iter()
+        .filter(|(p, d)| {
+            let ok = d.episodes.iter().filter(|e| e.success == Some(1.0)).count();
+            let both = ok > 0 && ok < d.episodes.len();
+            if !both {
+                let w = format!(
+                    "{}: {ok}/{} successes, left out of curation (a classifier needs both outcomes)",
+                    p.display(),
+                    d.episodes.len()
+                );
+                log(&format!("warning: {w}"));
+                warnings.push(w);
+            }
+            both
+        })
+        .cloned()
+        .collect();
+    let needs_curation = cfg
+        .methods
+        .iter()
+        .any(|m| curate_variant_flags(m).is_some());
+    if needs_curation && usable.len() < 2 {
+        return Err(CliError::runtime(format!(
+            "only {} checkpoint(s) have both successful and failed rollouts; Demo-SCORE needs 2 \
+             (train longer, or roll out more episodes per checkpoint)",
+            usable.len()
+        )));
+    }
     let mut curated: BTreeMap<String, PathBuf> = BTreeMap::new();
     for m in &cfg.methods {
         let Some(flags) = curate_variant_flags(m) else {
@@ -589,9 +619,9 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
             // The no-cross-validation ablation trains on one checkpoint (the
             // last) with a random split instead of choosing among checkpoints.
             let used: &[(PathBuf, Dataset)] = if m == "demo-score-no-cv" {
-                &sets[sets.len() - 1..]
+                &usable[usable.len() - 1..]
             } else {
-                &sets
+                &usable
             };
             for (p, _) in used {
                 argv.push("--rollouts".into());
