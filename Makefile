@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): tools/requirements.txt tools/requirements-libtorch.txt
+$(STAMP): tools/requirements.txt tools/requirements-libtorch.txt tools/requirements-mujoco.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -r tools/requirements.txt
@@ -19,6 +19,12 @@ $(STAMP): tools/requirements.txt tools/requirements-libtorch.txt
 	$(VENV)/bin/python -m pip install --quiet --no-deps -r tools/requirements-libtorch.txt
 	mkdir -p .deps
 	ln -sfn "$$($(VENV)/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/torch" .deps/libtorch
+	# MuJoCo's C library (the wheel has no unversioned libmujoco.so, so link one)
+	# and gym-aloha's scene files, outside the venv: nothing imports them.
+	$(VENV)/bin/python -m pip install --quiet --no-deps --upgrade --target .deps/mujoco-py -r tools/requirements-mujoco.txt
+	mkdir -p .deps/mujoco/lib
+	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.17.0 .deps/mujoco/lib/libmujoco.so
+	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.17.0 .deps/mujoco/lib/libmujoco.so.3.17.0
 	touch $@
 
 demo: setup

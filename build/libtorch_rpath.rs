@@ -1,4 +1,4 @@
-//! Embed an rpath to LibTorch (and the CUDA runtime stub it needs) so binaries
+//! Embed rpaths to LibTorch (and the CUDA runtime stub it needs) and MuJoCo so binaries
 //! and tests run without LD_LIBRARY_PATH. `LIBTORCH` comes from .cargo/config.toml.
 //!
 //! With a CUDA LibTorch (`make cuda`), also link `libtorch_cuda` explicitly:
@@ -6,6 +6,11 @@
 //! `--as-needed` would drop it and LibTorch would report no GPU.
 fn main() {
     println!("cargo:rerun-if-env-changed=LIBTORCH");
+    println!("cargo:rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
+    if let Ok(mujoco) = std::env::var("MUJOCO_DYNAMIC_LINK_DIR") {
+        let dir = std::fs::canonicalize(&mujoco).unwrap_or_else(|_| mujoco.into());
+        println!("cargo:rustc-link-arg=-Wl,-rpath,{}", dir.display());
+    }
     if let Ok(libtorch) = std::env::var("LIBTORCH") {
         let root = std::fs::canonicalize(&libtorch).unwrap_or_else(|_| libtorch.into());
         let lib = root.join("lib");

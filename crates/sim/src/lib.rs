@@ -7,10 +7,11 @@
 //! learned policies in `demo-score-policy`. [`runner`] runs many episodes
 //! across cores, one environment per episode.
 //!
-//! Tasks: [`gap_reach`], a fast pure-Rust task for tests and the quick demo.
-//! (MuJoCo ALOHA insertion is planned in its own module behind the MuJoCo
-//! binding.)
+//! Tasks: [`gap_reach`], a fast pure-Rust task for tests and the quick demo,
+//! and [`aloha`], gym-aloha's bimanual peg insertion on MuJoCo (its scripted
+//! demonstrator and strategies are not written yet).
 
+pub mod aloha;
 pub mod collect;
 pub mod gap_reach;
 pub mod rng;
@@ -79,14 +80,34 @@ pub struct StrategyInfo {
 
 /// Every task demo-score can simulate.
 pub fn tasks() -> Vec<TaskInfo> {
-    vec![gap_reach::info()]
+    let a = aloha::spec();
+    vec![
+        gap_reach::info(),
+        TaskInfo {
+            name: aloha::NAME,
+            description: "gym-aloha bimanual peg insertion on MuJoCo 3.17 (50 Hz, 400 steps, reward 0-4, success = peg touches pin); scripted strategies not yet available",
+            strategies: Vec::new(),
+            observation: a.observation,
+            action_dims: a.action_dims,
+            max_steps: a.max_steps,
+            mujoco: true,
+        },
+    ]
 }
 
-/// A fresh environment for `task`.
+/// A fresh environment for `task` (`None` for an unknown task or one whose
+/// simulator cannot be loaded; [`try_make_env`] says why).
 pub fn make_env(task: &str) -> Option<Box<dyn Env>> {
+    try_make_env(task).ok()
+}
+
+pub fn try_make_env(task: &str) -> Result<Box<dyn Env>, String> {
     match task {
-        gap_reach::NAME => Some(Box::new(gap_reach::GapReach::new())),
-        _ => None,
+        gap_reach::NAME => Ok(Box::new(gap_reach::GapReach::new())),
+        aloha::NAME => Ok(Box::new(aloha::AlohaInsertion::new()?)),
+        other => Err(format!(
+            "unknown task {other:?}; `demo-score tasks` lists them"
+        )),
     }
 }
 

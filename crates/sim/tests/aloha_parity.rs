@@ -1,0 +1,93 @@
+//! The ALOHA insertion env against gym-aloha's own task code (action mapping,
+//! reset, reward) on Python `mujoco` of the same wheel: `tools/aloha_parity.py`.
+
+use std::process::Command;
+
+use demo_score_sim::aloha::{AlohaInsertion, START_ARM_POSE};
+use demo_score_sim::Env;
+
+/// A 300-step sequence that swings every joint, opens and closes both grippers
+/// and lowers the arms towards the table, so contacts are exercised.
+fn actions() -> Vec<Vec<f32>> {
+    (0..300)
+        .map(|t| {
+            let s = t as f32 / 50.0;
+            let mut a = Vec::with_capacity(14);
+            for (arm, sign) in [(0usize, 1.0f32), (8, -1.0)] {
+                for j in 0..6 {
+                    let base = START_ARM_POSE[arm + j] as f32;
+                    a.push(base + 0.3 * sign * (s * (1.0 + j as f32 * 0.3)).sin());
+                }
+                a.push(0.5 + 0.5 * (s * 2.0).sin());
+            }
+            // Shoulders and elbows reach down in the second half.
+            if t > 150 {
+                a[1] += 0.6;
+                a[8] += 0.6;
+                a[2] -= 0.3;
+                a[9] -= 0.3;
+            }
+            a
+        })
+        .collect()
+}
+
+#[test]
+fn matches_gym_aloha() {
+    let python = std::env::var("DEMO_SCORE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = tempfile::tempdir().unwrap();
+    let seed = 7;
+    let acts = actions();
+    let mut env = AlohaInsertion::new().unwrap();
+    env.reset(seed);
+    let mut ours_q = Vec::new();
+    let mut ours_r = Vec::new();
+    for a in &acts {
+        let s = env.step(a);
+        ours_q.push(env.qpos().to_vec());
+        ours_r.push(s.reward as f64);
+    }
+    // f32 actions as exact f64 values, so both sides see the same numbers.
+    let as_f64: Vec<Vec<f64>> = acts
+        .iter()
+        .map(|a| a.iter().map(|&x| x as f64).collect())
+        .collect();
+    let actions_path = dir.path().join("actions.json");
+    std::fs::write(&actions_path, serde_json::to_string(&as_f64).unwrap()).unwrap();
+    let out = dir.path().join("python.json");
+    let o = Command::new(&python)
+        .arg(root.join("tools/aloha_parity.py"))
+        .arg(&actions_path)
+        .arg(seed.to_string())
+        .arg(&out)
+        .env("PYTHONPATH", root.join(".deps/mujoco-py"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let theirs_q: Vec<Vec<f64>> = serde_json::from_value(v["qpos"].clone()).unwrap();
+    let theirs_r: Vec<f64> = serde_json::from_value(v["reward"].clone()).unwrap();
+    let max_diff = ours_q
+        .iter()
+        .flatten()
+        .zip(theirs_q.iter().flatten())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    let contacts_moved = ours_q.last().unwrap() != &ours_q[0];
+    eprintln!(
+        "aloha parity (mujoco {}): 300 steps, max |Δqpos| = {max_diff:e}, rewards equal: {}",
+        v["mujoco"],
+        ours_r == theirs_r
+    );
+    assert!(contacts_moved);
+    assert_eq!(ours_q.len(), theirs_q.len());
+    // Measured: 2.2e-16, one ulp on O(1) joint values, not growing over the
+    // episode (the reference checks reported exact equality with 3.17.0).
+    assert!(
+        max_diff <= 1e-12,
+        "qpos differs from gym-aloha by {max_diff:e}"
+    );
+    assert_eq!(ours_r, theirs_r, "rewards differ from gym-aloha");
+}
