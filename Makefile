@@ -23,8 +23,8 @@ $(STAMP): tools/requirements.txt tools/requirements-libtorch.txt tools/requireme
 	# and gym-aloha's scene files, outside the venv: nothing imports them.
 	$(VENV)/bin/python -m pip install --quiet --no-deps --upgrade --target .deps/mujoco-py -r tools/requirements-mujoco.txt
 	mkdir -p .deps/mujoco/lib
-	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.17.0 .deps/mujoco/lib/libmujoco.so
-	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.17.0 .deps/mujoco/lib/libmujoco.so.3.17.0
+	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.3.7 .deps/mujoco/lib/libmujoco.so
+	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.3.7 .deps/mujoco/lib/libmujoco.so.3.3.7
 	touch $@
 
 demo: setup

@@ -1,6 +1,6 @@
 //! ALOHA bimanual peg insertion (gym-aloha's `AlohaInsertion`, joint-space
 //! scene) on MuJoCo, through `mujoco-rs` and the PyPI `mujoco` wheel's
-//! `libmujoco` (3.17.0, installed project-locally by `make setup`).
+//! `libmujoco` (3.3.7, installed project-locally by `make setup`).
 //!
 //! Faithful to gym-aloha: the scene files come from the gym-aloha wheel (not
 //! committed); 50 Hz control, 10 physics steps of 2 ms; 14-d absolute joint
@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 use mujoco_rs::prelude::*;
-use mujoco_rs::wrappers::mj_model::MjtObjBase;
+use mujoco_rs::wrappers::mj_model::MjtObj;
 
 use crate::{Env, EnvSpec, Observation, Step};
 
@@ -131,7 +131,7 @@ pub fn sample_insertion_pose(seed: u64) -> ([f64; 7], [f64; 7]) {
 
 /// Geom ids of the contact pairs the reward reads.
 #[derive(Debug, Clone)]
-struct Geoms {
+pub(crate) struct Geoms {
     peg: i32,
     pin: i32,
     table: i32,
@@ -141,12 +141,14 @@ struct Geoms {
 }
 
 impl Geoms {
-    fn find(model: &MjModel) -> Result<Geoms, String> {
+    pub(crate) fn find(model: &MjModel) -> Result<Geoms, String> {
         let id = |n: &str| {
-            model
-                .name_to_id(MjtObjBase::mjOBJ_GEOM, n)
-                .map(|i| i as i32)
-                .ok_or_else(|| format!("the insertion scene has no geom {n:?}"))
+            let i = model.name_to_id(MjtObj::mjOBJ_GEOM, n);
+            if i < 0 {
+                Err(format!("the insertion scene has no geom {n:?}"))
+            } else {
+                Ok(i)
+            }
         };
         Ok(Geoms {
             peg: id("red_peg")?,
@@ -159,6 +161,38 @@ impl Geoms {
             left_finger: id("vx300s_left/10_left_gripper_finger")?,
         })
     }
+}
+
+/// Reward 0–4 from `data`'s contacts (gym-aloha's stages, unordered pairs).
+pub(crate) fn reward_of(data: &MjData<Arc<MjModel>>, g: &Geoms) -> f32 {
+    let (mut touch_left, mut touch_right, mut peg_table, mut socket_table) =
+        (false, false, false, false);
+    let (mut peg_socket, mut pin) = (false, false);
+    for c in data.contact() {
+        let (a, b) = (c.geom[0], c.geom[1]);
+        let is = |x: i32, y: i32| (a == x && b == y) || (a == y && b == x);
+        let with_socket = |x: i32| g.sockets.iter().any(|&s| is(x, s));
+        touch_right |= is(g.peg, g.right_finger);
+        touch_left |= with_socket(g.left_finger);
+        peg_table |= is(g.peg, g.table);
+        socket_table |= with_socket(g.table);
+        peg_socket |= with_socket(g.peg);
+        pin |= is(g.peg, g.pin);
+    }
+    let mut reward = 0.0;
+    if touch_left && touch_right {
+        reward = 1.0;
+    }
+    if touch_left && touch_right && !peg_table && !socket_table {
+        reward = 2.0;
+    }
+    if peg_socket && !peg_table && !socket_table {
+        reward = 3.0;
+    }
+    if pin {
+        reward = 4.0;
+    }
+    reward
 }
 
 pub struct AlohaInsertion {
@@ -180,35 +214,7 @@ impl AlohaInsertion {
 
     /// Reward 0–4 from the current contacts (gym-aloha's stages, unordered pairs).
     pub fn reward(&self) -> f32 {
-        let g = &self.geoms;
-        let (mut touch_left, mut touch_right, mut peg_table, mut socket_table) =
-            (false, false, false, false);
-        let (mut peg_socket, mut pin) = (false, false);
-        for c in self.data.contact() {
-            let (a, b) = (c.geom[0], c.geom[1]);
-            let is = |x: i32, y: i32| (a == x && b == y) || (a == y && b == x);
-            let with_socket = |x: i32| g.sockets.iter().any(|&s| is(x, s));
-            touch_right |= is(g.peg, g.right_finger);
-            touch_left |= with_socket(g.left_finger);
-            peg_table |= is(g.peg, g.table);
-            socket_table |= with_socket(g.table);
-            peg_socket |= with_socket(g.peg);
-            pin |= is(g.peg, g.pin);
-        }
-        let mut reward = 0.0;
-        if touch_left && touch_right {
-            reward = 1.0;
-        }
-        if touch_left && touch_right && !peg_table && !socket_table {
-            reward = 2.0;
-        }
-        if peg_socket && !peg_table && !socket_table {
-            reward = 3.0;
-        }
-        if pin {
-            reward = 4.0;
-        }
-        reward
+        reward_of(&self.data, &self.geoms)
     }
 
     /// Place the peg and socket and the arms as gym-aloha's reset does.

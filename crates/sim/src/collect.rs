@@ -80,8 +80,7 @@ pub fn collect(
     seed: u64,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Dataset, String> {
-    let env = crate::make_env(task)
-        .ok_or_else(|| format!("unknown task {task:?}; `demo-score tasks` lists them"))?;
+    let env = crate::try_make_env(task)?;
     let spec = env.spec();
     for (name, _) in counts {
         if crate::make_script(task, name, 0.0).is_none() {

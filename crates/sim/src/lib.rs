@@ -12,6 +12,7 @@
 //! demonstrator and strategies are not written yet).
 
 pub mod aloha;
+pub mod aloha_script;
 pub mod collect;
 pub mod gap_reach;
 pub mod rng;
@@ -85,8 +86,8 @@ pub fn tasks() -> Vec<TaskInfo> {
         gap_reach::info(),
         TaskInfo {
             name: aloha::NAME,
-            description: "gym-aloha bimanual peg insertion on MuJoCo 3.17 (50 Hz, 400 steps, reward 0-4, success = peg touches pin); scripted strategies not yet available",
-            strategies: Vec::new(),
+            description: "gym-aloha bimanual peg insertion on MuJoCo 3.17 (50 Hz, 400 steps, reward 0-4, success = peg touches pin); demos scripted in the mocap scene and replayed in joint space",
+            strategies: aloha_script::strategies(),
             observation: a.observation,
             action_dims: a.action_dims,
             max_steps: a.max_steps,
@@ -118,6 +119,9 @@ pub fn make_script(task: &str, strategy: &str, action_noise: f32) -> Option<Box<
         gap_reach::NAME => {
             gap_reach::Script::new(strategy, action_noise).map(|s| Box::new(s) as Box<dyn Policy>)
         }
+        // Noise on the replayed joint targets (radians), grippers untouched.
+        aloha::NAME => aloha_script::AlohaScript::new(strategy, action_noise)
+            .map(|s| Box::new(s) as Box<dyn Policy>),
         _ => None,
     }
 }

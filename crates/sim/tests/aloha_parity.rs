@@ -3,32 +3,19 @@
 
 use std::process::Command;
 
-use demo_score_sim::aloha::{AlohaInsertion, START_ARM_POSE};
+use demo_score_sim::aloha::AlohaInsertion;
+use demo_score_sim::aloha_script::{joint_trajectory, variant};
 use demo_score_sim::Env;
 
-/// A 300-step sequence that swings every joint, opens and closes both grippers
-/// and lowers the arms towards the table, so contacts are exercised.
-fn actions() -> Vec<Vec<f32>> {
-    (0..300)
-        .map(|t| {
-            let s = t as f32 / 50.0;
-            let mut a = Vec::with_capacity(14);
-            for (arm, sign) in [(0usize, 1.0f32), (8, -1.0)] {
-                for j in 0..6 {
-                    let base = START_ARM_POSE[arm + j] as f32;
-                    a.push(base + 0.3 * sign * (s * (1.0 + j as f32 * 0.3)).sin());
-                }
-                a.push(0.5 + 0.5 * (s * 2.0).sin());
-            }
-            // Shoulders and elbows reach down in the second half.
-            if t > 150 {
-                a[1] += 0.6;
-                a[8] += 0.6;
-                a[2] -= 0.3;
-                a[9] -= 0.3;
-            }
-            a
-        })
+/// The scripted peg-center demo's joint trajectory: grasps, lifts and
+/// inserts, so every reward stage and the contacts behind it are compared.
+fn actions(seed: u64) -> Vec<Vec<f32>> {
+    let v = variant("peg-center").unwrap();
+    joint_trajectory(&v, seed)
+        .unwrap()
+        .into_iter()
+        .take(400)
+        .map(|a| a.to_vec())
         .collect()
 }
 
@@ -38,7 +25,7 @@ fn matches_gym_aloha() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let dir = tempfile::tempdir().unwrap();
     let seed = 7;
-    let acts = actions();
+    let acts = actions(seed);
     let mut env = AlohaInsertion::new().unwrap();
     env.reset(seed);
     let mut ours_q = Vec::new();
@@ -62,6 +49,8 @@ fn matches_gym_aloha() {
         .arg(seed.to_string())
         .arg(&out)
         .env("PYTHONPATH", root.join(".deps/mujoco-py"))
+        // No rendering: the wheel's GL context module would want glfw.
+        .env("MUJOCO_GL", "disable")
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -77,14 +66,19 @@ fn matches_gym_aloha() {
         .fold(0.0f64, f64::max);
     let contacts_moved = ours_q.last().unwrap() != &ours_q[0];
     eprintln!(
-        "aloha parity (mujoco {}): 300 steps, max |Δqpos| = {max_diff:e}, rewards equal: {}",
+        "aloha parity (mujoco {}): {} steps of a scripted demo, max reward {}, max |Δqpos| = {max_diff:e}, rewards equal: {}",
         v["mujoco"],
+        acts.len(),
+        ours_r.iter().cloned().fold(0.0, f64::max),
         ours_r == theirs_r
     );
     assert!(contacts_moved);
+    assert_eq!(
+        ours_r.iter().cloned().fold(0.0, f64::max),
+        4.0,
+        "the demo inserts"
+    );
     assert_eq!(ours_q.len(), theirs_q.len());
-    // Measured: 2.2e-16, one ulp on O(1) joint values, not growing over the
-    // episode (the reference checks reported exact equality with 3.17.0).
     assert!(
         max_diff <= 1e-12,
         "qpos differs from gym-aloha by {max_diff:e}"
