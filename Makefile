@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench-io bench-setup bench-curate bench-policy cuda cpu fixtures lint
+.PHONY: setup demo test bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint
 
 setup: $(STAMP)
 
@@ -48,9 +48,15 @@ lint: setup
 bench-setup: setup
 	test -x .venv-ref/bin/python || $(PYTHON) -m venv .venv-ref
 	.venv-ref/bin/python -m pip install --quiet torch==2.13.0 numpy==2.4.6
+	# gym-aloha's env for the simulator benchmark (its own pin would pull MuJoCo 3.8).
+	.venv-ref/bin/python -m pip install --quiet mujoco==3.3.7 dm-control==1.0.34 gymnasium==1.4.0 imageio==2.37.0
+	.venv-ref/bin/python -m pip install --quiet --no-deps gym-aloha==0.1.5
 
 bench-curate: bench-setup
 	cargo run --release -p demo-score -- bench curate
+
+bench-aloha: bench-setup
+	cargo run --release -p demo-score -- bench sim --task aloha-insertion --episodes 50 --noise 0,0.01
 
 bench-policy: bench-setup
 	cargo run --release -p demo-score -- bench policy

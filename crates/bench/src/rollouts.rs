@@ -9,16 +9,50 @@ use serde::Serialize;
 
 use demo_score_policy::{Actor, Loaded};
 
-/// A policy checkpoint as a simulator policy.
-pub struct SimActor(pub Actor);
+/// A policy checkpoint as a simulator policy: feeds it the env's observation
+/// features named by the checkpoint's `obs_keys`, in that order.
+pub struct SimActor {
+    pub actor: Actor,
+    /// Index into the env's observation features, per policy input key.
+    pub features: Vec<usize>,
+}
+
+impl SimActor {
+    /// Match the checkpoint's observation keys to the task's features.
+    pub fn new(actor: Actor, spec: &demo_score_sim::EnvSpec) -> Result<SimActor, String> {
+        let features = feature_indices(&actor.meta().obs_keys, spec)?;
+        Ok(SimActor { actor, features })
+    }
+}
+
+fn feature_indices(keys: &[String], spec: &demo_score_sim::EnvSpec) -> Result<Vec<usize>, String> {
+    keys.iter()
+        .map(|k| {
+            spec.observation
+                .iter()
+                .position(|(name, _)| name == k)
+                .ok_or_else(|| {
+                    format!(
+                        "the policy reads {k:?}, which task {} does not observe (it has {:?})",
+                        spec.name,
+                        spec.observation.iter().map(|o| o.0).collect::<Vec<_>>()
+                    )
+                })
+        })
+        .collect()
+}
 
 impl demo_score_sim::Policy for SimActor {
     fn reset(&mut self, seed: u64) {
-        self.0.reset(seed);
+        self.actor.reset(seed);
     }
     fn act(&mut self, obs: &demo_score_sim::Observation, action: &mut [f32]) {
-        let flat: Vec<f32> = obs.0.iter().flatten().copied().collect();
-        self.0.act(&flat, action);
+        let flat: Vec<f32> = self
+            .features
+            .iter()
+            .flat_map(|&i| obs.0[i].iter().copied())
+            .collect();
+        self.actor.act(&flat, action);
     }
 }
 
@@ -32,13 +66,13 @@ pub fn rollouts(
     checkpoint_label: &str,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Dataset, String> {
-    let env = demo_score_sim::make_env(task)
-        .ok_or_else(|| format!("unknown task {task:?}; `demo-score tasks` lists them"))?;
+    let env = demo_score_sim::try_make_env(task)?;
     let spec = env.spec();
     let probe = Loaded::load(dir)?;
-    if probe.meta.shapes.obs_dims != spec.observation.iter().map(|o| o.1).sum::<usize>()
-        || probe.meta.shapes.action_dims != spec.action_dims
-    {
+    let idx = feature_indices(&probe.meta.obs_keys, &spec)
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    let dims: usize = idx.iter().map(|&i| spec.observation[i].1).sum();
+    if probe.meta.shapes.obs_dims != dims || probe.meta.shapes.action_dims != spec.action_dims {
         return Err(format!(
             "{}: the policy's observation/action sizes {:?} do not match task {task}",
             dir.display(),
@@ -59,7 +93,10 @@ pub fn rollouts(
         let policy = Loaded::load(dir).expect("loaded once above");
         (
             demo_score_sim::make_env(task).expect("checked above"),
-            Box::new(SimActor(Actor::new(policy, p.seed))),
+            Box::new(SimActor {
+                actor: Actor::new(policy, p.seed),
+                features: idx.clone(),
+            }),
         )
     };
     let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress);

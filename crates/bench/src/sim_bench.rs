@@ -12,8 +12,107 @@ pub struct SimBenchReport {
     pub task: String,
     pub steps_per_s_1_thread: f64,
     pub steps_per_s_2_threads: f64,
+    /// ALOHA only: gym-aloha's task code on Python mujoco, one core, same actions.
+    pub python_steps_per_s: Option<f64>,
+    /// ALOHA only: gym-aloha's env itself (rendering off), one core, same
+    /// actions; `None` without `make bench-setup`.
+    pub gym_aloha_steps_per_s: Option<f64>,
     /// (strategy, action noise σ, success rate, episodes)
     pub success: Vec<(String, f32, f32, usize)>,
+}
+
+/// Replays one fixed action sequence: measures the simulator alone.
+struct FixedActions(std::sync::Arc<Vec<[f32; 14]>>, usize);
+
+impl demo_score_sim::Policy for FixedActions {
+    fn reset(&mut self, _seed: u64) {
+        self.1 = 0;
+    }
+    fn act(&mut self, _obs: &demo_score_sim::Observation, action: &mut [f32]) {
+        let a = self.0[self.1.min(self.0.len() - 1)];
+        action.copy_from_slice(&a[..action.len()]);
+        self.1 += 1;
+    }
+}
+
+/// ALOHA insertion steps/s: the peg-center demo's joint actions replayed
+/// (400-step episodes, observations and rewards computed, no scripting cost).
+fn aloha_steps_per_s(episodes: usize, threads: usize) -> Result<f64, String> {
+    use demo_score_sim::aloha_script::{joint_trajectory, variant};
+    let v = variant("peg-center").ok_or("no peg-center strategy")?;
+    let traj = std::sync::Arc::new(joint_trajectory(&v, 0)?);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| e.to_string())?;
+    // Run every episode to the full 400 steps: the env stops at success.
+    let t = Instant::now();
+    let steps: usize = pool.install(|| {
+        (0..episodes)
+            .into_par_iter()
+            .map(|i| {
+                let mut env = demo_score_sim::aloha::AlohaInsertion::new().expect("checked");
+                let mut p = FixedActions(traj.clone(), 0);
+                let mut obs = demo_score_sim::Env::reset(&mut env, i as u64);
+                let mut a = [0f32; 14];
+                for _ in 0..demo_score_sim::aloha::MAX_STEPS {
+                    demo_score_sim::Policy::act(&mut p, &obs, &mut a);
+                    obs = demo_score_sim::Env::step(&mut env, &a).observation;
+                }
+                demo_score_sim::aloha::MAX_STEPS
+            })
+            .sum()
+    });
+    Ok(steps as f64 / t.elapsed().as_secs_f64())
+}
+
+/// A Python reference on the same actions: gym-aloha's task code on bare
+/// mujoco (`tools/bench_aloha_python.py`, the project venv), or gym-aloha's
+/// env (`tools/bench_gym_aloha.py`, .venv-ref; skipped when it is missing).
+fn aloha_python_steps_per_s(episodes: usize, gym_env: bool) -> Result<Option<f64>, String> {
+    use demo_score_sim::aloha_script::{joint_trajectory, variant};
+    let v = variant("peg-center").ok_or("no peg-center strategy")?;
+    let traj: Vec<Vec<f64>> = joint_trajectory(&v, 0)?
+        .iter()
+        .map(|a| a.iter().map(|&x| x as f64).collect())
+        .collect();
+    let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let path = dir.path().join("actions.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string(&traj).map_err(|e| e.to_string())?,
+    )
+    .map_err(|e| e.to_string())?;
+    let tools = crate::python::tools_dir();
+    let mut cmd = if gym_env {
+        let py = crate::python::torch_interpreter();
+        if !py.exists() {
+            return Ok(None);
+        }
+        let mut c = std::process::Command::new(py);
+        c.arg(tools.join("bench_gym_aloha.py"));
+        c
+    } else {
+        let mut c = std::process::Command::new(crate::python::interpreter());
+        c.arg(tools.join("bench_aloha_python.py"))
+            .env("PYTHONPATH", tools.join("../.deps/mujoco-py"))
+            .env("MUJOCO_GL", "disable");
+        c
+    };
+    let out = cmd
+        .arg(&path)
+        .arg(episodes.to_string())
+        .output()
+        .map_err(|e| format!("running the Python reference: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "Python reference failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let v: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim())
+        .map_err(|e| format!("Python reference output: {e}"))?;
+    Ok(v["steps_per_s"].as_f64())
 }
 
 fn steps_per_s(task: &str, strategy: &str, episodes: usize, threads: usize) -> Result<f64, String> {
@@ -42,8 +141,21 @@ pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport
         .find(|t| t.name == task)
         .ok_or_else(|| format!("unknown task {task:?}"))?;
     let first = info.strategies[0].name;
-    let s1 = steps_per_s(task, first, episodes * 10, 1)?;
-    let s2 = steps_per_s(task, first, episodes * 10, 2)?;
+    let (mut python_steps_per_s, mut gym_aloha_steps_per_s) = (None, None);
+    let (s1, s2) = if task == demo_score_sim::aloha::NAME {
+        demo_score_sim::aloha::AlohaInsertion::new()?;
+        python_steps_per_s = aloha_python_steps_per_s(episodes.max(4) / 2, false)?;
+        gym_aloha_steps_per_s = aloha_python_steps_per_s(episodes.max(4) / 2, true).unwrap_or(None);
+        (
+            aloha_steps_per_s(episodes.max(4), 1)?,
+            aloha_steps_per_s(episodes.max(4), 2)?,
+        )
+    } else {
+        (
+            steps_per_s(task, first, episodes * 10, 1)?,
+            steps_per_s(task, first, episodes * 10, 2)?,
+        )
+    };
     let mut success = Vec::new();
     for s in &info.strategies {
         for &noise in noises {
@@ -69,18 +181,32 @@ pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport
         task: task.into(),
         steps_per_s_1_thread: s1,
         steps_per_s_2_threads: s2,
+        python_steps_per_s,
+        gym_aloha_steps_per_s,
         success,
     })
 }
 
 pub fn format_report(r: &SimBenchReport) -> String {
-    let mut s = format!("{}: {:.2} M env steps/s on 1 thread, {:.2} M on 2 (scripted policy, including recording)\n", r.task, r.steps_per_s_1_thread / 1e6, r.steps_per_s_2_threads / 1e6);
+    let mut s = if r.steps_per_s_1_thread < 1e5 {
+        let mut py = r
+            .python_steps_per_s
+            .map(|p| format!("\n  gym-aloha's task code on bare Python mujoco: {p:.0} on 1 core (ours {:.2}× per core)", r.steps_per_s_1_thread / p))
+            .unwrap_or_default();
+        py += &r
+            .gym_aloha_steps_per_s
+            .map(|p| format!("\n  gym-aloha's env (dm_control, rendering off): {p:.0} on 1 core (ours {:.2}× per core)", r.steps_per_s_1_thread / p))
+            .unwrap_or_else(|| "\n  gym-aloha's env: not measured (`make bench-setup` installs it)".into());
+        format!("{}: {:.0} env steps/s on 1 thread, {:.0} on 2 (the peg-center demo's joint actions replayed; observations and rewards included){py}\n", r.task, r.steps_per_s_1_thread, r.steps_per_s_2_threads)
+    } else {
+        format!("{}: {:.2} M env steps/s on 1 thread, {:.2} M on 2 (scripted policy, including recording)\n", r.task, r.steps_per_s_1_thread / 1e6, r.steps_per_s_2_threads / 1e6)
+    };
     s += &format!(
-        "{:<12} {:>8} {:>9} {:>9}\n",
+        "{:<16} {:>8} {:>9} {:>9}\n",
         "strategy", "noise σ", "success", "episodes"
     );
     for (name, noise, rate, n) in &r.success {
-        s += &format!("{name:<12} {noise:>8.2} {:>8.1}% {n:>9}\n", rate * 100.0);
+        s += &format!("{name:<16} {noise:>8.2} {:>8.1}% {n:>9}\n", rate * 100.0);
     }
     s
 }

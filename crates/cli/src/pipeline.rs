@@ -73,6 +73,9 @@ pub struct PipelineConfig {
     pub curate: Vec<String>,
     /// LibTorch threads for training (rollouts use one per worker).
     pub threads: usize,
+    /// Policy input features (default: the task's; ALOHA adds the peg and
+    /// socket poses, `observation.environment_state`, to the joint state).
+    pub obs: Vec<String>,
     /// Override the preset's batch size, learning rate, warm-up steps.
     pub batch: Option<usize>,
     pub lr: Option<f64>,
@@ -96,6 +99,7 @@ impl Default for PipelineConfig {
             retrain: "scratch".into(),
             curate: Vec::new(),
             threads: 2,
+            obs: Vec::new(),
             batch: None,
             lr: None,
             warmup_steps: None,
@@ -144,6 +148,9 @@ pub struct PipelineArgs {
     pub curate: Option<Vec<String>>,
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Policy input feature keys, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub obs: Option<Vec<String>>,
     #[arg(long)]
     pub batch: Option<usize>,
     #[arg(long)]
@@ -167,6 +174,7 @@ impl PipelineArgs {
             ($($f:ident),*) => { $( if let Some(v) = &self.$f { c.$f = v.clone(); } )* };
         }
         over!(
+            obs,
             task,
             mixture,
             policy,
@@ -326,6 +334,17 @@ impl Ctx<'_> {
         Ok(())
     }
 
+    fn obs_keys(&self) -> Vec<String> {
+        if !self.cfg.obs.is_empty() {
+            return self.cfg.obs.clone();
+        }
+        let mut keys = vec!["observation.state".to_string()];
+        if self.cfg.task == demo_score_sim::aloha::NAME {
+            keys.push("observation.environment_state".into());
+        }
+        keys
+    }
+
     fn policy_config(&self) -> PolicyConfig {
         let mut c = PolicyConfig::preset(&self.cfg.policy, &self.cfg.preset)
             .unwrap_or_else(|_| PolicyConfig::Diffusion(demo_score_policy::DiffusionConfig::cpu()));
@@ -352,7 +371,7 @@ impl Ctx<'_> {
             config: self.policy_config(),
             steps: self.cfg.steps,
             checkpoints,
-            obs_keys: vec!["observation.state".into()],
+            obs_keys: self.obs_keys(),
             action_key: "action".into(),
             seed: self.cfg.seed,
             success_flag,
