@@ -86,7 +86,7 @@ pub fn tasks() -> Vec<TaskInfo> {
         gap_reach::info(),
         TaskInfo {
             name: aloha::NAME,
-            description: "gym-aloha bimanual peg insertion on MuJoCo 3.17 (50 Hz, 400 steps, reward 0-4, success = peg touches pin); demos scripted in the mocap scene and replayed in joint space",
+            description: "gym-aloha bimanual peg insertion on MuJoCo 3.3.7 (50 Hz, 400 steps, reward 0-4, success = peg touches pin); demos scripted in the mocap scene and replayed in joint space",
             strategies: aloha_script::strategies(),
             observation: a.observation,
             action_dims: a.action_dims,
