@@ -54,6 +54,15 @@ class Physics:
         self.data = data
 
 
+def reset(model, data, seed, constants, utils):
+    """InsertionTask.initialize_episode on plain mujoco (reset_context = resetData … forward)."""
+    mujoco.mj_resetData(model, data)
+    data.qpos[:16] = constants.START_ARM_POSE
+    data.ctrl[:] = constants.START_ARM_POSE
+    data.qpos[-14:] = np.concatenate(utils.sample_insertion_pose(seed))  # (peg, socket)
+    mujoco.mj_forward(model, data)
+
+
 def main():
     actions_path, seed, out_path = sys.argv[1], int(sys.argv[2]), sys.argv[3]
     stub_modules()
@@ -65,12 +74,7 @@ def main():
     data = mujoco.MjData(model)
     physics = Physics(model, data)
     task = sim.InsertionTask()
-    # InsertionTask.initialize_episode, on plain mujoco (reset_context = resetData … forward).
-    mujoco.mj_resetData(model, data)
-    data.qpos[:16] = constants.START_ARM_POSE
-    data.ctrl[:] = constants.START_ARM_POSE
-    data.qpos[-14:] = np.concatenate(utils.sample_insertion_pose(seed))  # (peg, socket)
-    mujoco.mj_forward(model, data)
+    reset(model, data, seed, constants, utils)
     qpos, reward = [], []
     for a in json.load(open(actions_path)):
         task.before_step(np.asarray(a, dtype=np.float64), physics)

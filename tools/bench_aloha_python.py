@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from aloha_parity import Physics, stub_modules  # noqa: E402
+from aloha_parity import Physics, reset, stub_modules  # noqa: E402
 
 
 def main():
@@ -38,11 +38,7 @@ def main():
     steps = 0
     t0 = time.perf_counter()
     for seed in range(episodes):
-        mujoco.mj_resetData(model, data)
-        data.qpos[:16] = constants.START_ARM_POSE
-        data.ctrl[:] = constants.START_ARM_POSE
-        data.qpos[-14:] = np.concatenate(utils.sample_insertion_pose(seed))
-        mujoco.mj_forward(model, data)
+        reset(model, data, seed, constants, utils)
         for t in range(400):
             task.before_step(actions[min(t, len(actions) - 1)], physics)
             for _ in range(10):

@@ -212,6 +212,17 @@ pub fn run(
             }),
             None => Some(b),
         };
+        // Both sides take the same timing flags.
+        let shared = [
+            "--threads".to_string(),
+            threads.to_string(),
+            "--steps".into(),
+            steps.to_string(),
+            "--warmup".into(),
+            warmup.to_string(),
+            "--infer".into(),
+            infer.to_string(),
+        ];
         for r in 0..repeats.max(1) {
             log(&format!(
                 "{name}: demo-score, {steps} steps (run {}) ...",
@@ -219,14 +230,8 @@ pub fn run(
             ));
             let m = run_json(
                 Command::new(exe)
-                    .args(["bench", "policy", "--one", name, "--threads"])
-                    .arg(threads.to_string())
-                    .arg("--steps")
-                    .arg(steps.to_string())
-                    .arg("--warmup")
-                    .arg(warmup.to_string())
-                    .arg("--infer")
-                    .arg(infer.to_string()),
+                    .args(["bench", "policy", "--one", name])
+                    .args(&shared),
                 &format!("demo-score on {name}"),
             )?;
             ours = best(ours, m);
@@ -235,14 +240,8 @@ pub fn run(
                 let m = run_json(
                     Command::new(py)
                         .arg(tools.join("bench_policy_torch.py"))
-                        .args(["--network", name, "--threads"])
-                        .arg(threads.to_string())
-                        .arg("--steps")
-                        .arg(steps.to_string())
-                        .arg("--warmup")
-                        .arg(warmup.to_string())
-                        .arg("--infer")
-                        .arg(infer.to_string()),
+                        .args(["--network", name])
+                        .args(&shared),
                     &format!("PyTorch reference on {name} (`make bench-setup` installs it)"),
                 )?;
                 reference = best(reference, m);

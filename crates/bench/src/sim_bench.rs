@@ -35,44 +35,60 @@ impl demo_score_sim::Policy for FixedActions {
     }
 }
 
-/// ALOHA insertion steps/s: the peg-center demo's joint actions replayed
-/// (400-step episodes, observations and rewards computed, no scripting cost).
-fn aloha_steps_per_s(episodes: usize, threads: usize) -> Result<f64, String> {
-    use demo_score_sim::aloha_script::{joint_trajectory, variant};
-    let v = variant("peg-center").ok_or("no peg-center strategy")?;
-    let traj = std::sync::Arc::new(joint_trajectory(&v, 0)?);
+/// Env steps per second of `episodes` episodes run by `episode` (which
+/// returns its step count) on a pool of `threads`.
+fn timed_steps(
+    episodes: usize,
+    threads: usize,
+    episode: impl Fn(usize) -> usize + Sync + Send,
+) -> Result<f64, String> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| e.to_string())?;
-    // Run every episode to the full 400 steps: the env stops at success.
     let t = Instant::now();
-    let steps: usize = pool.install(|| {
-        (0..episodes)
-            .into_par_iter()
-            .map(|i| {
-                let mut env = demo_score_sim::aloha::AlohaInsertion::new().expect("checked");
-                let mut p = FixedActions(traj.clone(), 0);
-                let mut obs = demo_score_sim::Env::reset(&mut env, i as u64);
-                let mut a = [0f32; 14];
-                for _ in 0..demo_score_sim::aloha::MAX_STEPS {
-                    demo_score_sim::Policy::act(&mut p, &obs, &mut a);
-                    obs = demo_score_sim::Env::step(&mut env, &a).observation;
-                }
-                demo_score_sim::aloha::MAX_STEPS
-            })
-            .sum()
-    });
+    let steps: usize = pool.install(|| (0..episodes).into_par_iter().map(&episode).sum());
     Ok(steps as f64 / t.elapsed().as_secs_f64())
+}
+
+/// The peg-center demo's joint actions (seed 0), the actions every ALOHA
+/// throughput measurement replays.
+fn aloha_actions() -> Result<Vec<[f32; 14]>, String> {
+    use demo_score_sim::aloha_script::{joint_trajectory, variant};
+    let v = variant("peg-center").ok_or("no peg-center strategy")?;
+    joint_trajectory(&v, 0)
+}
+
+/// ALOHA insertion steps/s: `traj` replayed (400-step episodes, observations
+/// and rewards computed, no scripting cost).
+fn aloha_steps_per_s(
+    traj: &std::sync::Arc<Vec<[f32; 14]>>,
+    episodes: usize,
+    threads: usize,
+) -> Result<f64, String> {
+    // Run every episode to the full 400 steps: the env stops at success.
+    timed_steps(episodes, threads, |i| {
+        let mut env = demo_score_sim::aloha::AlohaInsertion::new().expect("checked");
+        let mut p = FixedActions(traj.clone(), 0);
+        let mut obs = demo_score_sim::Env::reset(&mut env, i as u64);
+        let mut a = [0f32; 14];
+        for _ in 0..demo_score_sim::aloha::MAX_STEPS {
+            demo_score_sim::Policy::act(&mut p, &obs, &mut a);
+            obs = demo_score_sim::Env::step(&mut env, &a).observation;
+        }
+        demo_score_sim::aloha::MAX_STEPS
+    })
 }
 
 /// A Python reference on the same actions: gym-aloha's task code on bare
 /// mujoco (`tools/bench_aloha_python.py`, the project venv), or gym-aloha's
 /// env (`tools/bench_gym_aloha.py`, .venv-ref; skipped when it is missing).
-fn aloha_python_steps_per_s(episodes: usize, gym_env: bool) -> Result<Option<f64>, String> {
-    use demo_score_sim::aloha_script::{joint_trajectory, variant};
-    let v = variant("peg-center").ok_or("no peg-center strategy")?;
-    let traj: Vec<Vec<f64>> = joint_trajectory(&v, 0)?
+fn aloha_python_steps_per_s(
+    traj: &[[f32; 14]],
+    episodes: usize,
+    gym_env: bool,
+) -> Result<Option<f64>, String> {
+    let traj: Vec<Vec<f64>> = traj
         .iter()
         .map(|a| a.iter().map(|&x| x as f64).collect())
         .collect();
@@ -116,23 +132,11 @@ fn aloha_python_steps_per_s(episodes: usize, gym_env: bool) -> Result<Option<f64
 }
 
 fn steps_per_s(task: &str, strategy: &str, episodes: usize, threads: usize) -> Result<f64, String> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| e.to_string())?;
-    let t = Instant::now();
-    let steps: usize = pool.install(|| {
-        (0..episodes)
-            .into_par_iter()
-            .map(|i| {
-                let mut env = demo_score_sim::make_env(task).expect("known task");
-                let mut pol =
-                    demo_score_sim::make_script(task, strategy, 0.1).expect("known strategy");
-                rollout(env.as_mut(), pol.as_mut(), i as u64).len
-            })
-            .sum()
-    });
-    Ok(steps as f64 / t.elapsed().as_secs_f64())
+    timed_steps(episodes, threads, |i| {
+        let mut env = demo_score_sim::make_env(task).expect("known task");
+        let mut pol = demo_score_sim::make_script(task, strategy, 0.1).expect("known strategy");
+        rollout(env.as_mut(), pol.as_mut(), i as u64).len
+    })
 }
 
 pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport, String> {
@@ -144,11 +148,13 @@ pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport
     let (mut python_steps_per_s, mut gym_aloha_steps_per_s) = (None, None);
     let (s1, s2) = if task == demo_score_sim::aloha::NAME {
         demo_score_sim::aloha::AlohaInsertion::new()?;
-        python_steps_per_s = aloha_python_steps_per_s(episodes.max(4) / 2, false)?;
-        gym_aloha_steps_per_s = aloha_python_steps_per_s(episodes.max(4) / 2, true).unwrap_or(None);
+        let traj = std::sync::Arc::new(aloha_actions()?);
+        let n = episodes.max(4);
+        python_steps_per_s = aloha_python_steps_per_s(&traj, n / 2, false)?;
+        gym_aloha_steps_per_s = aloha_python_steps_per_s(&traj, n / 2, true).unwrap_or(None);
         (
-            aloha_steps_per_s(episodes.max(4), 1)?,
-            aloha_steps_per_s(episodes.max(4), 2)?,
+            aloha_steps_per_s(&traj, n, 1)?,
+            aloha_steps_per_s(&traj, n, 2)?,
         )
     } else {
         (
