@@ -4,7 +4,7 @@
 //! `results.{md,csv,json}` beside them.
 //!
 //! Mixture names: a named mixture of the task (`even`, `few-unreliable`,
-//! `mostly-unreliable`, `all-reliable`, `default`) or tokens joined by `_`,
+//! `mostly-unreliable`, `all-reliable`, `default`; ALOHA adds `paper`) or tokens joined by `_`,
 //! each a strategy (or its short name) followed by a count, e.g.
 //! `wide40_loop30_narrow30`; the count may follow a `-` (`off2-50`), as in
 //! the paper's `center100_off2-50_off3-50`.
@@ -41,8 +41,9 @@ pub struct MixtureBenchArgs {
     pub seeds: u64,
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
-    #[arg(long, default_value = "diffusion")]
-    pub policy: String,
+    /// diffusion or act (default: the scale's; ACT on ALOHA).
+    #[arg(long)]
+    pub policy: Option<String>,
 }
 
 /// Short names of a task's strategies and its named mixtures.
@@ -65,6 +66,26 @@ fn task_names(
                 ("few-unreliable", "wide80_narrow20"),
                 ("mostly-unreliable", "wide20_narrow80"),
                 ("all-reliable", "wide50_loop50"),
+            ]),
+        ),
+        // Each mixture keeps 100 reliable demos where it can, so a curation
+        // that drops the unreliable ones is left with as much good data as
+        // a policy trained on `peg-center` alone (README: ACT `cpu` 32%).
+        demo_score_sim::aloha::NAME => (
+            BTreeMap::from([
+                ("center", "peg-center"),
+                ("off2", "peg-offset-2cm"),
+                ("off3", "peg-offset-3cm"),
+                ("steep", "steep-wrist"),
+                ("high", "high-meet"),
+            ]),
+            BTreeMap::from([
+                ("default", "center100_off2-50_off3-50"),
+                ("paper", "center100_off2-50_off3-50"),
+                ("even", "center100_off2-100"),
+                ("few-unreliable", "center100_off2-25"),
+                ("mostly-unreliable", "center25_off2-100"),
+                ("all-reliable", "center100_high100"),
             ]),
         ),
         _ => (BTreeMap::new(), BTreeMap::new()),
@@ -94,19 +115,43 @@ pub fn parse_mixture(task: &str, name: &str) -> Result<String, String> {
     Ok(out.join(","))
 }
 
-/// (steps, checkpoints, rollouts per checkpoint, evaluation episodes, preset).
-fn scale(s: &str) -> Result<(usize, usize, usize, usize, &'static str), String> {
-    match s {
-        "quick" => Ok((3000, 4, 60, 200, "cpu")),
-        "cpu" => Ok((6000, 4, 100, 200, "cpu")),
-        "paper" => Ok((50_000, 4, 100, 256, "paper")),
-        other => Err(format!("--scale {other:?}: quick, cpu or paper")),
-    }
+/// A benchmark scale's budgets for one task.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Scale {
+    policy: &'static str,
+    preset: &'static str,
+    steps: usize,
+    checkpoints: usize,
+    rollouts: usize,
+    eval_episodes: usize,
+}
+
+/// `cpu` is sized so one mixture × all methods fits 90 min on 2 cores: on
+/// ALOHA that is ACT `cpu` for 12k steps (7.5 min a policy, ten policies).
+fn scale(task: &str, s: &str) -> Result<Scale, String> {
+    let aloha = task == demo_score_sim::aloha::NAME;
+    let (policy, preset, steps, checkpoints, rollouts, eval_episodes) = match (s, aloha) {
+        ("quick", false) => ("diffusion", "cpu", 3000, 4, 60, 200),
+        ("cpu", false) => ("diffusion", "cpu", 6000, 4, 100, 200),
+        ("quick", true) => ("act", "cpu", 6000, 4, 50, 50),
+        ("cpu", true) => ("act", "cpu", 12_000, 4, 100, 200),
+        ("paper", false) => ("diffusion", "paper", 50_000, 4, 100, 256),
+        ("paper", true) => ("act", "paper", 50_000, 4, 100, 256),
+        (other, _) => return Err(format!("--scale {other:?}: quick, cpu or paper")),
+    };
+    Ok(Scale {
+        policy,
+        preset,
+        steps,
+        checkpoints,
+        rollouts,
+        eval_episodes,
+    })
 }
 
 pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
-    let (steps, checkpoints, rollouts, eval, preset) =
-        scale(&a.scale).map_err(CliError::bad_input)?;
+    let sc = scale(&a.task, &a.scale).map_err(CliError::bad_input)?;
+    let policy = a.policy.clone().unwrap_or_else(|| sc.policy.into());
     let root = a.out.join(&a.task).join(&a.scale);
     let mut rows: Vec<(String, u64, MethodResult)> = Vec::new();
     for name in &a.mixture {
@@ -121,12 +166,12 @@ pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
                 out: out.clone(),
                 task: Some(a.task.clone()),
                 mixture: Some(mixture.clone()),
-                policy: Some(a.policy.clone()),
-                preset: Some(preset.into()),
-                steps: Some(steps),
-                checkpoints: Some(checkpoints),
-                rollouts: Some(rollouts),
-                eval_episodes: Some(eval),
+                policy: Some(policy.clone()),
+                preset: Some(sc.preset.into()),
+                steps: Some(sc.steps),
+                checkpoints: Some(sc.checkpoints),
+                rollouts: Some(sc.rollouts),
+                eval_episodes: Some(sc.eval_episodes),
                 seed: Some(seed),
                 methods: a.methods.clone(),
                 ..Default::default()
@@ -218,8 +263,24 @@ mod tests {
         );
         assert_eq!(
             parse_mixture("aloha-insertion", "peg-center100_off2-50").unwrap(),
-            "peg-center=100,off2=50"
+            "peg-center=100,peg-offset-2cm=50"
         );
         assert!(parse_mixture("gap-reach", "wide_narrow").is_err());
+        assert_eq!(
+            parse_mixture("aloha-insertion", "paper").unwrap(),
+            "peg-center=100,peg-offset-2cm=50,peg-offset-3cm=50"
+        );
+        assert_eq!(
+            parse_mixture("aloha-insertion", "few-unreliable").unwrap(),
+            "peg-center=100,peg-offset-2cm=25"
+        );
+    }
+
+    #[test]
+    fn scales_per_task() {
+        let aloha = scale("aloha-insertion", "cpu").unwrap();
+        assert_eq!((aloha.policy, aloha.steps), ("act", 12_000));
+        assert_eq!(scale("gap-reach", "quick").unwrap().policy, "diffusion");
+        assert!(scale("gap-reach", "huge").is_err());
     }
 }
