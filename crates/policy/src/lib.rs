@@ -22,6 +22,7 @@
 
 pub mod act;
 pub mod actor;
+pub mod adamw;
 pub mod config;
 pub mod diffusion;
 pub mod model;

@@ -8,6 +8,13 @@ impl Rng {
     pub fn new(seed: u64) -> Rng {
         Rng(seed ^ 0x2545_F491_4F6C_DD1D)
     }
+    /// The generator's whole state, for checkpoints ([`Rng::from_state`]).
+    pub fn state(&self) -> u64 {
+        self.0
+    }
+    pub fn from_state(state: u64) -> Rng {
+        Rng(state)
+    }
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;

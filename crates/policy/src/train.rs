@@ -3,18 +3,23 @@
 //!
 //! Run folder: `run.json` (the training request) and
 //! `checkpoints/step_XXXXXXX/{model.safetensors (the weights to act with: EMA
-//! for diffusion), raw.safetensors (the trained weights), config.json}`, each
-//! written atomically. A rerun with the same folder resumes from the latest
-//! checkpoint (weights and EMA restored; AdamW moments restart).
+//! for diffusion), raw.safetensors (the trained weights), config.json,
+//! optimizer.safetensors (AdamW's moments), train_state.json (step, batch
+//! sampler state)}`, each written atomically. A rerun with the same folder
+//! resumes from the latest checkpoint and takes the same steps the
+//! uninterrupted run would have: weights, EMA, moments and the sampler are
+//! restored, and ACT's dropout (LibTorch's global generator) is reseeded from
+//! (seed, step) before every step.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use demo_score_data::{atomic, DataError, Dataset, Location};
 use serde::{Deserialize, Serialize};
-use tch::nn::{self, OptimizerConfig};
+use tch::nn;
 use tch::{Device, Kind, Tensor};
 
+use crate::adamw::{AdamW, AdamWConfig};
 use crate::config::PolicyConfig;
 use crate::model::{Batch, CheckpointMeta, Model, Shapes};
 use crate::normalize::MinMax;
@@ -223,6 +228,22 @@ fn fit_meta(ds: &Dataset, req: &TrainRequest) -> Result<CheckpointMeta, DataErro
     })
 }
 
+/// LibTorch's generator is global: held while seeding and drawing from it
+/// (initialisation, ACT's dropout) so concurrent trainings in one process
+/// (tests, baselines) stay seeded.
+static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+const OPTIMIZER_FILE: &str = "optimizer.safetensors";
+const STATE_FILE: &str = "train_state.json";
+
+/// What a checkpoint needs beyond weights and moments to continue exactly.
+#[derive(Debug, Serialize, Deserialize)]
+struct TrainState {
+    step: usize,
+    /// The batch and noise sampler ([`Rng`]) as it stood after `step` steps.
+    sampler_state: u64,
+}
+
 /// One training run in memory: data windows, network, EMA, optimiser.
 /// [`train`] drives it with checkpoints; benchmarks time [`Trainer::step`].
 pub struct Trainer {
@@ -234,7 +255,7 @@ pub struct Trainer {
     ema: Option<(nn::VarStore, f64, f64)>,
     /// (EMA tensor, trained tensor) pairs, matched by name once.
     ema_pairs: Vec<(Tensor, Tensor)>,
-    opt: nn::Optimizer,
+    opt: AdamW,
     rng: Rng,
     device: Device,
     /// Steps taken so far (including those restored by [`Trainer::resume`]).
@@ -279,10 +300,7 @@ impl Trainer {
         let windows = windows(ds, &meta, frame_weights)?;
         let net_err =
             |e: String| DataError::bad(Location::file("the policy config").field("config"), e);
-        // LibTorch's generator is global: hold it while seeding and initialising
-        // so concurrent trainings in one process (tests, baselines) stay seeded.
-        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-        let init = INIT.lock().unwrap_or_else(|p| p.into_inner());
+        let init = TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner());
         tch::manual_seed(req.seed as i64);
         let vs = nn::VarStore::new(device);
         let model = Model::new(
@@ -319,14 +337,20 @@ impl Trainer {
             None => Vec::new(),
         };
         let optim = req.config.optim();
-        let opt = nn::AdamW {
-            beta1: optim.beta1,
-            beta2: optim.beta2,
-            wd: optim.weight_decay,
-            ..Default::default()
-        }
-        .build(&vs, optim.lr)
-        .map_err(tch_err("building AdamW"))?;
+        let trainable = vs
+            .variables()
+            .into_iter()
+            .filter(|(_, t)| t.requires_grad())
+            .collect();
+        let opt = AdamW::new(
+            trainable,
+            AdamWConfig {
+                beta1: optim.beta1,
+                beta2: optim.beta2,
+                eps: 1e-8,
+                weight_decay: optim.weight_decay,
+            },
+        );
         let mut vs = vs;
         let mut ema = ema;
         if let Some(dir) = init_dir {
@@ -352,7 +376,9 @@ impl Trainer {
         })
     }
 
-    /// Continue from a saved checkpoint (weights and EMA; AdamW restarts).
+    /// Continue from a saved checkpoint: weights, EMA, AdamW's moments and
+    /// the batch sampler (a checkpoint without the last two, from before they
+    /// were saved, restarts them).
     fn resume(&mut self, dir: &Path, step: usize) -> Result<(), DataError> {
         self.vs
             .load(dir.join("raw.safetensors"))
@@ -363,19 +389,46 @@ impl Trainer {
         }
         self.step = step;
         self.rng = Rng::new(self.req.seed.wrapping_add(step as u64 * 7919));
+        let opt_path = dir.join(OPTIMIZER_FILE);
+        if opt_path.exists() {
+            self.opt
+                .load(&opt_path)
+                .map_err(|e| DataError::bad(Location::file(&opt_path), e))?;
+        }
+        let state_path = dir.join(STATE_FILE);
+        if let Ok(text) = std::fs::read_to_string(&state_path) {
+            let state: TrainState = serde_json::from_str(&text)
+                .map_err(|e| DataError::bad(Location::file(&state_path), e.to_string()))?;
+            if state.step != step {
+                return Err(DataError::bad(
+                    Location::file(&state_path).field("step"),
+                    format!("{} in a checkpoint of step {step}", state.step),
+                ));
+            }
+            self.rng = Rng::from_state(state.sampler_state);
+        }
         Ok(())
     }
 
     /// One optimiser step on a fresh batch; returns the batch loss.
     pub fn step(&mut self) -> f64 {
         let optim = self.req.config.optim();
-        self.opt.set_lr(optim.lr_at(self.step, self.req.steps));
         let n = self.windows.index.len();
         let picks: Vec<usize> = (0..optim.batch).map(|_| self.rng.below(n)).collect();
         let (b, wts) = batch(&self.windows, &picks, &self.meta, self.device);
-        let per_sample = self.model.per_sample_loss(&b, &mut self.rng, true);
+        let per_sample = if matches!(self.model, Model::Act(_)) {
+            // Dropout draws from LibTorch's global generator: seed it from
+            // (seed, step), so a resumed run drops what this one would have.
+            let _global = TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner());
+            let mut mix = Rng::new(self.req.seed ^ (self.step as u64).rotate_left(32));
+            tch::manual_seed((mix.next_u64() >> 1) as i64);
+            self.model.per_sample_loss(&b, &mut self.rng, true)
+        } else {
+            self.model.per_sample_loss(&b, &mut self.rng, true)
+        };
         let loss = (per_sample * &wts).sum(Kind::Float) / wts.sum(Kind::Float);
-        self.opt.backward_step(&loss);
+        self.opt
+            .backward_step(&loss, optim.lr_at(self.step, self.req.steps));
         if let Some((_, power, max)) = &self.ema {
             // Diffusion Policy's EMA schedule: decay = 1 − (1 + step)^−power;
             // in place, ema ← ema + (1 − decay)·(θ − ema).
@@ -406,6 +459,18 @@ impl Trainer {
             self.vs
                 .save(tmp.join("raw.safetensors"))
                 .map_err(|e| DataError::runtime("saving weights", e))?;
+            self.opt
+                .save(&tmp.join(OPTIMIZER_FILE))
+                .map_err(|e| DataError::runtime("saving the optimiser state", e))?;
+            let state = TrainState {
+                step: self.step,
+                sampler_state: self.rng.state(),
+            };
+            std::fs::write(
+                tmp.join(STATE_FILE),
+                serde_json::to_string_pretty(&state).unwrap_or_default(),
+            )
+            .map_err(|e| DataError::io(format!("writing {STATE_FILE}"), e))?;
             std::fs::write(
                 tmp.join("config.json"),
                 serde_json::to_string_pretty(&m).unwrap_or_default(),

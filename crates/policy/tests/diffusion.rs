@@ -53,6 +53,13 @@ fn request_for(config: PolicyConfig, steps: usize) -> TrainRequest {
     }
 }
 
+/// A checkpoint's trained weights, by name.
+fn raw_weights(dir: &std::path::Path) -> Vec<(String, tch::Tensor)> {
+    let mut w = tch::Tensor::read_safetensors(dir.join("raw.safetensors")).unwrap();
+    w.sort_by(|a, b| a.0.cmp(&b.0));
+    w
+}
+
 fn success_rate(dir: &std::path::Path, episodes: u64) -> f32 {
     let mut ok = 0;
     for seed in 0..episodes {
@@ -120,7 +127,9 @@ fn reload_is_deterministic_and_training_resumes() {
     assert_eq!(act(4), act(4), "same checkpoint, same seed, same actions");
     assert_ne!(act(4), act(5));
 
-    // Kill after the first checkpoint: the rerun resumes from step 50.
+    // Kill after the first checkpoint: the rerun resumes from step 50 and,
+    // with AdamW's moments and the sampler restored, ends on the same weights.
+    let uninterrupted = raw_weights(&dir);
     std::fs::remove_dir_all(&dir).unwrap();
     assert_eq!(saved_checkpoints(run.path()), vec![50]);
     let mut first_step = None;
@@ -136,6 +145,11 @@ fn reload_is_deterministic_and_training_resumes() {
     )
     .unwrap();
     assert_eq!(saved_checkpoints(run.path()), vec![50, 100]);
+    let resumed = raw_weights(&dir);
+    assert_eq!(resumed.len(), uninterrupted.len());
+    for ((name, a), (_, b)) in resumed.iter().zip(&uninterrupted) {
+        assert!(a.equal(b), "{name} differs after resuming");
+    }
     assert_eq!(
         first_step,
         Some(100),
@@ -172,7 +186,7 @@ fn act_imitates_one_strategy_on_the_fast_task() {
     });
     train(
         &demos,
-        &request_for(config, steps),
+        &request_for(config.clone(), steps),
         run.path(),
         None,
         tch::Device::Cpu,
@@ -180,6 +194,21 @@ fn act_imitates_one_strategy_on_the_fast_task() {
     )
     .unwrap();
     let dir = checkpoint_path(run.path(), None).unwrap();
+    // Resuming from step 400 ends on the same weights (dropout included).
+    let final_weights = raw_weights(&dir);
+    std::fs::remove_dir_all(&dir).unwrap();
+    train(
+        &demos,
+        &request_for(config.clone(), steps),
+        run.path(),
+        None,
+        tch::Device::Cpu,
+        &mut |_| {},
+    )
+    .unwrap();
+    for ((name, a), (_, b)) in raw_weights(&dir).iter().zip(&final_weights) {
+        assert!(a.equal(b), "{name} differs after resuming");
+    }
     let rate = success_rate(&dir, 20);
     eprintln!("gap-reach, 30 `wide` demos, ACT cpu, {steps} steps: success {rate}");
     assert!(rate >= 0.9, "success {rate}");
