@@ -64,11 +64,17 @@ impl AdamW {
         &self.params
     }
 
-    /// Gradients of `loss` for every parameter (fresh tensors, so nothing
-    /// accumulates and nothing needs zeroing), then one update at `lr`.
+    /// Backpropagate `loss`, take one update at `lr`, zero the gradients.
+    /// (Accumulating into `.grad` and zeroing measured faster than taking
+    /// fresh gradients with `run_backward`: 220 vs 200 steps/s for the MLP
+    /// denoiser, and no slower for the U-Net.)
     pub fn backward_step(&mut self, loss: &Tensor, lr: f64) {
-        let grads = Tensor::run_backward(&[loss], &self.params, false, false);
+        loss.backward();
+        let grads: Vec<Tensor> = self.params.iter().map(Tensor::grad).collect();
         self.step(&grads, lr);
+        for p in &mut self.params {
+            p.zero_grad();
+        }
     }
 
     /// One update with the given gradients (same order as [`Self::parameters`]).
@@ -180,8 +186,8 @@ fn fused_cpu(
     // SAFETY: `fusable` checked all four are contiguous f32 CPU tensors of n
     // elements. p, m and v are distinct allocations owned by this optimiser
     // (moments are created by `zeros_like`, parameters by the VarStore) and g
-    // is a fresh gradient, so the mutable slices do not alias; no other
-    // thread touches them while the update runs.
+    // is the parameter's own gradient buffer, so the mutable slices do not
+    // alias; no other thread touches them while the update runs.
     let (p, g, m, v) = unsafe {
         (
             std::slice::from_raw_parts_mut(p.data_ptr() as *mut f32, n),
@@ -193,14 +199,12 @@ fn fused_cpu(
     let (b1, b2) = (c.beta1 as f32, c.beta2 as f32);
     let (decay, step_size) = (decay as f32, step_size as f32);
     let (inv_bias2_sqrt, eps) = (1.0 / bias2_sqrt as f32, c.eps as f32);
+    // Zipped iterators: no bounds checks, so the loop vectorises.
     let update = |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
-        for i in 0..p.len() {
-            let gi = g[i];
-            let mi = b1 * m[i] + (1.0 - b1) * gi;
-            let vi = b2 * v[i] + (1.0 - b2) * gi * gi;
-            m[i] = mi;
-            v[i] = vi;
-            p[i] = p[i] * decay - step_size * mi / (vi.sqrt() * inv_bias2_sqrt + eps);
+        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p = *p * decay - step_size * *m / (v.sqrt() * inv_bias2_sqrt + eps);
         }
     };
     if n < 2 * CHUNK {
