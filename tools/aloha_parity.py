@@ -54,35 +54,45 @@ class Physics:
         self.data = data
 
 
-def reset(model, data, seed, constants, utils):
-    """InsertionTask.initialize_episode on plain mujoco (reset_context = resetData … forward)."""
-    mujoco.mj_resetData(model, data)
-    data.qpos[:16] = constants.START_ARM_POSE
-    data.ctrl[:] = constants.START_ARM_POSE
-    data.qpos[-14:] = np.concatenate(utils.sample_insertion_pose(seed))  # (peg, socket)
-    mujoco.mj_forward(model, data)
+class Scene:
+    """gym-aloha's insertion scene and task code on plain mujoco (dm_control and gymnasium stubbed)."""
+
+    def __init__(self):
+        stub_modules()
+        self.sim = importlib.import_module("gym_aloha.tasks.sim")
+        self.utils = importlib.import_module("gym_aloha.utils")
+        self.constants = importlib.import_module("gym_aloha.constants")
+        assets = os.path.join(os.path.dirname(self.sim.__file__), "..", "assets")
+        self.model = mujoco.MjModel.from_xml_path(f"{assets}/bimanual_viperx_insertion.xml")
+        self.data = mujoco.MjData(self.model)
+        self.physics = Physics(self.model, self.data)
+        self.task = self.sim.InsertionTask()
+
+    def reset(self, seed):
+        """InsertionTask.initialize_episode (reset_context = resetData … forward)."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:16] = self.constants.START_ARM_POSE
+        self.data.ctrl[:] = self.constants.START_ARM_POSE
+        self.data.qpos[-14:] = np.concatenate(self.utils.sample_insertion_pose(seed))  # (peg, socket)
+        mujoco.mj_forward(self.model, self.data)
+
+    def step(self, action):
+        """One control step as dm_control's legacy step takes it: 10 physics steps, then mj_step1."""
+        self.task.before_step(action, self.physics)
+        for _ in range(10):
+            mujoco.mj_step(self.model, self.data)
+        mujoco.mj_step1(self.model, self.data)
 
 
 def main():
     actions_path, seed, out_path = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-    stub_modules()
-    sim = importlib.import_module("gym_aloha.tasks.sim")
-    utils = importlib.import_module("gym_aloha.utils")
-    constants = importlib.import_module("gym_aloha.constants")
-    assets = os.path.join(os.path.dirname(sim.__file__), "..", "assets")
-    model = mujoco.MjModel.from_xml_path(f"{assets}/bimanual_viperx_insertion.xml")
-    data = mujoco.MjData(model)
-    physics = Physics(model, data)
-    task = sim.InsertionTask()
-    reset(model, data, seed, constants, utils)
+    scene = Scene()
+    scene.reset(seed)
     qpos, reward = [], []
     for a in json.load(open(actions_path)):
-        task.before_step(np.asarray(a, dtype=np.float64), physics)
-        for _ in range(10):
-            mujoco.mj_step(model, data)
-        mujoco.mj_step1(model, data)
-        qpos.append(data.qpos.tolist())
-        reward.append(task.get_reward(physics))
+        scene.step(np.asarray(a, dtype=np.float64))
+        qpos.append(scene.data.qpos.tolist())
+        reward.append(scene.task.get_reward(scene.physics))
     json.dump({"qpos": qpos, "reward": reward, "mujoco": mujoco.__version__}, open(out_path, "w"))
 
 

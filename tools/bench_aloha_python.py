@@ -10,7 +10,6 @@ Usage: python bench_aloha_python.py ACTIONS.json EPISODES
   ACTIONS.json: the 14-d joint actions of one episode (demo-score writes the
   peg-center demo's), replayed for every episode.
 """
-import importlib
 import json
 import os
 import sys
@@ -20,31 +19,21 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from aloha_parity import Physics, reset, stub_modules  # noqa: E402
+from aloha_parity import Scene  # noqa: E402
 
 
 def main():
     actions = [np.asarray(a, dtype=np.float64) for a in json.load(open(sys.argv[1]))]
     episodes = int(sys.argv[2])
-    stub_modules()
-    sim = importlib.import_module("gym_aloha.tasks.sim")
-    utils = importlib.import_module("gym_aloha.utils")
-    constants = importlib.import_module("gym_aloha.constants")
-    assets = os.path.join(os.path.dirname(sim.__file__), "..", "assets")
-    model = mujoco.MjModel.from_xml_path(f"{assets}/bimanual_viperx_insertion.xml")
-    data = mujoco.MjData(model)
-    physics = Physics(model, data)
-    task = sim.InsertionTask()
+    scene = Scene()
+    sim, physics = scene.sim, scene.physics
     steps = 0
     t0 = time.perf_counter()
     for seed in range(episodes):
-        reset(model, data, seed, constants, utils)
+        scene.reset(seed)
         for t in range(400):
-            task.before_step(actions[min(t, len(actions) - 1)], physics)
-            for _ in range(10):
-                mujoco.mj_step(model, data)
-            mujoco.mj_step1(model, data)
-            task.get_reward(physics)
+            scene.step(actions[min(t, len(actions) - 1)])
+            scene.task.get_reward(physics)
             # The observation gym-aloha builds (qpos, qvel, env_state), without images.
             sim.BimanualViperXTask.get_qpos(physics)
             sim.BimanualViperXTask.get_qvel(physics)

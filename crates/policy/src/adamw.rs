@@ -80,18 +80,14 @@ impl AdamW {
     /// One update with the given gradients (same order as [`Self::parameters`]).
     pub fn step(&mut self, grads: &[Tensor], lr: f64) {
         self.steps += 1;
-        let c = self.cfg;
-        let bias1 = 1.0 - c.beta1.powi(self.steps as i32);
-        let bias2_sqrt = (1.0 - c.beta2.powi(self.steps as i32)).sqrt();
-        let step_size = lr / bias1;
-        let decay = 1.0 - lr * c.weight_decay;
+        let k = Coeffs::at(self.cfg, self.steps, lr);
         tch::no_grad(|| {
             for (i, g) in grads.iter().enumerate() {
                 let (p, m, v) = (&self.params[i], &self.exp_avg[i], &self.exp_avg_sq[i]);
                 if self.fused && fusable(&[p, g, m, v]) {
-                    fused_cpu(p, g, m, v, c, decay, step_size, bias2_sqrt);
+                    fused_cpu(p, g, m, v, &k);
                 } else {
-                    update_ops(p, g, m, v, c, decay, step_size, bias2_sqrt);
+                    update_ops(p, g, m, v, &k);
                 }
             }
         });
@@ -144,24 +140,40 @@ impl AdamW {
     }
 }
 
-/// The same update as in-place tensor ops (any device).
-#[allow(clippy::too_many_arguments)]
-fn update_ops(
-    p: &Tensor,
-    g: &Tensor,
-    m: &Tensor,
-    v: &Tensor,
-    c: AdamWConfig,
+/// One step's coefficients, shared by every parameter.
+struct Coeffs {
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    /// θ is scaled by this first (decoupled weight decay: 1 − lr·λ).
     decay: f64,
+    /// lr / (1 − β1ᵗ).
     step_size: f64,
+    /// √(1 − β2ᵗ).
     bias2_sqrt: f64,
-) {
+}
+
+impl Coeffs {
+    fn at(c: AdamWConfig, steps: i64, lr: f64) -> Coeffs {
+        Coeffs {
+            beta1: c.beta1,
+            beta2: c.beta2,
+            eps: c.eps,
+            decay: 1.0 - lr * c.weight_decay,
+            step_size: lr / (1.0 - c.beta1.powi(steps as i32)),
+            bias2_sqrt: (1.0 - c.beta2.powi(steps as i32)).sqrt(),
+        }
+    }
+}
+
+/// The same update as in-place tensor ops (any device).
+fn update_ops(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, k: &Coeffs) {
     let (mut p, mut m, mut v) = (p.shallow_clone(), m.shallow_clone(), v.shallow_clone());
-    let _ = m.lerp_(g, 1.0 - c.beta1);
-    let _ = v.lerp_(&g.square(), 1.0 - c.beta2);
-    let denom = v.sqrt() / bias2_sqrt + c.eps;
-    let _ = p.g_mul_scalar_(decay);
-    let _ = p.g_sub_(&(m.g_div(&denom) * step_size));
+    let _ = m.lerp_(g, 1.0 - k.beta1);
+    let _ = v.lerp_(&g.square(), 1.0 - k.beta2);
+    let denom = v.sqrt() / k.bias2_sqrt + k.eps;
+    let _ = p.g_mul_scalar_(k.decay);
+    let _ = p.g_sub_(&(m.g_div(&denom) * k.step_size));
 }
 
 fn fusable(ts: &[&Tensor]) -> bool {
@@ -171,17 +183,7 @@ fn fusable(ts: &[&Tensor]) -> bool {
 }
 
 /// θ ← θ·decay − step·m̂/(√v/√(1−β2ᵗ) + ε), with m, v updated in the same pass.
-#[allow(clippy::too_many_arguments)]
-fn fused_cpu(
-    p: &Tensor,
-    g: &Tensor,
-    m: &Tensor,
-    v: &Tensor,
-    c: AdamWConfig,
-    decay: f64,
-    step_size: f64,
-    bias2_sqrt: f64,
-) {
+fn fused_cpu(p: &Tensor, g: &Tensor, m: &Tensor, v: &Tensor, k: &Coeffs) {
     let n = p.numel();
     // SAFETY: `fusable` checked all four are contiguous f32 CPU tensors of n
     // elements. p, m and v are distinct allocations owned by this optimiser
@@ -196,9 +198,9 @@ fn fused_cpu(
             std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, n),
         )
     };
-    let (b1, b2) = (c.beta1 as f32, c.beta2 as f32);
-    let (decay, step_size) = (decay as f32, step_size as f32);
-    let (inv_bias2_sqrt, eps) = (1.0 / bias2_sqrt as f32, c.eps as f32);
+    let (b1, b2) = (k.beta1 as f32, k.beta2 as f32);
+    let (decay, step_size) = (k.decay as f32, k.step_size as f32);
+    let (inv_bias2_sqrt, eps) = (1.0 / k.bias2_sqrt as f32, k.eps as f32);
     // Zipped iterators: no bounds checks, so the loop vectorises.
     let update = |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
         for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {

@@ -416,16 +416,17 @@ impl Trainer {
         let n = self.windows.index.len();
         let picks: Vec<usize> = (0..optim.batch).map(|_| self.rng.below(n)).collect();
         let (b, wts) = batch(&self.windows, &picks, &self.meta, self.device);
-        let per_sample = if matches!(self.model, Model::Act(_)) {
-            // Dropout draws from LibTorch's global generator: seed it from
-            // (seed, step), so a resumed run drops what this one would have.
-            let _global = TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner());
+        // ACT's dropout draws from LibTorch's global generator: seed it from
+        // (seed, step), so a resumed run drops what this one would have, and
+        // hold it through the forward pass.
+        let dropout_seeded = matches!(self.model, Model::Act(_)).then(|| {
+            let global = TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner());
             let mut mix = Rng::new(self.req.seed ^ (self.step as u64).rotate_left(32));
             tch::manual_seed((mix.next_u64() >> 1) as i64);
-            self.model.per_sample_loss(&b, &mut self.rng, true)
-        } else {
-            self.model.per_sample_loss(&b, &mut self.rng, true)
-        };
+            global
+        });
+        let per_sample = self.model.per_sample_loss(&b, &mut self.rng, true);
+        drop(dropout_seeded);
         let loss = (per_sample * &wts).sum(Kind::Float) / wts.sum(Kind::Float);
         self.opt
             .backward_step(&loss, optim.lr_at(self.step, self.req.steps));

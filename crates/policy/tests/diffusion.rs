@@ -184,28 +184,23 @@ fn act_imitates_one_strategy_on_the_fast_task() {
         },
         ..ActConfig::cpu()
     });
-    train(
-        &demos,
-        &request_for(config.clone(), steps),
-        run.path(),
-        None,
-        tch::Device::Cpu,
-        &mut |_| {},
-    )
-    .unwrap();
+    let train_into_run = || {
+        train(
+            &demos,
+            &request_for(config.clone(), steps),
+            run.path(),
+            None,
+            tch::Device::Cpu,
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    train_into_run();
     let dir = checkpoint_path(run.path(), None).unwrap();
     // Resuming from step 400 ends on the same weights (dropout included).
     let final_weights = raw_weights(&dir);
     std::fs::remove_dir_all(&dir).unwrap();
-    train(
-        &demos,
-        &request_for(config.clone(), steps),
-        run.path(),
-        None,
-        tch::Device::Cpu,
-        &mut |_| {},
-    )
-    .unwrap();
+    train_into_run();
     for ((name, a), (_, b)) in raw_weights(&dir).iter().zip(&final_weights) {
         assert!(a.equal(b), "{name} differs after resuming");
     }
