@@ -45,7 +45,9 @@ pub struct TrainArgs {
     /// Condition on each episode's success label (return-conditioned policy; set to 1 when acting).
     #[arg(long)]
     pub success_flag: bool,
-    /// ACT only: temporal ensembling with this coefficient (ACT uses 0.01).
+    /// ACT only: temporal ensembling with this coefficient (ACT uses 0.01;
+    /// the `cpu` preset's default); 0 turns it off (execute `n_action_steps`
+    /// of each chunk).
     #[arg(long)]
     pub temporal_ensemble: Option<f64>,
     /// cpu | cuda | auto (CUDA when LibTorch sees a GPU).
@@ -89,7 +91,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     }
     if let Some(k) = a.temporal_ensemble {
         match &mut config {
-            PolicyConfig::Act(c) => c.temporal_ensemble_coeff = Some(k),
+            PolicyConfig::Act(c) => c.temporal_ensemble_coeff = (k > 0.0).then_some(k),
             PolicyConfig::Diffusion(_) => {
                 return Err(CliError::bad_input(
                     "--temporal-ensemble applies to --policy act only",

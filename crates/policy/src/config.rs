@@ -179,7 +179,11 @@ impl ActConfig {
         }
     }
 
-    /// A small ACT for CPUs: chunk 16 (8 executed), d 64, 2+2 encoder layers.
+    /// A small ACT for CPUs: chunk 16, d 64, 2+2 encoder layers, acting with
+    /// ACT's temporal ensembling (coefficient 0.01, as ACT's simulated tasks
+    /// use). Why ensembling: on ALOHA insertion the same 12k-step policy
+    /// succeeds 48% with it, 45% executing whole chunks, 17% executing 8 of
+    /// 16 and 6% re-planning every step (100 episodes each).
     pub fn cpu() -> Self {
         ActConfig {
             chunk_size: 16,
@@ -193,7 +197,7 @@ impl ActConfig {
             latent_dim: 16,
             dropout: 0.1,
             kl_weight: 10.0,
-            temporal_ensemble_coeff: None,
+            temporal_ensemble_coeff: Some(0.01),
             sample_latent: false,
             optim: OptimConfig {
                 lr: 5e-4,

@@ -107,6 +107,8 @@ fn act_with_sampled_latent_picks_both_modes() {
     let cfg = ActConfig {
         sample_latent: true,
         kl_weight: 1.0,
+        // Each chunk draws its own latent; ensembling would average the draws.
+        temporal_ensemble_coeff: None,
         optim: fast_optim(64, 1e-3),
         ..ActConfig::cpu()
     };
