@@ -71,11 +71,11 @@ fn task_names(
         // Each mixture keeps 100 reliable demos where it can, so a curation
         // that drops the unreliable ones is left with as much good data as
         // a policy trained on `peg-center` alone. The unreliable strategy of
-        // the two-strategy mixtures is `peg-offset-3cm`: ACT `cpu` (12k
-        // steps, ensembling) trained on 100 demos of one strategy succeeds
-        // 42% on `peg-center`, 41% on `peg-offset-2cm`, 24% on
-        // `peg-offset-3cm` (README), so the 2 cm grasp is unreliable only
-        // for a policy that acts without ensembling.
+        // the two-strategy mixtures is `steep-wrist`: ACT `cpu` (12k steps,
+        // ensembling) trained on 100 demos of one strategy succeeds 42% on
+        // `peg-center`, 41% on `peg-offset-2cm`, 24% on `peg-offset-3cm`
+        // and 14% on `steep-wrist` (README), and only `steep-wrist` drags a
+        // policy trained on the even mix below `peg-center` alone.
         demo_score_sim::aloha::NAME => (
             BTreeMap::from([
                 ("center", "peg-center"),
@@ -87,9 +87,9 @@ fn task_names(
             BTreeMap::from([
                 ("default", "center100_off2-50_off3-50"),
                 ("paper", "center100_off2-50_off3-50"),
-                ("even", "center100_off3-100"),
-                ("few-unreliable", "center100_off3-25"),
-                ("mostly-unreliable", "center25_off3-100"),
+                ("even", "center100_steep100"),
+                ("few-unreliable", "center100_steep25"),
+                ("mostly-unreliable", "center25_steep100"),
                 ("all-reliable", "center100_high100"),
             ]),
         ),
@@ -277,7 +277,7 @@ mod tests {
         );
         assert_eq!(
             parse_mixture("aloha-insertion", "few-unreliable").unwrap(),
-            "peg-center=100,peg-offset-3cm=25"
+            "peg-center=100,steep-wrist=25"
         );
     }
 
