@@ -527,7 +527,9 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
     ctx.clear(&base, "base")?;
     let base_req = ctx.request(even_checkpoints(cfg.steps, cfg.checkpoints), false, None);
     let t = ctx.train_run(&demos, &base_req, &base, None, "base")?;
-    ctx.timings.insert("train base".into(), t);
+    if t > 0.0 {
+        ctx.timings.insert("train base".into(), t);
+    }
     let steps = saved_checkpoints(&base);
 
     // 3. Rollouts per checkpoint.
@@ -859,8 +861,14 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
                 &eval_path,
                 &json!({"method": m, "success": r, "seconds": secs, "interval": "90% Wilson score"}),
             )?;
+            ctx.timings.insert(format!("eval {m}"), secs);
             (r, secs)
         };
+        // Base's training is timed as its own stage; a policy found trained
+        // already (0 s) did no work in this invocation.
+        if m != "base" && secs > 0.0 {
+            ctx.timings.insert(format!("train {m}"), secs);
+        }
         log(&format!(
             "{m}: success {:.1}% [{:.1}, {:.1}]",
             100.0 * rate.rate,

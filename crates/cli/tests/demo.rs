@@ -133,6 +133,15 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     for x in r["results"].as_array().unwrap() {
         assert_eq!(x["success"]["episodes"], 16, "{x}");
     }
+    // The resumed invocation times what it ran, retraining and evaluation included.
+    let t = &read(&out.join("run.json"))["timings_seconds_this_invocation"];
+    for k in ["train auto-il", "eval base", "eval demo-score-no-cv"] {
+        assert!(t[k].as_f64().is_some_and(|s| s > 0.0), "{k}: {t}");
+    }
+    assert!(
+        t.get("train base").is_none(),
+        "base was trained before the kill: {t}"
+    );
     for f in [
         "results.md",
         "results.csv",
