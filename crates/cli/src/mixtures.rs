@@ -74,8 +74,8 @@ fn task_names(
         // the two-strategy mixtures is `steep-wrist`: ACT `cpu` (12k steps,
         // ensembling) trained on 100 demos of one strategy succeeds 42% on
         // `peg-center`, 41% on `peg-offset-2cm`, 24% on `peg-offset-3cm`
-        // and 14% on `steep-wrist` (README), and only `steep-wrist` drags a
-        // policy trained on the even mix below `peg-center` alone.
+        // and 14% on `steep-wrist` (README); of the even mixes measured, only
+        // the one with `steep-wrist` trains a policy below `peg-center` alone.
         demo_score_sim::aloha::NAME => (
             BTreeMap::from([
                 ("center", "peg-center"),

@@ -419,7 +419,9 @@ impl Ctx<'_> {
                 }
             },
         )?;
-        Ok(t.elapsed().as_secs_f64())
+        let secs = t.elapsed().as_secs_f64();
+        self.timings.insert(format!("train {what}"), secs);
+        Ok(secs)
     }
 }
 
@@ -526,10 +528,7 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
     let base = out.join("base");
     ctx.clear(&base, "base")?;
     let base_req = ctx.request(even_checkpoints(cfg.steps, cfg.checkpoints), false, None);
-    let t = ctx.train_run(&demos, &base_req, &base, None, "base")?;
-    if t > 0.0 {
-        ctx.timings.insert("train base".into(), t);
-    }
+    let base_train_secs = ctx.train_run(&demos, &base_req, &base, None, "base")?;
     let steps = saved_checkpoints(&base);
 
     // 3. Rollouts per checkpoint.
@@ -706,7 +705,7 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
                 demos.episodes.len(),
                 strategies_all(&demos, None),
                 0,
-                ctx.timings.get("train base").copied().unwrap_or(0.0),
+                base_train_secs,
             ),
             "auto-il" => {
                 let succ: Vec<Dataset> = all_rollouts.iter().map(|d| successes(d)).collect();
@@ -864,11 +863,6 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
             ctx.timings.insert(format!("eval {m}"), secs);
             (r, secs)
         };
-        // Base's training is timed as its own stage; a policy found trained
-        // already (0 s) did no work in this invocation.
-        if m != "base" && secs > 0.0 {
-            ctx.timings.insert(format!("train {m}"), secs);
-        }
         log(&format!(
             "{m}: success {:.1}% [{:.1}, {:.1}]",
             100.0 * rate.rate,
