@@ -261,8 +261,12 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         println!("demos kept {} / {}", s["demos_kept"], s["demos_total"]);
         if let Some(per) = s["demos_per_strategy"].as_object() {
             for (name, v) in per {
+                let distance = s["coverage"]["rollout_distance_per_strategy"][name]
+                    .as_f64()
+                    .map(|d| format!(", distance to rollouts {d:.2}"))
+                    .unwrap_or_default();
                 println!(
-                    "  {name}: kept {} dropped {} ({:.0}%)",
+                    "  {name}: kept {} dropped {} ({:.0}%){distance}",
                     v["kept"],
                     v["dropped"],
                     100.0 * v["keep_rate"].as_f64().unwrap_or(0.0)
@@ -273,6 +277,9 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             "successful rollouts kept {} / {}",
             s["successful_rollouts_kept"], s["successful_rollouts"]
         );
+        if let Some(w) = extrapolation_warning(s) {
+            eprintln!("{w}");
+        }
         if result.windows_total > 0 {
             println!(
                 "windows kept {} / {}",
@@ -283,4 +290,35 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         println!("curated in {elapsed:.1} s; outputs in {}", a.out.display());
     }
     Ok(())
+}
+
+/// A warning when demos lie outside the chosen classifier's rollouts, naming
+/// how many per strategy: their scores are extrapolation, not evidence.
+pub fn extrapolation_warning(summary: &serde_json::Value) -> Option<String> {
+    let c = &summary["coverage"];
+    let n = c["demos_extrapolated"].as_u64().unwrap_or(0);
+    if n == 0 {
+        return None;
+    }
+    let per: Vec<String> = c["demos_extrapolated_per_strategy"]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .filter(|(_, v)| v["extrapolated"].as_u64().unwrap_or(0) > 0)
+                .map(|(k, v)| format!("{k} {}/{}", v["extrapolated"], v["of"]))
+                .collect()
+        })
+        .unwrap_or_default();
+    let per = if per.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", per.join(", "))
+    };
+    Some(format!(
+        "warning: {n} of {} demos{per} lie mostly outside the rollouts the chosen classifier was trained on \
+         (over half their frames are farther from every rollout frame than 99% of rollout frames are from another rollout); \
+         their scores are extrapolation, not evidence. The policy may never have tried their strategy: \
+         check the rollouts cover it (per-demo `outside_rollouts` in scores.csv)",
+        summary["demos_total"]
+    ))
 }

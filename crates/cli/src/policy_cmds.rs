@@ -24,6 +24,11 @@ pub struct TrainArgs {
     /// cpu (MLP denoiser / small ACT) | paper (U-Net [256, 512, 1024] / LeRobot's ACT; for GPUs).
     #[arg(long, default_value = "cpu")]
     pub preset: String,
+    /// A policy config as JSON, replacing --policy/--preset: the `config`
+    /// object of any checkpoint's config.json is one (edit a preset's to
+    /// tune it). --batch, --lr and --temporal-ensemble still override it.
+    #[arg(long, conflicts_with_all = ["policy", "preset"])]
+    pub policy_config: Option<PathBuf>,
     #[arg(long, default_value_t = 20000)]
     pub steps: usize,
     /// Number of evenly spaced checkpoints (the last at --steps).
@@ -77,7 +82,15 @@ fn default_keys(
 }
 
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
-    let mut config = PolicyConfig::preset(&a.policy, &a.preset).map_err(CliError::bad_input)?;
+    let mut config = match &a.policy_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
+            serde_json::from_str::<PolicyConfig>(&text)
+                .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?
+        }
+        None => PolicyConfig::preset(&a.policy, &a.preset).map_err(CliError::bad_input)?,
+    };
     let device = parse_device(&a.device).map_err(CliError::bad_input)?;
     if a.threads > 0 {
         tch::set_num_threads(a.threads);
@@ -99,6 +112,11 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
             }
         }
     }
+    let config_name = config.name();
+    let config_source = match &a.policy_config {
+        Some(p) => p.display().to_string(),
+        None => a.preset.clone(),
+    };
     let (obs_keys, action_key) = default_keys(&ds, &a.obs, &a.action);
     let req = TrainRequest {
         config,
@@ -123,8 +141,8 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     bar.finish_and_clear();
     println!(
         "trained {} ({}, {}) for {} steps on {} demos on {device:?}; checkpoints at steps {saved:?} in {}",
-        a.policy,
-        a.preset,
+        config_name,
+        config_source,
         if a.success_flag { "success-conditioned" } else { "unconditioned" },
         a.steps,
         ds.episodes.len(),

@@ -159,7 +159,10 @@ fn lerobot_end_to_end() {
     // Demos lack next.success, so the combination keeps their common features.
     assert_eq!(s["demos_plus_rollouts_written_as"], "common-features");
     let csv = std::fs::read_to_string(out.join("scores.csv")).unwrap();
-    assert!(csv.starts_with("episode_index,length,score,keep,strategy\n"));
+    assert!(csv.starts_with(
+        "episode_index,length,score,keep,strategy,outside_rollouts,rollout_distance,extrapolated\n"
+    ));
+    assert!(s["coverage"]["radius"].as_f64().unwrap() > 0.0);
     assert_eq!(csv.lines().count(), 61);
 
     // Same seed: byte-identical scores.json.

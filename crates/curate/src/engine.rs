@@ -6,6 +6,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::config::{ClassifierKind, CurateConfig, Level, Threshold};
+use crate::coverage::{coverage, Coverage};
 use crate::features::{check_same_dims, Normalizer, StateMatrix};
 use crate::mlp::{AdamW, Mlp, Trainer};
 use crate::rng::Rng;
@@ -81,6 +82,9 @@ pub struct CurateResult {
     /// The feature keys used (after defaulting) and their total width.
     pub features: Vec<String>,
     pub input_dims: usize,
+    /// How much of each demo lies outside the chosen classifier's training
+    /// rollouts (where its score is extrapolation).
+    pub coverage: Coverage,
 }
 
 fn bad(ds: &Dataset, message: impl Into<String>) -> DataError {
@@ -131,6 +135,21 @@ struct TrainData {
     offsets: Vec<usize>,
     rollouts: usize,
     successes: usize,
+}
+
+/// The frames of `episodes` of `m`, as a matrix of their own.
+fn select(m: &StateMatrix, episodes: &[usize]) -> StateMatrix {
+    let mut out = StateMatrix {
+        dims: m.dims,
+        values: Vec::new(),
+        offsets: vec![0],
+    };
+    for &e in episodes {
+        out.values.extend_from_slice(m.episode(e));
+        out.offsets
+            .push(out.offsets.last().unwrap_or(&0) + m.episode_len(e));
+    }
+    out
 }
 
 fn gather(m: &StateMatrix, labels: &[f32], episodes: &[usize], cfg: &CurateConfig) -> TrainData {
@@ -393,6 +412,8 @@ pub fn curate(
         };
         let (chosen, reports, gamma, demo_scores, rollout_probs) =
             traj::train_and_score(&inputs, cfg, progress)?;
+        let (set, eps) = &cand_eps[chosen];
+        let coverage = coverage(&demo_m, &select(&set_m[*set], eps));
         let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
             .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
             .collect();
@@ -425,6 +446,7 @@ pub fn curate(
             normalizer,
             features: keys.clone(),
             input_dims: dims,
+            coverage,
         });
     }
 
@@ -472,6 +494,7 @@ pub fn curate(
     };
     let own_probs = pool.install(|| score_states(model, &own_m));
     let gamma = gamma_from(&own_probs, &own.offsets, cfg.threshold);
+    let coverage = pool.install(|| coverage(&demo_m, &own_m));
 
     let demo_probs = pool.install(|| score_states(model, &demo_m));
     if let Some(i) = demo_probs.iter().position(|p| !p.is_finite()) {
@@ -516,6 +539,7 @@ pub fn curate(
         normalizer,
         features: keys,
         input_dims: dims,
+        coverage,
     })
 }
 

@@ -11,12 +11,15 @@
 //! 2. γ = the winner's mean probability on its own training rollouts.
 //! 3. Demos (and successful rollouts) scoring above γ are kept; at chunk level,
 //!    policy training windows are kept instead.
+//! 4. Each demo's coverage by the chosen classifier's rollouts is measured
+//!    ([`coverage`]): a demo mostly outside them was scored by extrapolation.
 //!
 //! Everything is deterministic given [`CurateConfig::seed`]. The crate knows
 //! nothing of files beyond `demo-score-data`'s `Dataset`; writing the output
 //! folder is the CLI's job (`demo-score curate`).
 
 pub mod config;
+pub mod coverage;
 pub mod engine;
 pub mod features;
 pub mod mlp;

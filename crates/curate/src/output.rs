@@ -10,6 +10,7 @@ use demo_score_plot::{write_histogram, write_line_chart, Histogram, LineChart};
 use serde_json::{json, Value};
 
 use crate::config::CurateConfig;
+use crate::coverage;
 use crate::engine::{CurateResult, RolloutSet};
 
 pub struct OutputOptions {
@@ -75,6 +76,7 @@ pub fn summary(
             }
         }
     }
+    let extrapolated = r.coverage.extrapolated();
     json!({
         "tool": format!("demo-score {}", env!("CARGO_PKG_VERSION")),
         "demos": path_of(demos),
@@ -103,7 +105,51 @@ pub fn summary(
         "successful_rollouts_per_strategy": Value::Object(rollout_strategies.into_iter().map(|(s, (k, d))| (s, json!({"kept": k, "dropped": d}))).collect()),
         "windows_total": r.windows_total,
         "windows_kept": r.kept_windows.len(),
+        "coverage": {
+            "what": "distances in standardised units to the nearest frame of the chosen classifier's training rollouts; `rollout_distance` is a demo's median in units of `typical_distance`, the median distance of a rollout frame to another rollout; a frame is outside beyond `radius`, the 0.99 quantile of those; a demo with over half its frames outside was scored by extrapolation",
+            "radius": r.coverage.radius,
+            "quantile": coverage::QUANTILE,
+            "typical_distance": r.coverage.typical,
+            "rollout_distance_per_strategy": distance_by_strategy(demos, &r.coverage.distance),
+            "demos_extrapolated": extrapolated.iter().filter(|&&x| x).count(),
+            "demos_extrapolated_per_strategy": extrapolated_by_strategy(demos, &extrapolated),
+        },
     })
+}
+
+/// Per strategy: median of the demos' `rollout_distance`.
+fn distance_by_strategy(ds: &Dataset, distance: &[f32]) -> Value {
+    let mut m: BTreeMap<String, Vec<f32>> = BTreeMap::new();
+    for (ep, &x) in ds.episodes.iter().zip(distance) {
+        if let Some(s) = &ep.strategy {
+            m.entry(s.clone()).or_default().push(x);
+        }
+    }
+    Value::Object(
+        m.into_iter()
+            .map(|(s, mut v)| {
+                v.sort_by(f32::total_cmp);
+                (s, json!(v[v.len() / 2]))
+            })
+            .collect(),
+    )
+}
+
+/// Per strategy: how many demos were scored by extrapolation, of how many.
+fn extrapolated_by_strategy(ds: &Dataset, flags: &[bool]) -> Value {
+    let mut m: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    for (ep, &x) in ds.episodes.iter().zip(flags) {
+        if let Some(s) = &ep.strategy {
+            let e = m.entry(s.clone()).or_default();
+            e.0 += x as usize;
+            e.1 += 1;
+        }
+    }
+    Value::Object(
+        m.into_iter()
+            .map(|(s, (x, n))| (s, json!({"extrapolated": x, "of": n})))
+            .collect(),
+    )
 }
 
 fn scores_json(demos: &Dataset, r: &CurateResult, summary: &Value) -> Value {
@@ -112,7 +158,13 @@ fn scores_json(demos: &Dataset, r: &CurateResult, summary: &Value) -> Value {
         .iter()
         .enumerate()
         .map(|(i, ep)| {
-            let mut row = json!({"episode_index": ep.source_index, "length": ep.len, "score": r.demo_scores[i], "keep": r.demo_keep[i]});
+            let mut row = json!({
+                "episode_index": ep.source_index, "length": ep.len,
+                "score": r.demo_scores[i], "keep": r.demo_keep[i],
+                "outside_rollouts": r.coverage.outside[i],
+                "rollout_distance": r.coverage.distance[i],
+                "extrapolated": r.coverage.outside[i] > coverage::EXTRAPOLATED_FRACTION,
+            });
             if let Some(s) = &ep.strategy {
                 row["strategy"] = json!(s);
             }
@@ -224,12 +276,13 @@ pub fn write_outputs(
             ],
         )?;
 
+        // The contract's columns first (DESIGN.md §4.2), then coverage.
         let mut csv = String::from("episode_index,length,score,keep");
         let with_strategy = demos.episodes.iter().any(|e| e.strategy.is_some());
         if with_strategy {
             csv += ",strategy";
         }
-        csv += "\n";
+        csv += ",outside_rollouts,rollout_distance,extrapolated\n";
         for (i, ep) in demos.episodes.iter().enumerate() {
             csv += &format!(
                 "{},{},{},{}",
@@ -238,7 +291,12 @@ pub fn write_outputs(
             if with_strategy {
                 csv += &format!(",{}", ep.strategy.as_deref().unwrap_or(""));
             }
-            csv += "\n";
+            csv += &format!(
+                ",{},{},{}\n",
+                r.coverage.outside[i],
+                r.coverage.distance[i],
+                r.coverage.outside[i] > coverage::EXTRAPOLATED_FRACTION
+            );
         }
         write_text(&tmp.join("scores.csv"), &csv)?;
 

@@ -155,3 +155,37 @@ fn trajectory_classifier_separates_strategies() {
     let rates = keep_rates(&SyntheticConfig::two_strategies(11), &cfg);
     assert!(rates["reliable"] > rates["unreliable"] + 0.5, "{rates:?}");
 }
+
+#[test]
+fn demos_of_a_strategy_the_rollouts_never_tried_are_flagged_as_extrapolated() {
+    // Rollouts follow two strategies; the demos also hold a third, whose path
+    // lies far from both (strategy index 2 is centred 2.4 beyond index 1).
+    let two = SyntheticConfig::two_strategies(7);
+    let (_, sets) = generate(&two);
+    let mut three = two.clone();
+    three.strategies.push(Strategy {
+        name: "untried".into(),
+        demos: 20,
+        success_rate: 0.5,
+    });
+    let (demos, _) = generate(&three);
+    let named: Vec<RolloutSet> = sets
+        .iter()
+        .enumerate()
+        .map(|(c, d)| RolloutSet {
+            name: format!("checkpoint-{c}"),
+            data: d,
+        })
+        .collect();
+    let (train, val) = named.split_at(named.len() - 1);
+    let r = curate(&demos, train, val.first(), &fast(), &|_| {}).unwrap();
+    let flags = r.coverage.extrapolated();
+    for (ep, (&x, &d)) in demos
+        .episodes
+        .iter()
+        .zip(flags.iter().zip(&r.coverage.distance))
+    {
+        let untried = ep.strategy.as_deref() == Some("untried");
+        assert_eq!(x, untried, "{:?}: distance {d}", ep.strategy);
+    }
+}

@@ -45,6 +45,16 @@ pub enum Denoiser {
     /// Diffusion Policy's conditional 1-D temporal U-Net with FiLM
     /// (the `paper` preset: widths [256, 512, 1024], kernel 5, 8 groups).
     Unet(UnetConfig),
+    /// Residual MLP: an input projection, then `blocks` pre-LayerNorm
+    /// residual blocks (Linear width→expansion·width, Mish, Linear back), as
+    /// IDQL's diffusion actor uses for low-dim control; the residual paths
+    /// and normalisation let it go deeper and wider than the plain MLP.
+    ResMlp {
+        width: i64,
+        blocks: usize,
+        expansion: i64,
+        timestep_embedding: i64,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

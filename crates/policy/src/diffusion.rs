@@ -59,9 +59,71 @@ impl MlpDenoiser {
     }
 }
 
+/// The residual-MLP denoiser: [noisy chunk, observation history, timestep
+/// embedding] → width, then pre-LayerNorm residual blocks, then → ε.
+#[derive(Debug)]
+pub struct ResMlpDenoiser {
+    input: nn::Linear,
+    blocks: Vec<(nn::LayerNorm, nn::Linear, nn::Linear)>,
+    out_norm: nn::LayerNorm,
+    output: nn::Linear,
+    temb: i64,
+}
+
+impl ResMlpDenoiser {
+    pub fn new(
+        p: &nn::Path,
+        chunk: i64,
+        cond: i64,
+        width: i64,
+        blocks: usize,
+        expansion: i64,
+        temb: i64,
+    ) -> Self {
+        let p = p / "diffusion" / "resmlp";
+        let lin = Default::default();
+        let norm = Default::default();
+        let input = nn::linear(&p / "input", chunk + cond + temb, width, lin);
+        let blocks = (0..blocks)
+            .map(|i| {
+                let b = &p / "blocks" / i;
+                (
+                    nn::layer_norm(&b / "norm", vec![width], norm),
+                    nn::linear(&b / "fc1", width, width * expansion, lin),
+                    nn::linear(&b / "fc2", width * expansion, width, lin),
+                )
+            })
+            .collect();
+        ResMlpDenoiser {
+            input,
+            blocks,
+            out_norm: nn::layer_norm(&p / "out_norm", vec![width], norm),
+            output: nn::linear(&p / "output", width, chunk, lin),
+            temb,
+        }
+    }
+
+    pub fn forward(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
+        let h = Tensor::cat(
+            &[
+                x.shallow_clone(),
+                cond.shallow_clone(),
+                timestep_embedding(t, self.temb),
+            ],
+            -1,
+        );
+        let mut h = self.input.forward(&h);
+        for (norm, fc1, fc2) in &self.blocks {
+            h = &h + fc2.forward(&fc1.forward(&norm.forward(&h)).mish());
+        }
+        self.output.forward(&self.out_norm.forward(&h).mish())
+    }
+}
+
 #[derive(Debug)]
 enum Net {
     Mlp(MlpDenoiser),
+    ResMlp(ResMlpDenoiser),
     Unet(Box<ConditionalUnet1d>),
 }
 
@@ -92,6 +154,20 @@ impl DiffusionModel {
                 chunk as i64,
                 cond_dims as i64,
                 hidden,
+                *timestep_embedding,
+            )),
+            Denoiser::ResMlp {
+                width,
+                blocks,
+                expansion,
+                timestep_embedding,
+            } => Net::ResMlp(ResMlpDenoiser::new(
+                p,
+                chunk as i64,
+                cond_dims as i64,
+                *width,
+                *blocks,
+                *expansion,
                 *timestep_embedding,
             )),
             Denoiser::Unet(u) => {
@@ -129,6 +205,7 @@ impl DiffusionModel {
     fn eps(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
         match &self.net {
             Net::Mlp(m) => m.forward(x, t, cond),
+            Net::ResMlp(m) => m.forward(x, t, cond),
             Net::Unet(u) => u.forward(x, t, cond),
         }
     }
