@@ -186,12 +186,55 @@ pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
             }
         }
     }
+    let ran: Vec<(String, u64)> = rows.iter().map(|(m, s, _)| (m.clone(), *s)).collect();
+    rows.extend(earlier_rows(&root, &ran)?);
+    rows.sort_by(|a, b| (&a.0, a.1).cmp(&(&b.0, b.1)));
     write(&root, a, &rows)?;
     print!(
         "{}",
         std::fs::read_to_string(root.join("results.md")).unwrap_or_default()
     );
     Ok(())
+}
+
+/// Results of mixture × seed folders under `root` that this invocation did
+/// not run (earlier invocations'), so that the aggregate covers every
+/// mixture benchmarked at this scale, not only the latest.
+fn earlier_rows(
+    root: &Path,
+    ran: &[(String, u64)],
+) -> Result<Vec<(String, u64, MethodResult)>, CliError> {
+    let mut out = Vec::new();
+    let Ok(mixtures) = std::fs::read_dir(root) else {
+        return Ok(out);
+    };
+    for m in mixtures.flatten() {
+        let name = m.file_name().to_string_lossy().to_string();
+        let Ok(seeds) = std::fs::read_dir(m.path()) else {
+            continue;
+        };
+        for s in seeds.flatten() {
+            let seed_name = s.file_name().to_string_lossy().to_string();
+            let Some(seed) = seed_name
+                .strip_prefix("seed")
+                .and_then(|x| x.parse::<u64>().ok())
+            else {
+                continue;
+            };
+            let path = s.path().join("results.json");
+            if ran.contains(&(name.clone(), seed)) || !path.is_file() {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path)
+                .map_err(|e| CliError::runtime(format!("{}: {e}", path.display())))?;
+            let v: serde_json::Value = serde_json::from_str(&text)
+                .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
+            let results: Vec<MethodResult> = serde_json::from_value(v["results"].clone())
+                .map_err(|e| CliError::bad_input(format!("{}: results: {e}", path.display())))?;
+            out.extend(results.into_iter().map(|r| (name.clone(), seed, r)));
+        }
+    }
+    Ok(out)
 }
 
 fn write(
@@ -255,6 +298,47 @@ fn write(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_aggregate_keeps_mixtures_of_earlier_invocations() {
+        let root = tempfile::tempdir().unwrap();
+        let result = |method: &str, successes: usize| MethodResult {
+            method: method.into(),
+            success: crate::pipeline::SuccessRateJson {
+                successes,
+                episodes: 10,
+                rate: successes as f64 / 10.0,
+                ci90_low: 0.0,
+                ci90_high: 1.0,
+            },
+            train_episodes: 10,
+            demos_kept_per_strategy: Default::default(),
+            rollouts_used: 0,
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+        };
+        for (mixture, seed, rate) in [("even", 0, 3), ("few-unreliable", 1, 7)] {
+            let dir = root.path().join(mixture).join(format!("seed{seed}"));
+            std::fs::create_dir_all(&dir).unwrap();
+            let v = json!({"results": [result("base", rate), result("demo-score", rate + 1)]});
+            std::fs::write(dir.join("results.json"), v.to_string()).unwrap();
+        }
+        // A folder without results (a run still going) is skipped.
+        std::fs::create_dir_all(root.path().join("paper/seed0")).unwrap();
+        let rows = earlier_rows(root.path(), &[("even".into(), 0)]).unwrap();
+        let got: Vec<(String, u64, String, usize)> = rows
+            .into_iter()
+            .map(|(m, s, r)| (m, s, r.method, r.success.successes))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                ("few-unreliable".into(), 1, "base".into(), 7),
+                ("few-unreliable".into(), 1, "demo-score".into(), 8),
+            ],
+            "this invocation's (even, 0) is not read back; the earlier one is"
+        );
+    }
 
     #[test]
     fn mixture_names() {

@@ -68,6 +68,20 @@ pub struct UnetConfig {
     pub film_scale: bool,
 }
 
+/// What the denoiser is trained to output.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Prediction {
+    /// The noise ε (Diffusion Policy's default).
+    #[default]
+    Epsilon,
+    /// The clean chunk x₀ (diffusers' `sample`). At high noise an ε-model's
+    /// loss barely depends on the observation (x₀ enters ε scaled by
+    /// √ᾱ ≈ 0.14 at t = 90), so a small denoiser can ignore it; predicting
+    /// x₀ makes the observation the whole task.
+    Sample,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DiffusionConfig {
     pub obs_horizon: usize,
@@ -75,6 +89,8 @@ pub struct DiffusionConfig {
     pub action_horizon: usize,
     pub train_timesteps: usize,
     pub inference_steps: usize,
+    #[serde(default)]
+    pub prediction: Prediction,
     pub denoiser: Denoiser,
     pub optim: OptimConfig,
     pub ema_power: f64,
@@ -92,6 +108,7 @@ impl DiffusionConfig {
             action_horizon: 8,
             train_timesteps: 100,
             inference_steps: 10,
+            prediction: Prediction::Epsilon,
             denoiser: Denoiser::Mlp {
                 hidden: vec![256, 256, 256],
                 timestep_embedding: 64,

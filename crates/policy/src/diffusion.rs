@@ -4,7 +4,7 @@
 use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
-use crate::config::{Denoiser, DiffusionConfig};
+use crate::config::{Denoiser, DiffusionConfig, Prediction};
 use crate::rng::Rng;
 use crate::schedule::{alphas_cumprod, ddim_timesteps};
 use crate::unet::ConditionalUnet1d;
@@ -202,7 +202,9 @@ impl DiffusionModel {
         })
     }
 
-    fn eps(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
+    /// The denoiser's output (ε, or x₀ with `Prediction::Sample`) for noisy
+    /// chunks `x` at timesteps `t`.
+    pub fn eps(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
         match &self.net {
             Net::Mlp(m) => m.forward(x, t, cond),
             Net::ResMlp(m) => m.forward(x, t, cond),
@@ -230,7 +232,11 @@ impl DiffusionModel {
         };
         let xt = x0 * coef(&|a| a.sqrt()) + &noise * coef(&|a| (1.0 - a).sqrt());
         let pred = self.eps(&xt, &Tensor::from_slice(&ts).to_device(dev), cond);
-        (pred - noise)
+        let target = match self.cfg.prediction {
+            Prediction::Epsilon => noise,
+            Prediction::Sample => x0.shallow_clone(),
+        };
+        (pred - target)
             .square()
             .mean_dim([1i64].as_slice(), false, Kind::Float)
     }
@@ -248,7 +254,7 @@ impl DiffusionModel {
         tch::no_grad(|| {
             for &t in &steps {
                 let tt = Tensor::from_slice(&vec![t as i64; b as usize]).to_device(dev);
-                let eps = self.eps(&x, &tt, cond);
+                let out = self.eps(&x, &tt, cond);
                 let a_t = self.alphas[t];
                 let prev = t as i64 - ratio;
                 let a_prev = if prev >= 0 {
@@ -256,7 +262,11 @@ impl DiffusionModel {
                 } else {
                     1.0
                 };
-                let x0 = ((&x - &eps * (1.0 - a_t).sqrt()) / a_t.sqrt()).clamp(-1.0, 1.0);
+                let x0 = match self.cfg.prediction {
+                    Prediction::Epsilon => (&x - &out * (1.0 - a_t).sqrt()) / a_t.sqrt(),
+                    Prediction::Sample => out,
+                }
+                .clamp(-1.0, 1.0);
                 let eps = (&x - &x0 * a_t.sqrt()) / (1.0 - a_t).sqrt();
                 x = &x0 * a_prev.sqrt() + eps * (1.0 - a_prev).sqrt();
             }

@@ -33,5 +33,7 @@ pub mod train;
 pub mod unet;
 
 pub use actor::Actor;
-pub use config::{ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, UnetConfig};
+pub use config::{
+    ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, Prediction, UnetConfig,
+};
 pub use model::{parse_device, CheckpointMeta, Loaded};

@@ -80,6 +80,24 @@ fn diffusion_mlp_samples_both_modes() {
 }
 
 #[test]
+fn diffusion_residual_mlp_samples_both_modes() {
+    let cfg = DiffusionConfig {
+        denoiser: Denoiser::ResMlp {
+            width: 64,
+            blocks: 2,
+            expansion: 2,
+            timestep_embedding: 32,
+        },
+        optim: fast_optim(64, 1e-3),
+        ..DiffusionConfig::cpu()
+    };
+    check(
+        "diffusion (residual MLP)",
+        modes(PolicyConfig::Diffusion(cfg), 1500),
+    );
+}
+
+#[test]
 fn diffusion_unet_samples_both_modes() {
     let cfg = DiffusionConfig {
         denoiser: Denoiser::Unet(UnetConfig {
