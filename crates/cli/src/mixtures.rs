@@ -44,6 +44,9 @@ pub struct MixtureBenchArgs {
     /// diffusion or act (default: the scale's; ACT on ALOHA).
     #[arg(long)]
     pub policy: Option<String>,
+    /// A policy config as JSON, replacing the scale's policy and preset.
+    #[arg(long, conflicts_with = "policy")]
+    pub policy_config: Option<PathBuf>,
 }
 
 /// Short names of a task's strategies and its named mixtures.
@@ -173,6 +176,7 @@ pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
                 mixture: Some(mixture.clone()),
                 policy: Some(policy.clone()),
                 preset: Some(sc.preset.into()),
+                policy_config: a.policy_config.clone(),
                 steps: Some(sc.steps),
                 checkpoints: Some(sc.checkpoints),
                 rollouts: Some(sc.rollouts),

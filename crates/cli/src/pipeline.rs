@@ -59,6 +59,10 @@ pub struct PipelineConfig {
     pub mixture: String,
     pub policy: String,
     pub preset: String,
+    /// A whole policy config, replacing `policy`/`preset` (`--policy-config
+    /// FILE.json`: the `config` object of a checkpoint's config.json);
+    /// recorded in run.json, so a changed config is a changed run.
+    pub policy_config: Option<PolicyConfig>,
     /// Training steps of the base policy and of every retrained policy.
     pub steps: usize,
     pub checkpoints: usize,
@@ -90,6 +94,7 @@ impl Default for PipelineConfig {
             mixture: "wide=40,wide-loop=30,narrow=30".into(),
             policy: "diffusion".into(),
             preset: "cpu".into(),
+            policy_config: None,
             steps: 3000,
             checkpoints: 4,
             rollouts: 60,
@@ -128,6 +133,9 @@ pub struct PipelineArgs {
     pub policy: Option<String>,
     #[arg(long)]
     pub preset: Option<String>,
+    /// A policy config as JSON, replacing --policy/--preset.
+    #[arg(long)]
+    pub policy_config: Option<PathBuf>,
     #[arg(long)]
     pub steps: Option<usize>,
     #[arg(long)]
@@ -192,6 +200,13 @@ impl PipelineArgs {
         if self.demos.is_some() {
             c.demos = self.demos.clone();
         }
+        if let Some(p) = &self.policy_config {
+            c.policy_config = Some(read_policy_config(p)?);
+        }
+        if let Some(pc) = &c.policy_config {
+            c.policy = pc.name().into();
+            c.preset = "custom".into();
+        }
         for (dst, src) in [
             (&mut c.batch, self.batch),
             (&mut c.warmup_steps, self.warmup_steps),
@@ -222,9 +237,18 @@ impl PipelineArgs {
                 "checkpoints: Demo-SCORE needs at least 2 (one to train on, the last to cross-validate)",
             ));
         }
-        PolicyConfig::preset(&c.policy, &c.preset).map_err(CliError::bad_input)?;
+        if c.policy_config.is_none() {
+            PolicyConfig::preset(&c.policy, &c.preset).map_err(CliError::bad_input)?;
+        }
         Ok(c)
     }
+}
+
+/// A policy config from a JSON file (bad input names the file).
+pub fn read_policy_config(path: &Path) -> Result<PolicyConfig, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))
 }
 
 /// One method's evaluation.
@@ -346,8 +370,12 @@ impl Ctx<'_> {
     }
 
     fn policy_config(&self) -> PolicyConfig {
-        let mut c = PolicyConfig::preset(&self.cfg.policy, &self.cfg.preset)
-            .unwrap_or_else(|_| PolicyConfig::Diffusion(demo_score_policy::DiffusionConfig::cpu()));
+        let mut c = match &self.cfg.policy_config {
+            Some(c) => c.clone(),
+            None => PolicyConfig::preset(&self.cfg.policy, &self.cfg.preset).unwrap_or_else(|_| {
+                PolicyConfig::Diffusion(demo_score_policy::DiffusionConfig::cpu())
+            }),
+        };
         let o = c.optim_mut();
         if let Some(b) = self.cfg.batch {
             o.batch = b.max(1);
@@ -1004,4 +1032,80 @@ pub fn print_summary(out: &Path, results: &[MethodResult]) {
         out.join("report.html").display(),
         out.join("results.md").display()
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_policy_config_table_replaces_policy_and_preset() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.toml");
+        std::fs::write(
+            &path,
+            r#"
+task = "gap-reach"
+policy = "act"
+
+[policy_config]
+policy = "diffusion"
+obs_horizon = 2
+pred_horizon = 8
+action_horizon = 4
+train_timesteps = 50
+inference_steps = 5
+prediction = "sample"
+ema_power = 0.75
+ema_max = 0.9999
+
+[policy_config.denoiser]
+kind = "res_mlp"
+width = 32
+blocks = 1
+expansion = 2
+timestep_embedding = 16
+
+[policy_config.optim]
+lr = 1e-3
+weight_decay = 1e-6
+beta1 = 0.95
+beta2 = 0.999
+warmup_steps = 5
+cosine = true
+batch = 16
+"#,
+        )
+        .unwrap();
+        let args = PipelineArgs {
+            config: Some(path),
+            ..Default::default()
+        };
+        let c = args.resolve().unwrap();
+        assert_eq!(
+            (c.policy.as_str(), c.preset.as_str()),
+            ("diffusion", "custom")
+        );
+        let ctx_cfg = c.policy_config.clone().unwrap();
+        assert_eq!(ctx_cfg.pred_horizon(), 8);
+
+        // A JSON file given as a flag; a bad one names the file.
+        let json = dir.path().join("p.json");
+        std::fs::write(&json, serde_json::to_string(&ctx_cfg).unwrap()).unwrap();
+        let c2 = PipelineArgs {
+            policy_config: Some(json.clone()),
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap();
+        assert_eq!(c2.policy_config, Some(ctx_cfg));
+        std::fs::write(&json, "{\"policy\": \"transformer\"}").unwrap();
+        let err = PipelineArgs {
+            policy_config: Some(json),
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap_err();
+        assert!(format!("{err}").contains("p.json"), "{err}");
+    }
 }

@@ -83,12 +83,7 @@ fn default_keys(
 
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     let mut config = match &a.policy_config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
-            serde_json::from_str::<PolicyConfig>(&text)
-                .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?
-        }
+        Some(path) => crate::pipeline::read_policy_config(path)?,
         None => PolicyConfig::preset(&a.policy, &a.preset).map_err(CliError::bad_input)?,
     };
     let device = parse_device(&a.device).map_err(CliError::bad_input)?;
