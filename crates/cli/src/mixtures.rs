@@ -41,7 +41,7 @@ pub struct MixtureBenchArgs {
     pub seeds: u64,
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
-    /// diffusion or act (default: the scale's; ACT on ALOHA).
+    /// diffusion or act (default: the scale's; diffusion with the `resmlp` preset on ALOHA).
     #[arg(long)]
     pub policy: Option<String>,
     /// A policy config as JSON, replacing the scale's policy and preset.
@@ -134,17 +134,21 @@ struct Scale {
     eval_episodes: usize,
 }
 
-/// `cpu` is sized so one mixture × all methods fits 90 min on 2 cores: on
-/// ALOHA that is ACT `cpu` for 12k steps (7.5 min a policy, ten policies).
+/// `cpu` is sized so one mixture × all methods fits 90 min on 2 cores. On
+/// ALOHA that is Diffusion Policy with the residual-MLP x₀ denoiser
+/// (`resmlp`) for 20k steps, about 7 min a policy: it succeeds 90% on
+/// `peg-center` alone where ACT `cpu` succeeds 42%, and it samples one
+/// strategy per chunk where ACT blends them (which is what Demo-SCORE's
+/// rollouts need to show the unreliable strategy failing).
 fn scale(task: &str, s: &str) -> Result<Scale, String> {
     let aloha = task == demo_score_sim::aloha::NAME;
     let (policy, preset, steps, checkpoints, rollouts, eval_episodes) = match (s, aloha) {
         ("quick", false) => ("diffusion", "cpu", 3000, 4, 60, 200),
         ("cpu", false) => ("diffusion", "cpu", 6000, 4, 100, 200),
-        ("quick", true) => ("act", "cpu", 6000, 4, 50, 50),
-        ("cpu", true) => ("act", "cpu", 12_000, 4, 100, 200),
+        ("quick", true) => ("diffusion", "resmlp", 10_000, 4, 50, 50),
+        ("cpu", true) => ("diffusion", "resmlp", 20_000, 4, 100, 200),
         ("paper", false) => ("diffusion", "paper", 50_000, 4, 100, 256),
-        ("paper", true) => ("act", "paper", 50_000, 4, 100, 256),
+        ("paper", true) => ("diffusion", "paper", 50_000, 4, 100, 256),
         (other, _) => return Err(format!("--scale {other:?}: quick, cpu or paper")),
     };
     Ok(Scale {
@@ -160,6 +164,12 @@ fn scale(task: &str, s: &str) -> Result<Scale, String> {
 pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
     let sc = scale(&a.task, &a.scale).map_err(CliError::bad_input)?;
     let policy = a.policy.clone().unwrap_or_else(|| sc.policy.into());
+    // Another policy class than the scale's gets its own preset of the scale.
+    let preset = match (policy == sc.policy, a.scale.as_str()) {
+        (true, _) => sc.preset,
+        (false, "paper") => "paper",
+        (false, _) => "cpu",
+    };
     let root = a.out.join(&a.task).join(&a.scale);
     let mut rows: Vec<(String, u64, MethodResult)> = Vec::new();
     for name in &a.mixture {
@@ -175,7 +185,7 @@ pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
                 task: Some(a.task.clone()),
                 mixture: Some(mixture.clone()),
                 policy: Some(policy.clone()),
-                preset: Some(sc.preset.into()),
+                preset: Some(preset.into()),
                 policy_config: a.policy_config.clone(),
                 steps: Some(sc.steps),
                 checkpoints: Some(sc.checkpoints),
@@ -372,7 +382,10 @@ mod tests {
     #[test]
     fn scales_per_task() {
         let aloha = scale("aloha-insertion", "cpu").unwrap();
-        assert_eq!((aloha.policy, aloha.steps), ("act", 12_000));
+        assert_eq!(
+            (aloha.policy, aloha.preset, aloha.steps),
+            ("diffusion", "resmlp", 20_000)
+        );
         assert_eq!(scale("gap-reach", "quick").unwrap().policy, "diffusion");
         assert!(scale("gap-reach", "huge").is_err());
     }

@@ -21,7 +21,7 @@ pub struct TrainArgs {
     /// Policy class: diffusion | act.
     #[arg(long, default_value = "diffusion")]
     pub policy: String,
-    /// cpu (MLP denoiser / small ACT) | paper (U-Net [256, 512, 1024] / LeRobot's ACT; for GPUs).
+    /// cpu (MLP denoiser / small ACT) | resmlp (diffusion: residual-MLP x0 denoiser, for harder CPU tasks such as ALOHA) | paper (U-Net [256, 512, 1024] / LeRobot's ACT; for GPUs).
     #[arg(long, default_value = "cpu")]
     pub preset: String,
     /// A policy config as JSON, replacing --policy/--preset: the `config`

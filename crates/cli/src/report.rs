@@ -281,6 +281,7 @@ pub fn write(
             }
             html.push_str(&format!("<h3>{}</h3>", esc(v)));
             html.push_str(&inline_svg(&dir.join("score_histogram.svg")));
+            html.push_str(&coverage_note(dir));
         }
     }
     html.push_str("<h2>States over time (the paper's Figure 5 view)</h2><p>Step against the first principal component of <code>observation.state</code> (fitted on the demos).</p><div class=\"grid\">");
@@ -297,6 +298,36 @@ pub fn write(
             .map_err(|e| DataError::io(format!("writing {}", path.display()), e))
     })?;
     Ok(())
+}
+
+/// One paragraph on how far the demos lie from the chosen classifier's
+/// rollouts (from the variant's scores.json), or nothing when absent.
+fn coverage_note(curate_dir: &Path) -> String {
+    let Ok(text) = std::fs::read_to_string(curate_dir.join("scores.json")) else {
+        return String::new();
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return String::new();
+    };
+    let c = &v["summary"]["coverage"];
+    let Some(per) = c["rollout_distance_per_strategy"].as_object() else {
+        return String::new();
+    };
+    let parts: Vec<String> = per
+        .iter()
+        .map(|(k, d)| format!("{} {:.2}", esc(k), d.as_f64().unwrap_or(f64::NAN)))
+        .collect();
+    let n = c["demos_extrapolated"].as_u64().unwrap_or(0);
+    format!(
+        "<p>Median distance of each strategy's demos to the chosen classifier's rollouts \
+         (1 = as far as a rollout is from the other rollouts): {}. {}</p>",
+        parts.join(", "),
+        if n == 0 {
+            "No demo lies mostly outside them.".to_string()
+        } else {
+            format!("<b>{n} demos lie mostly outside them: their scores are extrapolation.</b>")
+        }
+    )
 }
 
 #[cfg(test)]

@@ -127,6 +127,25 @@ impl DiffusionConfig {
         }
     }
 
+    /// A residual-MLP denoiser (3 pre-LayerNorm blocks of width 256,
+    /// expansion 4: 1.7 M parameters at ALOHA's sizes) that predicts x₀: for
+    /// harder CPU tasks. On ALOHA insertion the `cpu` preset's sampled
+    /// actions miss the demos' by 0.26 rad (its ε-model learns the
+    /// observation's effect too weakly at high noise) and it never
+    /// succeeds; this one misses by 0.007 rad, below ACT `cpu`'s 0.033.
+    pub fn resmlp() -> Self {
+        DiffusionConfig {
+            prediction: Prediction::Sample,
+            denoiser: Denoiser::ResMlp {
+                width: 256,
+                blocks: 3,
+                expansion: 4,
+                timestep_embedding: 64,
+            },
+            ..DiffusionConfig::cpu()
+        }
+    }
+
     /// Diffusion Policy's low-dim U-Net (Chi et al.), as the paper trains it.
     pub fn paper() -> Self {
         DiffusionConfig {
@@ -248,14 +267,17 @@ pub enum PolicyConfig {
 }
 
 impl PolicyConfig {
-    /// `policy`: diffusion | act; `preset`: cpu | paper.
+    /// `policy`: diffusion | act; `preset`: cpu | paper, and resmlp for
+    /// diffusion.
     pub fn preset(policy: &str, preset: &str) -> Result<PolicyConfig, String> {
         match (policy, preset) {
             ("diffusion", "cpu") => Ok(PolicyConfig::Diffusion(DiffusionConfig::cpu())),
+            ("diffusion", "resmlp") => Ok(PolicyConfig::Diffusion(DiffusionConfig::resmlp())),
             ("diffusion", "paper") => Ok(PolicyConfig::Diffusion(DiffusionConfig::paper())),
             ("act", "cpu") => Ok(PolicyConfig::Act(ActConfig::cpu())),
             ("act", "paper") => Ok(PolicyConfig::Act(ActConfig::paper())),
-            ("diffusion" | "act", p) => Err(format!("unknown preset {p:?} (cpu, paper)")),
+            ("diffusion", p) => Err(format!("unknown preset {p:?} (cpu, resmlp, paper)")),
+            ("act", p) => Err(format!("unknown preset {p:?} (cpu, paper)")),
             (p, _) => Err(format!("unknown policy {p:?} (diffusion, act)")),
         }
     }
@@ -320,6 +342,7 @@ mod tests {
     fn presets_round_trip_through_json() {
         for (p, s) in [
             ("diffusion", "cpu"),
+            ("diffusion", "resmlp"),
             ("diffusion", "paper"),
             ("act", "cpu"),
             ("act", "paper"),
@@ -331,6 +354,7 @@ mod tests {
         }
         assert!(PolicyConfig::preset("bc", "cpu").is_err());
         assert!(PolicyConfig::preset("act", "huge").is_err());
+        assert!(PolicyConfig::preset("act", "resmlp").is_err());
     }
 
     #[test]
