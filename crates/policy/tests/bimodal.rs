@@ -6,7 +6,7 @@ mod common;
 
 use common::bimodal;
 use demo_score_policy::config::{
-    ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, UnetConfig,
+    ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, Prediction, UnetConfig,
 };
 use demo_score_policy::rng::Rng;
 use demo_score_policy::train::{checkpoint_path, train, TrainRequest};
@@ -81,7 +81,9 @@ fn diffusion_mlp_samples_both_modes() {
 
 #[test]
 fn diffusion_residual_mlp_samples_both_modes() {
+    // The `resmlp` preset's denoiser and x0-prediction, smaller.
     let cfg = DiffusionConfig {
+        prediction: Prediction::Sample,
         denoiser: Denoiser::ResMlp {
             width: 64,
             blocks: 2,
