@@ -1,7 +1,8 @@
 //! Policy configurations as plain data: which network, its sizes, its
 //! optimiser. Presets: `cpu` (small, trains on two cores in seconds to
-//! minutes) and `paper` (the sizes the Demo-SCORE paper and LeRobot use; for
-//! GPUs).
+//! minutes), `resmlp` (diffusion only: a residual-MLP x₀ denoiser for harder
+//! tasks on CPUs, such as ALOHA) and `paper` (the sizes the Demo-SCORE paper
+//! and LeRobot use; for GPUs).
 
 use serde::{Deserialize, Serialize};
 
