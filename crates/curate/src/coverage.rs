@@ -110,15 +110,8 @@ fn median(v: &mut [f32]) -> f32 {
 pub fn coverage(demos: &StateMatrix, rollouts: &StateMatrix) -> Coverage {
     let d = demos.dims;
     let norm = Normalizer::fit(d, [rollouts]);
-    let standardise = |v: &mut Vec<f32>| {
-        for row in v.chunks_exact_mut(d) {
-            for ((x, m), s) in row.iter_mut().zip(&norm.mean).zip(&norm.std) {
-                *x = (*x - m) / s;
-            }
-        }
-    };
     let (mut refs, ref_eps) = sample(rollouts, None, MAX_REFERENCE);
-    standardise(&mut refs);
+    norm.apply_rows(&mut refs);
     // The yardstick: each sampled rollout frame against the other rollouts.
     let mut own: Vec<f32> = refs
         .par_chunks_exact(d)
@@ -138,7 +131,7 @@ pub fn coverage(demos: &StateMatrix, rollouts: &StateMatrix) -> Coverage {
     let (radius, typical) = (quantile(QUANTILE), quantile(0.5));
 
     let (mut qs, q_eps) = sample(demos, Some(FRAMES_PER_DEMO), usize::MAX);
-    standardise(&mut qs);
+    norm.apply_rows(&mut qs);
     let dist: Vec<f32> = qs
         .par_chunks_exact(d)
         .map(|q| nearest_sq(q, &refs, &ref_eps, None).sqrt())

@@ -119,8 +119,13 @@ impl Normalizer {
     }
 
     pub fn apply(&self, s: &mut StateMatrix) {
+        self.apply_rows(&mut s.values);
+    }
+
+    /// Standardise rows laid out back to back.
+    pub fn apply_rows(&self, values: &mut [f32]) {
         let d = self.mean.len();
-        for row in s.values.chunks_exact_mut(d) {
+        for row in values.chunks_exact_mut(d) {
             for ((v, m), sd) in row.iter_mut().zip(&self.mean).zip(&self.std) {
                 *v = (*v - m) / sd;
             }

@@ -153,6 +153,7 @@ fn extrapolated_by_strategy(ds: &Dataset, flags: &[bool]) -> Value {
 }
 
 fn scores_json(demos: &Dataset, r: &CurateResult, summary: &Value) -> Value {
+    let extrapolated = r.coverage.extrapolated();
     let rows: Vec<Value> = demos
         .episodes
         .iter()
@@ -163,7 +164,7 @@ fn scores_json(demos: &Dataset, r: &CurateResult, summary: &Value) -> Value {
                 "score": r.demo_scores[i], "keep": r.demo_keep[i],
                 "outside_rollouts": r.coverage.outside[i],
                 "rollout_distance": r.coverage.distance[i],
-                "extrapolated": r.coverage.outside[i] > coverage::EXTRAPOLATED_FRACTION,
+                "extrapolated": extrapolated[i],
             });
             if let Some(s) = &ep.strategy {
                 row["strategy"] = json!(s);
@@ -277,6 +278,7 @@ pub fn write_outputs(
         )?;
 
         // The contract's columns first (DESIGN.md §4.2), then coverage.
+        let extrapolated = r.coverage.extrapolated();
         let mut csv = String::from("episode_index,length,score,keep");
         let with_strategy = demos.episodes.iter().any(|e| e.strategy.is_some());
         if with_strategy {
@@ -293,9 +295,7 @@ pub fn write_outputs(
             }
             csv += &format!(
                 ",{},{},{}\n",
-                r.coverage.outside[i],
-                r.coverage.distance[i],
-                r.coverage.outside[i] > coverage::EXTRAPOLATED_FRACTION
+                r.coverage.outside[i], r.coverage.distance[i], extrapolated[i]
             );
         }
         write_text(&tmp.join("scores.csv"), &csv)?;

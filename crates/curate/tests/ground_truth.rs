@@ -6,8 +6,12 @@ use std::collections::BTreeMap;
 use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
 use demo_score_curate::{curate, ClassifierKind, CurateConfig, RolloutSet};
 
-fn keep_rates(cfg: &SyntheticConfig, ccfg: &CurateConfig) -> BTreeMap<String, f32> {
-    let (demos, sets) = generate(cfg);
+/// Curate `demos` with every set but the last as a candidate, the last held out.
+fn curate_sets(
+    demos: &demo_score_data::Dataset,
+    sets: &[demo_score_data::Dataset],
+    ccfg: &CurateConfig,
+) -> demo_score_curate::CurateResult {
     let named: Vec<RolloutSet> = sets
         .iter()
         .enumerate()
@@ -17,7 +21,12 @@ fn keep_rates(cfg: &SyntheticConfig, ccfg: &CurateConfig) -> BTreeMap<String, f3
         })
         .collect();
     let (train, val) = named.split_at(named.len() - 1);
-    let r = curate(&demos, train, val.first(), ccfg, &|_| {}).unwrap();
+    curate(demos, train, val.first(), ccfg, &|_| {}).unwrap()
+}
+
+fn keep_rates(cfg: &SyntheticConfig, ccfg: &CurateConfig) -> BTreeMap<String, f32> {
+    let (demos, sets) = generate(cfg);
+    let r = curate_sets(&demos, &sets, ccfg);
     let mut kept: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     for (ep, &k) in demos.episodes.iter().zip(&r.demo_keep) {
         let e = kept.entry(ep.strategy.clone().unwrap()).or_default();
@@ -169,16 +178,7 @@ fn demos_of_a_strategy_the_rollouts_never_tried_are_flagged_as_extrapolated() {
         success_rate: 0.5,
     });
     let (demos, _) = generate(&three);
-    let named: Vec<RolloutSet> = sets
-        .iter()
-        .enumerate()
-        .map(|(c, d)| RolloutSet {
-            name: format!("checkpoint-{c}"),
-            data: d,
-        })
-        .collect();
-    let (train, val) = named.split_at(named.len() - 1);
-    let r = curate(&demos, train, val.first(), &fast(), &|_| {}).unwrap();
+    let r = curate_sets(&demos, &sets, &fast());
     let flags = r.coverage.extrapolated();
     for (ep, (&x, &d)) in demos
         .episodes
