@@ -909,6 +909,7 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
     }
 
     // 7. Results, run.json, report.
+    let results = with_earlier_results(out, results, a.force.is_empty())?;
     write_results(out, &cfg, &results, &rollout_rates, &warnings)?;
     let run_json = json!({
         "config": cfg,
@@ -924,6 +925,36 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
     let report = out.join("report.html");
     ctx.clear(&report, "report")?;
     crate::report::write(out, &demos, &sets, &curated, &results, &cfg)?;
+    Ok(results)
+}
+
+/// This invocation's results plus those of methods an earlier invocation
+/// evaluated in the same run folder (so `--methods rcp` after a full run adds
+/// a row instead of replacing the table), in `METHODS` order. Earlier results
+/// are kept only when nothing was forced (a forced stage may have made them
+/// stale) and their evaluation is still on disk.
+fn with_earlier_results(
+    out: &Path,
+    mut results: Vec<MethodResult>,
+    keep_earlier: bool,
+) -> Result<Vec<MethodResult>, CliError> {
+    let path = out.join("results.json");
+    if keep_earlier && path.is_file() {
+        let v = read_json(&path)?;
+        let earlier: Vec<MethodResult> = serde_json::from_value(v["results"].clone())
+            .map_err(|e| CliError::bad_input(format!("{}: results: {e}", path.display())))?;
+        for r in earlier {
+            let evaluated = out
+                .join("eval")
+                .join(format!("{}.json", r.method))
+                .is_file();
+            if evaluated && !results.iter().any(|x| x.method == r.method) {
+                results.push(r);
+            }
+        }
+    }
+    let rank = |m: &str| METHODS.iter().position(|x| *x == m).unwrap_or(usize::MAX);
+    results.sort_by_key(|r| rank(&r.method));
     Ok(results)
 }
 

@@ -160,7 +160,22 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
             && !html.contains("(missing chart")
     );
     renders_in_headless_chromium(&out.join("report.html"), dir.path());
-    // `--force eval` redoes the evaluations only.
+    let methods_in = |path: &std::path::Path| -> Vec<String> {
+        read(path)["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x["method"].as_str().unwrap().to_string())
+            .collect()
+    };
+    // Rerunning one method keeps the earlier methods' rows.
+    let mut again = bin();
+    args(&mut again);
+    let o = again.args(["--methods", "rcp"]).output().unwrap();
+    assert!(o.status.success());
+    assert_eq!(methods_in(&out.join("results.json")), methods);
+    // `--force eval` redoes the evaluations only, and drops the rows it did
+    // not redo (they may be stale).
     let mut third = bin();
     args(&mut third);
     let o = third
@@ -169,6 +184,7 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
         .unwrap();
     assert!(o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("training"));
+    assert_eq!(methods_in(&out.join("results.json")), ["base"]);
 }
 
 /// Screenshot the report in headless Chromium and check that charts were drawn

@@ -15,6 +15,8 @@ pub struct Actor {
     policy: Loaded,
     history: VecDeque<Vec<f32>>,
     queue: VecDeque<Vec<f32>>,
+    /// The chunk being executed (coherent sampling compares the next with it).
+    last_chunk: Option<Vec<f32>>,
     /// Temporal ensembling: (step the chunk was predicted at, chunk).
     chunks: VecDeque<(usize, Vec<f32>)>,
     step: usize,
@@ -28,6 +30,7 @@ impl Actor {
             policy,
             history: VecDeque::new(),
             queue: VecDeque::new(),
+            last_chunk: None,
             chunks: VecDeque::new(),
             step: 0,
             rng: Rng::new(seed_salt),
@@ -39,9 +42,17 @@ impl Actor {
     pub fn reset(&mut self, seed: u64) {
         self.history.clear();
         self.queue.clear();
+        self.last_chunk = None;
         self.chunks.clear();
         self.step = 0;
         self.rng = Rng::new(seed ^ self.seed_salt.rotate_left(17));
+    }
+
+    fn coherent_samples(&self) -> usize {
+        match &self.policy.meta.config {
+            PolicyConfig::Diffusion(c) => c.coherent_samples.max(1),
+            PolicyConfig::Act(_) => 1,
+        }
     }
 
     fn ensemble_coeff(&self) -> Option<f64> {
@@ -100,11 +111,20 @@ impl Actor {
         } else {
             if self.queue.is_empty() {
                 let hist: Vec<f32> = self.history.iter().flatten().copied().collect();
-                let chunk = self.policy.sample(&hist, &mut self.rng);
-                let end = (start + meta.config.action_horizon()).min(horizon);
+                let executed = meta.config.action_horizon();
+                let k = self.coherent_samples();
+                let chunk = match self.last_chunk.take() {
+                    Some(prev) if k > 1 => {
+                        let candidates = self.policy.sample_many(&hist, k, &mut self.rng);
+                        most_coherent(candidates, &prev, executed, a)
+                    }
+                    _ => self.policy.sample(&hist, &mut self.rng),
+                };
+                let end = (start + executed).min(horizon);
                 for k in start..end {
                     self.queue.push_back(chunk[k * a..(k + 1) * a].to_vec());
                 }
+                self.last_chunk = Some(chunk);
             }
             if let Some(next) = self.queue.pop_front() {
                 for (dst, v) in action.iter_mut().zip(next) {
@@ -117,5 +137,41 @@ impl Actor {
 
     pub fn meta(&self) -> &CheckpointMeta {
         &self.policy.meta
+    }
+}
+
+/// The candidate whose actions agree best (least squared difference) with
+/// what `prev`, sampled `shift` steps earlier, planned for the same steps:
+/// candidate index j is prev's index j + shift. Each chunk is H × `a`.
+fn most_coherent(candidates: Vec<Vec<f32>>, prev: &[f32], shift: usize, a: usize) -> Vec<f32> {
+    let cost = |c: &[f32]| -> f64 {
+        c.iter()
+            .zip(prev.iter().skip(shift * a))
+            .map(|(x, y)| ((x - y) as f64).powi(2))
+            .sum()
+    };
+    let mut best: Option<(f64, Vec<f32>)> = None;
+    for c in candidates {
+        let d = cost(&c);
+        if best.as_ref().is_none_or(|(bd, _)| d < *bd) {
+            best = Some((d, c));
+        }
+    }
+    best.map(|(_, c)| c).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::most_coherent;
+
+    #[test]
+    fn the_most_coherent_chunk_continues_the_previous_plan() {
+        // H = 4, a = 1, shift 2: prev planned 5, 6 for the candidates' steps 0, 1.
+        let prev = vec![1.0, 2.0, 5.0, 6.0];
+        let switch = vec![-5.0, -6.0, -7.0, -8.0];
+        let keep = vec![5.1, 6.2, 7.0, 8.0];
+        let near_miss = vec![4.0, 7.0, 7.0, 8.0];
+        let got = most_coherent(vec![switch, keep.clone(), near_miss], &prev, 2, 1);
+        assert_eq!(got, keep);
     }
 }

@@ -96,6 +96,18 @@ pub struct DiffusionConfig {
     pub optim: OptimConfig,
     pub ema_power: f64,
     pub ema_max: f64,
+    /// Coherent sampling (the backward-coherence half of Bidirectional
+    /// Decoding, Liu et al. 2024): draw this many chunks at each replanning
+    /// step and execute the one closest to what the previous chunk planned for
+    /// the steps they share. A multimodal policy then keeps the mode it chose
+    /// instead of switching between chunks. 1 = one chunk, as Diffusion
+    /// Policy samples. Only acting reads it.
+    #[serde(default = "one")]
+    pub coherent_samples: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl DiffusionConfig {
@@ -125,6 +137,7 @@ impl DiffusionConfig {
             },
             ema_power: 0.75,
             ema_max: 0.9999,
+            coherent_samples: 1,
         }
     }
 
@@ -356,6 +369,18 @@ mod tests {
         assert!(PolicyConfig::preset("bc", "cpu").is_err());
         assert!(PolicyConfig::preset("act", "huge").is_err());
         assert!(PolicyConfig::preset("act", "resmlp").is_err());
+    }
+
+    #[test]
+    fn configs_written_before_coherent_sampling_load_with_one_sample() {
+        let c = PolicyConfig::preset("diffusion", "resmlp").unwrap();
+        let mut v = serde_json::to_value(&c).unwrap();
+        let obj = v.as_object_mut().unwrap();
+        assert!(obj.remove("coherent_samples").is_some());
+        match serde_json::from_value::<PolicyConfig>(v).unwrap() {
+            PolicyConfig::Diffusion(d) => assert_eq!(d.coherent_samples, 1),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

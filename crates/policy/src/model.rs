@@ -152,13 +152,25 @@ impl Loaded {
     /// Sample an action chunk (H × A, unnormalised) given the normalised
     /// observation history (To × C, flag included), with noise from `rng`.
     pub fn sample(&self, obs_history: &[f32], rng: &mut Rng) -> Vec<f32> {
+        self.sample_many(obs_history, 1, rng).swap_remove(0)
+    }
+
+    /// `k` chunks for the same observation history, drawn in one batch.
+    pub fn sample_many(&self, obs_history: &[f32], k: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
+        let k = k.max(1);
         let cond = Tensor::from_slice(obs_history)
             .view([1, -1])
+            .repeat([k as i64, 1])
             .to_device(self.device);
         let x = self.model.sample(&cond, rng).to_device(Device::Cpu);
         let n = self.meta.config.pred_horizon() * self.meta.shapes.action_dims;
-        let mut out = Vec::<f32>::try_from(x.view([-1])).unwrap_or_else(|_| vec![0.0; n]);
-        self.meta.action_norm.unnormalize(&mut out);
-        out
+        let flat = Vec::<f32>::try_from(x.view([-1])).unwrap_or_else(|_| vec![0.0; n * k]);
+        flat.chunks(n)
+            .map(|c| {
+                let mut out = c.to_vec();
+                self.meta.action_norm.unnormalize(&mut out);
+                out
+            })
+            .collect()
     }
 }
