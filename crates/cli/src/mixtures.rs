@@ -74,11 +74,12 @@ fn task_names(
         // Each mixture keeps 100 reliable demos where it can, so a curation
         // that drops the unreliable ones is left with as much good data as
         // a policy trained on `peg-center` alone. The unreliable strategy of
-        // the two-strategy mixtures is `steep-wrist`: ACT `cpu` (12k steps,
-        // ensembling) trained on 100 demos of one strategy succeeds 42% on
-        // `peg-center`, 41% on `peg-offset-2cm`, 24% on `peg-offset-3cm`
-        // and 14% on `steep-wrist` (README); of the even mixes measured, only
-        // the one with `steep-wrist` trains a policy below `peg-center` alone.
+        // the two-strategy mixtures is `steep-wrist`, the least reliable one
+        // for both policies (100 demos of one strategy, README): the `cpu`
+        // scale's Diffusion Policy succeeds 90% on `peg-center`, 43% on
+        // `peg-offset-3cm` and 28% on `steep-wrist`; ACT `cpu` 42%, 24%
+        // and 14%. Mixed 100/100 with `peg-center`, `steep-wrist` costs the
+        // Diffusion Policy 30 points, `peg-offset-3cm` only 10.
         demo_score_sim::aloha::NAME => (
             BTreeMap::from([
                 ("center", "peg-center"),
