@@ -29,7 +29,7 @@ fn trains_from_a_policy_config_file_and_names_a_bad_one() {
         "denoiser": {"kind": "res_mlp", "width": 32, "blocks": 1, "expansion": 2, "timestep_embedding": 16},
         "optim": {"lr": 1e-3, "weight_decay": 1e-6, "beta1": 0.95, "beta2": 0.999,
                   "warmup_steps": 5, "cosine": true, "batch": 16},
-        "ema_power": 0.75, "ema_max": 0.9999
+        "ema_power": 0.75, "ema_max": 0.9999, "coherent_samples": 2
     });
     std::fs::write(p("policy.json"), config.to_string()).unwrap();
     let train = |cfg: &str, out: &str| {
