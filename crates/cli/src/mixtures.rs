@@ -240,12 +240,7 @@ fn earlier_rows(
             if ran.contains(&(name.clone(), seed)) || !path.is_file() {
                 continue;
             }
-            let text = std::fs::read_to_string(&path)
-                .map_err(|e| CliError::runtime(format!("{}: {e}", path.display())))?;
-            let v: serde_json::Value = serde_json::from_str(&text)
-                .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
-            let results: Vec<MethodResult> = serde_json::from_value(v["results"].clone())
-                .map_err(|e| CliError::bad_input(format!("{}: results: {e}", path.display())))?;
+            let results = pipeline::read_results(&path)?;
             out.extend(results.into_iter().map(|r| (name.clone(), seed, r)));
         }
     }

@@ -482,6 +482,16 @@ fn kept_per_strategy(scores: &Value) -> BTreeMap<String, (usize, usize)> {
     out
 }
 
+/// The `results` of a run folder's `results.json`.
+pub fn read_results(path: &Path) -> Result<Vec<MethodResult>, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::runtime(format!("{}: {e}", path.display())))?;
+    let v: Value = serde_json::from_str(&text)
+        .map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
+    serde_json::from_value(v["results"].clone())
+        .map_err(|e| CliError::bad_input(format!("{}: results: {e}", path.display())))
+}
+
 fn read_json(path: &Path) -> Result<Value, CliError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| CliError::runtime(format!("{}: {e}", path.display())))?;
@@ -940,10 +950,7 @@ fn with_earlier_results(
 ) -> Result<Vec<MethodResult>, CliError> {
     let path = out.join("results.json");
     if keep_earlier && path.is_file() {
-        let v = read_json(&path)?;
-        let earlier: Vec<MethodResult> = serde_json::from_value(v["results"].clone())
-            .map_err(|e| CliError::bad_input(format!("{}: results: {e}", path.display())))?;
-        for r in earlier {
+        for r in read_results(&path)? {
             let evaluated = out
                 .join("eval")
                 .join(format!("{}.json", r.method))

@@ -48,13 +48,6 @@ impl Actor {
         self.rng = Rng::new(seed ^ self.seed_salt.rotate_left(17));
     }
 
-    fn coherent_samples(&self) -> usize {
-        match &self.policy.meta.config {
-            PolicyConfig::Diffusion(c) => c.coherent_samples.max(1),
-            PolicyConfig::Act(_) => 1,
-        }
-    }
-
     fn ensemble_coeff(&self) -> Option<f64> {
         match &self.policy.meta.config {
             PolicyConfig::Act(c) => c.temporal_ensemble_coeff,
@@ -112,7 +105,7 @@ impl Actor {
             if self.queue.is_empty() {
                 let hist: Vec<f32> = self.history.iter().flatten().copied().collect();
                 let executed = meta.config.action_horizon();
-                let k = self.coherent_samples();
+                let k = meta.config.coherent_samples();
                 let chunk = match self.last_chunk.take() {
                     Some(prev) if k > 1 => {
                         let candidates = self.policy.sample_many(&hist, k, &mut self.rng);
@@ -150,14 +143,12 @@ fn most_coherent(candidates: Vec<Vec<f32>>, prev: &[f32], shift: usize, a: usize
             .map(|(x, y)| ((x - y) as f64).powi(2))
             .sum()
     };
-    let mut best: Option<(f64, Vec<f32>)> = None;
-    for c in candidates {
-        let d = cost(&c);
-        if best.as_ref().is_none_or(|(bd, _)| d < *bd) {
-            best = Some((d, c));
-        }
-    }
-    best.map(|(_, c)| c).unwrap_or_default()
+    candidates
+        .into_iter()
+        .map(|c| (cost(&c), c))
+        .min_by(|x, y| x.0.total_cmp(&y.0))
+        .map(|(_, c)| c)
+        .unwrap_or_default()
 }
 
 #[cfg(test)]

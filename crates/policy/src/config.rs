@@ -317,6 +317,14 @@ impl PolicyConfig {
         }
     }
 
+    /// Chunks drawn per re-planning step (coherent sampling; ACT: 1).
+    pub fn coherent_samples(&self) -> usize {
+        match self {
+            PolicyConfig::Diffusion(c) => c.coherent_samples.max(1),
+            PolicyConfig::Act(_) => 1,
+        }
+    }
+
     /// Observation frames the policy sees (t−To+1 … t).
     pub fn obs_horizon(&self) -> usize {
         match self {
