@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use clap::Args;
 use demo_score_curate::output::{write_outputs, OutputOptions};
-use demo_score_curate::{curate, ClassifierKind, CurateConfig, Level, RolloutSet, Threshold};
+use demo_score_curate::{
+    curate, ClassifierKind, CurateConfig, Level, RolloutSet, Selection, Threshold,
+};
 use demo_score_data::{self as data, ReadOptions};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
@@ -68,6 +70,10 @@ pub struct CurateArgs {
     /// The paper's ablation: one checkpoint, random 50/50 rollout split.
     #[arg(long)]
     pub no_cross_val: bool,
+    /// Choose (checkpoint, epoch) by held-out BCE (the paper) or by held-out
+    /// AUROC, which ignores how the held-out checkpoint's success rate differs.
+    #[arg(long, value_enum, default_value = "loss")]
+    pub select: SelectArg,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Worker threads (0 = all cores).
@@ -91,6 +97,12 @@ pub struct CurateArgs {
 pub enum ClassifierArg {
     Step,
     Trajectory,
+}
+
+#[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
+pub enum SelectArg {
+    Loss,
+    Auc,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -137,6 +149,11 @@ impl CurateArgs {
                 self.lr
             )));
         }
+        if self.select == SelectArg::Auc && matches!(self.classifier, ClassifierArg::Trajectory) {
+            return Err(CliError::bad_input(
+                "--select auc applies to the step classifier; the trajectory classifier selects by loss",
+            ));
+        }
         Ok(CurateConfig {
             features: self.features.clone(),
             normalize: self.normalize,
@@ -152,6 +169,10 @@ impl CurateArgs {
             epochs: self.epochs,
             success_weight: self.success_weight,
             cross_val: !self.no_cross_val,
+            select: match self.select {
+                SelectArg::Loss => Selection::Loss,
+                SelectArg::Auc => Selection::Auc,
+            },
             level: match self.level {
                 LevelArg::Episode => Level::Episode,
                 LevelArg::Chunk => Level::Chunk,
@@ -253,8 +274,12 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             s["chosen"]["held_out_loss"].as_f64().unwrap_or(f64::NAN)
         );
         for c in &result.candidates {
+            let auc = c
+                .best_auc
+                .map(|a| format!(", AUROC {a:.3}"))
+                .unwrap_or_default();
             println!(
-                "  candidate {}: best held-out BCE {:.4} at epoch {}",
+                "  candidate {}: held-out BCE {:.4}{auc} at epoch {}",
                 c.name, c.best_loss, c.best_epoch
             );
         }

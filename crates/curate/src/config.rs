@@ -32,6 +32,19 @@ pub enum Threshold {
     Fixed(f32),
 }
 
+/// How the held-out rollouts pick a candidate's epoch and the candidate itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Selection {
+    /// Lowest held-out BCE (the paper's rule).
+    #[default]
+    Loss,
+    /// Highest held-out AUROC of state probabilities. Ranking only, so a
+    /// classifier is not penalised for the held-out checkpoint's different
+    /// success rate (step classifier only).
+    Auc,
+}
+
 impl Threshold {
     pub fn parse(s: &str) -> Option<Threshold> {
         match s {
@@ -66,6 +79,10 @@ pub struct CurateConfig {
     pub success_weight: f32,
     /// false = the paper's ablation: one checkpoint, random 50/50 rollout split.
     pub cross_val: bool,
+    /// What the held-out rollouts minimise or maximise when choosing
+    /// (checkpoint, epoch); absent in configs written before it existed.
+    #[serde(default)]
+    pub select: Selection,
     pub level: Level,
     pub chunk_len: usize,
     pub threshold: Threshold,
@@ -93,6 +110,7 @@ impl Default for CurateConfig {
             epochs: None,
             success_weight: 4.0,
             cross_val: true,
+            select: Selection::Loss,
             level: Level::Episode,
             chunk_len: 16,
             threshold: Threshold::Gamma,

@@ -1,11 +1,11 @@
 //! Algorithm 1, steps 3–5: train one classifier per training checkpoint,
-//! choose (checkpoint, epoch) by held-out BCE, set γ, score and filter.
+//! choose (checkpoint, epoch) by held-out BCE (or AUROC), set γ, score and filter.
 
 use demo_score_data::{DataError, Dataset, Location};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::config::{ClassifierKind, CurateConfig, Level, Threshold};
+use crate::config::{ClassifierKind, CurateConfig, Level, Selection, Threshold};
 use crate::coverage::{coverage, Coverage};
 use crate::features::{check_same_dims, Normalizer, StateMatrix};
 use crate::mlp::{AdamW, Mlp, Trainer};
@@ -39,9 +39,14 @@ pub struct CandidateReport {
     pub train_rollouts: usize,
     pub train_states: usize,
     pub train_successes: usize,
-    /// 1-based epoch after which the held-out loss was lowest.
+    /// 1-based epoch chosen by the held-out rollouts (lowest loss, or
+    /// highest AUROC with `select = auc`).
     pub best_epoch: usize,
+    /// Held-out BCE at `best_epoch`.
     pub best_loss: f64,
+    /// Held-out AUROC of state probabilities at `best_epoch` (computed only
+    /// with `select = auc`).
+    pub best_auc: Option<f64>,
     /// Held-out loss after every epoch.
     pub curve: Vec<f64>,
 }
@@ -177,6 +182,8 @@ fn gather(m: &StateMatrix, labels: &[f32], episodes: &[usize], cfg: &CurateConfi
 
 struct Trained {
     model: Mlp,
+    /// What the choice between candidates minimises (BCE, or 1 − AUROC).
+    criterion: f64,
     report: CandidateReport,
 }
 
@@ -202,8 +209,10 @@ fn train_candidate(
         vec![0f32; batch],
     );
     let epochs = cfg.epochs();
-    let mut best = (f64::INFINITY, 0usize, model.clone());
+    // (criterion to minimise, BCE, AUROC, epoch, model)
+    let mut best = (f64::INFINITY, f64::INFINITY, None, 0usize, model.clone());
     let mut curve = Vec::with_capacity(epochs);
+    let mut val_probs = vec![0f32; val.labels.len()];
     for epoch in 0..epochs {
         rng.shuffle(&mut order);
         for chunk in order.chunks(batch) {
@@ -220,9 +229,17 @@ fn train_candidate(
         }
         let loss = model.mean_bce(&val.states, &val.labels);
         curve.push(loss);
+        let (criterion, auc) = match cfg.select {
+            Selection::Loss => (loss, None),
+            Selection::Auc => {
+                model.predict(&val.states, &mut val_probs);
+                let auc = auroc(&val_probs, &val.labels);
+                (1.0 - auc, Some(auc))
+            }
+        };
         // Strictly better only: ties keep the earlier epoch, deterministically.
-        if loss < best.0 {
-            best = (loss, epoch + 1, model.clone());
+        if criterion < best.0 {
+            best = (criterion, loss, auc, epoch + 1, model.clone());
         }
         progress(Progress {
             candidate: k,
@@ -231,9 +248,10 @@ fn train_candidate(
             val_loss: loss,
         });
     }
-    let (best_loss, best_epoch, model) = best;
+    let (criterion, best_loss, best_auc, best_epoch, model) = best;
     Trained {
         model,
+        criterion,
         report: CandidateReport {
             checkpoint: k,
             name: name.to_string(),
@@ -242,9 +260,36 @@ fn train_candidate(
             train_successes: train.successes,
             best_epoch,
             best_loss,
+            best_auc,
             curve,
         },
     }
+}
+
+/// Area under the ROC curve of `scores` for `labels` ≥ 0.5 against the rest
+/// (Mann–Whitney, ties counted half); 0.5 when either class is missing.
+pub fn auroc(scores: &[f32], labels: &[f32]) -> f64 {
+    let mut order: Vec<usize> = (0..scores.len()).collect();
+    order.sort_unstable_by(|&a, &b| scores[a].total_cmp(&scores[b]));
+    let positives = labels.iter().filter(|&&y| y >= 0.5).count() as f64;
+    let negatives = labels.len() as f64 - positives;
+    if positives == 0.0 || negatives == 0.0 {
+        return 0.5;
+    }
+    // Sum of the positives' ranks, tied scores sharing their mean rank.
+    let mut rank_sum = 0f64;
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i + 1;
+        while j < order.len() && scores[order[j]] == scores[order[i]] {
+            j += 1;
+        }
+        let mean_rank = (i + j + 1) as f64 / 2.0;
+        let tied_positives = order[i..j].iter().filter(|&&k| labels[k] >= 0.5).count();
+        rank_sum += mean_rank * tied_positives as f64;
+        i = j;
+    }
+    (rank_sum - positives * (positives + 1.0) / 2.0) / (positives * negatives)
 }
 
 /// Mean of per-episode means (`Gamma`) or of all states (`GammaStates`).
@@ -475,12 +520,7 @@ pub fn curate(
     let chosen = trained
         .iter()
         .enumerate()
-        .min_by(|a, b| {
-            a.1.report
-                .best_loss
-                .total_cmp(&b.1.report.best_loss)
-                .then(a.0.cmp(&b.0))
-        })
+        .min_by(|a, b| a.1.criterion.total_cmp(&b.1.criterion).then(a.0.cmp(&b.0)))
         .map(|(k, _)| k)
         .unwrap_or(0);
     let model = &trained[chosen].model;
@@ -588,6 +628,16 @@ pub(crate) fn decide(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn auroc_counts_pairs_and_halves_ties() {
+        assert_eq!(auroc(&[0.1, 0.2, 0.8, 0.9], &[0.0, 0.0, 1.0, 1.0]), 1.0);
+        assert_eq!(auroc(&[0.9, 0.8, 0.2, 0.1], &[0.0, 0.0, 1.0, 1.0]), 0.0);
+        // Pairs (pos, neg): (0.5, 0.5) tie = ½, (0.5, 0.1) = 1, (0.7, ·) = 2 → 3.5 / 4.
+        let a = auroc(&[0.5, 0.7, 0.5, 0.1], &[1.0, 1.0, 0.0, 0.0]);
+        assert!((a - 0.875).abs() < 1e-12, "{a}");
+        assert_eq!(auroc(&[0.3, 0.4], &[1.0, 1.0]), 0.5);
+    }
 
     #[test]
     fn gamma_by_episode_and_by_state() {

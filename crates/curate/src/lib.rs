@@ -28,7 +28,7 @@ pub mod rng;
 pub mod synthetic;
 mod traj;
 
-pub use config::{ClassifierKind, CurateConfig, Level, Threshold};
+pub use config::{ClassifierKind, CurateConfig, Level, Selection, Threshold};
 pub use engine::{
     curate, CandidateReport, CurateResult, Progress, RolloutScore, RolloutSet, Window,
 };

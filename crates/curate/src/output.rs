@@ -90,11 +90,11 @@ pub fn summary(
         "input_dims": r.input_dims,
         "normalizer": r.normalizer,
         "gamma": r.gamma,
-        "chosen": {"checkpoint": chosen.checkpoint, "name": chosen.name, "epoch": chosen.best_epoch, "held_out_loss": chosen.best_loss},
+        "chosen": {"checkpoint": chosen.checkpoint, "name": chosen.name, "epoch": chosen.best_epoch, "held_out_loss": chosen.best_loss, "held_out_auc": chosen.best_auc},
         "candidates": r.candidates.iter().map(|c| json!({
             "checkpoint": c.checkpoint, "name": c.name, "train_rollouts": c.train_rollouts,
             "train_successes": c.train_successes, "train_states": c.train_states,
-            "best_epoch": c.best_epoch, "best_held_out_loss": c.best_loss,
+            "best_epoch": c.best_epoch, "best_held_out_loss": c.best_loss, "best_held_out_auc": c.best_auc,
         })).collect::<Vec<_>>(),
         "demos_total": r.demo_keep.len(),
         "demos_kept": kept,

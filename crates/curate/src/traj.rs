@@ -258,6 +258,7 @@ pub(crate) fn train_and_score(
             train_successes: eps.iter().filter(|&&e| inp.labels[*set][e] >= 0.5).count(),
             best_epoch: best.1,
             best_loss: best.0,
+            best_auc: None,
             curve,
         });
         if best_overall.as_ref().is_none_or(|b| best.0 < b.0) {

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
-use demo_score_curate::{curate, ClassifierKind, CurateConfig, RolloutSet};
+use demo_score_curate::{curate, ClassifierKind, CurateConfig, RolloutSet, Selection};
 
 /// Curate `demos` with every set but the last as a candidate, the last held out.
 fn curate_sets(
@@ -54,6 +54,47 @@ fn drops_the_unreliable_strategy() {
     let rates = keep_rates(&SyntheticConfig::two_strategies(11), &fast());
     assert!(rates["unreliable"] <= 0.10, "{rates:?}");
     assert!(rates["reliable"] >= 0.80, "{rates:?}");
+}
+
+#[test]
+fn auroc_selection_ranks_the_strategies_apart_and_reports_its_choice() {
+    let cfg = SyntheticConfig::two_strategies(11);
+    let ccfg = CurateConfig {
+        select: Selection::Auc,
+        ..fast()
+    };
+    let (demos, sets) = generate(&cfg);
+    let r = curate_sets(&demos, &sets, &ccfg);
+    // AUROC judges ranking only, so the check is the ranking: every reliable
+    // demo above every unreliable one. (Where γ falls is the threshold's job.)
+    let (mut reliable_min, mut unreliable_max) = (f32::MAX, f32::MIN);
+    for (score, ep) in r.demo_scores.iter().zip(&demos.episodes) {
+        match ep.strategy.as_deref() {
+            Some("reliable") => reliable_min = reliable_min.min(*score),
+            _ => unreliable_max = unreliable_max.max(*score),
+        }
+    }
+    assert!(
+        reliable_min > unreliable_max,
+        "{reliable_min} vs {unreliable_max}"
+    );
+    let aucs: Vec<f64> = r
+        .candidates
+        .iter()
+        .map(|c| {
+            c.best_auc
+                .expect("select = auc records each candidate's AUROC")
+        })
+        .collect();
+    assert!(aucs.iter().all(|a| (0.5..=1.0).contains(a)), "{aucs:?}");
+    let best = aucs.iter().cloned().fold(f64::MIN, f64::max);
+    assert_eq!(r.candidates[r.chosen].best_auc, Some(best));
+    // The BCE reported at the chosen epoch is the curve's value there.
+    let c = &r.candidates[r.chosen];
+    assert_eq!(c.best_loss, c.curve[c.best_epoch - 1]);
+    // The default (loss) does not compute it.
+    let by_loss = curate_sets(&demos, &sets, &fast());
+    assert!(by_loss.candidates.iter().all(|c| c.best_auc.is_none()));
 }
 
 #[test]
