@@ -47,6 +47,11 @@ pub struct MixtureBenchArgs {
     /// A policy config as JSON, replacing the scale's policy and preset.
     #[arg(long, conflicts_with = "policy")]
     pub policy_config: Option<PathBuf>,
+    /// One extra `curate` flag for every Demo-SCORE variant (repeat), e.g.
+    /// --curate-arg=--select=auc. A run folder's curation is not redone when
+    /// this changes: give such a bench its own --out.
+    #[arg(long = "curate-arg", allow_hyphen_values = true)]
+    pub curate: Vec<String>,
 }
 
 /// Short names of a task's strategies and its named mixtures.
@@ -194,6 +199,7 @@ pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
                 eval_episodes: Some(sc.eval_episodes),
                 seed: Some(seed),
                 methods: a.methods.clone(),
+                curate: (!a.curate.is_empty()).then(|| a.curate.clone()),
                 ..Default::default()
             };
             for r in pipeline::run(&args)? {
@@ -252,8 +258,13 @@ fn write(
     a: &MixtureBenchArgs,
     rows: &[(String, u64, MethodResult)],
 ) -> Result<(), CliError> {
+    let curation = if a.curate.is_empty() {
+        String::new()
+    } else {
+        format!(" Curation flags: `{}`.", a.curate.join(" "))
+    };
     let mut md = format!(
-        "# demo-score bench — {}, scale {}\n\nSuccess rate with 90% Wilson interval per mixture × method × seed; demos kept per strategy.\n\n| mixture | seed | method | success | 90% CI | demos kept | rollouts used | train s |\n|---|---|---|---|---|---|---|---|\n",
+        "# demo-score bench — {}, scale {}\n\nSuccess rate with 90% Wilson interval per mixture × method × seed; demos kept per strategy.{curation}\n\n| mixture | seed | method | success | 90% CI | demos kept | rollouts used | train s |\n|---|---|---|---|---|---|---|---|\n",
         a.task, a.scale
     );
     let mut csv = String::from("mixture,seed,method,successes,episodes,rate,ci90_low,ci90_high,kept_per_strategy,rollouts_used,train_seconds,eval_seconds\n");
@@ -287,7 +298,7 @@ fn write(
         ));
     }
     let json = serde_json::to_string_pretty(&json!({
-        "task": a.task, "scale": a.scale, "interval": "90% Wilson score",
+        "task": a.task, "scale": a.scale, "interval": "90% Wilson score", "curate_args": a.curate,
         "rows": rows.iter().map(|(m, s, r)| json!({"mixture": m, "seed": s, "result": r})).collect::<Vec<_>>(),
     }))
     .map_err(|e| CliError::runtime(e.to_string()))?;
