@@ -99,7 +99,7 @@ pub enum ClassifierArg {
     Trajectory,
 }
 
-#[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
+#[derive(Clone, Copy, clap::ValueEnum)]
 pub enum SelectArg {
     Loss,
     Auc,
@@ -148,11 +148,6 @@ impl CurateArgs {
                 "--lr must be positive, got {}",
                 self.lr
             )));
-        }
-        if self.select == SelectArg::Auc && matches!(self.classifier, ClassifierArg::Trajectory) {
-            return Err(CliError::bad_input(
-                "--select auc applies to the step classifier; the trajectory classifier selects by loss",
-            ));
         }
         Ok(CurateConfig {
             features: self.features.clone(),

@@ -285,14 +285,5 @@ fn bad_inputs_exit_2_and_write_nothing() {
     ));
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("observation.velocity"));
-    // AUROC selection is the step classifier's.
-    let o = run(&curate_args(
-        &demos,
-        &rollouts,
-        &out,
-        &["--select", "auc", "--classifier", "trajectory"],
-    ));
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--select auc"));
     assert!(!out.exists());
 }

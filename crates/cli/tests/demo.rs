@@ -73,7 +73,7 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     let config = dir.path().join("run.toml");
     std::fs::write(
         &config,
-        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 16\nbatch = 64\nwarmup_steps = 50\nthreads = 1\ncurate = [\"--epochs\", \"200\"]\n",
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 16\nbatch = 64\nwarmup_steps = 50\nthreads = 1\ncurate = [\"--epochs\", \"200\", \"--select\", \"auc\"]\n",
     )
     .unwrap();
     let args = |cmd: &mut Command| {
@@ -133,6 +133,12 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     for x in r["results"].as_array().unwrap() {
         assert_eq!(x["success"]["episodes"], 16, "{x}");
     }
+    // The config's curate flags reach every Demo-SCORE variant's curation.
+    let scores = read(&out.join("curate/demo-score/scores.json"));
+    assert_eq!(scores["summary"]["options"]["select"], "auc");
+    assert!(scores["summary"]["chosen"]["held_out_auc"]
+        .as_f64()
+        .is_some());
     // The resumed invocation times what it ran, retraining and evaluation included.
     let t = &read(&out.join("run.json"))["timings_seconds_this_invocation"];
     for k in ["train auto-il", "eval base", "eval demo-score-no-cv"] {

@@ -39,9 +39,9 @@ pub enum Selection {
     /// Lowest held-out BCE (the paper's rule).
     #[default]
     Loss,
-    /// Highest held-out AUROC of state probabilities. Ranking only, so a
-    /// classifier is not penalised for the held-out checkpoint's different
-    /// success rate (step classifier only).
+    /// Highest held-out AUROC of state probabilities (the trajectory
+    /// classifier: of rollout probabilities). Ranking only, so a classifier is
+    /// not penalised for the held-out checkpoint's different success rate.
     Auc,
 }
 

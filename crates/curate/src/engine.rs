@@ -44,8 +44,9 @@ pub struct CandidateReport {
     pub best_epoch: usize,
     /// Held-out BCE at `best_epoch`.
     pub best_loss: f64,
-    /// Held-out AUROC of state probabilities at `best_epoch` (computed only
-    /// with `select = auc`).
+    /// Held-out AUROC at `best_epoch` (of state probabilities; of rollout
+    /// probabilities for the trajectory classifier), computed only with
+    /// `select = auc`.
     pub best_auc: Option<f64>,
     /// Held-out loss after every epoch.
     pub curve: Vec<f64>,

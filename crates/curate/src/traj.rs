@@ -7,8 +7,8 @@ use demo_score_data::DataError;
 use tch::nn::{self, Module, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-use crate::config::{CurateConfig, Threshold};
-use crate::engine::{CandidateReport, Progress};
+use crate::config::{CurateConfig, Selection, Threshold};
+use crate::engine::{auroc, CandidateReport, Progress};
 use crate::features::StateMatrix;
 use crate::rng::Rng;
 
@@ -163,7 +163,8 @@ fn probs(net: &TrajectoryNet, m: &StateMatrix, episodes: &[usize], steps: usize)
 
 type Scored = (usize, Vec<CandidateReport>, f32, Vec<f32>, Vec<Vec<f32>>);
 
-/// Train one trajectory classifier per candidate, choose by held-out BCE, and
+/// Train one trajectory classifier per candidate, choose by held-out BCE (or
+/// AUROC of the held-out rollouts' probabilities), and
 /// score demos and every rollout set. Returns (chosen, reports, γ, demo scores,
 /// per-set rollout scores).
 pub(crate) fn train_and_score(
@@ -175,12 +176,8 @@ pub(crate) fn train_and_score(
     let epochs = cfg.epochs();
     let (val_set, val_eps) = (inp.val.0, &inp.val.1);
     let (vx, vv) = batch(&inp.sets[val_set], val_eps, steps);
-    let vy = Tensor::from_slice(
-        &val_eps
-            .iter()
-            .map(|&e| inp.labels[val_set][e])
-            .collect::<Vec<f32>>(),
-    );
+    let val_labels: Vec<f32> = val_eps.iter().map(|&e| inp.labels[val_set][e]).collect();
+    let vy = Tensor::from_slice(&val_labels);
     let mut best_overall: Option<(f64, usize, nn::VarStore)> = None;
     let mut reports = Vec::new();
     for (k, (set, eps)) in inp.candidates.iter().enumerate() {
@@ -201,7 +198,8 @@ pub(crate) fn train_and_score(
         .map_err(|e| DataError::runtime("building the optimiser", e))?;
         let m = &inp.sets[*set];
         let mut order = eps.clone();
-        let mut best = (f64::INFINITY, 0usize);
+        // (criterion to minimise, epoch, BCE, AUROC)
+        let mut best = (f64::INFINITY, 0usize, f64::INFINITY, None);
         let mut best_vs = nn::VarStore::new(Device::Cpu);
         let _ = TrajectoryNet::new(
             &best_vs.root(),
@@ -226,19 +224,26 @@ pub(crate) fn train_and_score(
                 );
                 opt.backward_step(&loss);
             }
-            let loss = tch::no_grad(|| {
-                net.forward(&vx, &vv, false)
+            let (loss, auc) = tch::no_grad(|| {
+                let logits = net.forward(&vx, &vv, false);
+                let loss = logits
                     .binary_cross_entropy_with_logits::<Tensor>(
                         &vy,
                         None,
                         None,
                         tch::Reduction::Mean,
                     )
-                    .double_value(&[])
+                    .double_value(&[]);
+                let auc = (cfg.select == Selection::Auc).then(|| {
+                    let scores = Vec::<f32>::try_from(logits.flatten(0, -1)).unwrap_or_default();
+                    auroc(&scores, &val_labels)
+                });
+                (loss, auc)
             });
             curve.push(loss);
-            if loss < best.0 {
-                best = (loss, epoch + 1);
+            let criterion = auc.map_or(loss, |a| 1.0 - a);
+            if criterion < best.0 {
+                best = (criterion, epoch + 1, loss, auc);
                 best_vs
                     .copy(&vs)
                     .map_err(|e| DataError::runtime("saving the best epoch", e))?;
@@ -257,8 +262,8 @@ pub(crate) fn train_and_score(
             train_states: eps.iter().map(|&e| m.episode_len(e).min(steps)).sum(),
             train_successes: eps.iter().filter(|&&e| inp.labels[*set][e] >= 0.5).count(),
             best_epoch: best.1,
-            best_loss: best.0,
-            best_auc: None,
+            best_loss: best.2,
+            best_auc: best.3,
             curve,
         });
         if best_overall.as_ref().is_none_or(|b| best.0 < b.0) {

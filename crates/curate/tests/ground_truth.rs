@@ -204,6 +204,17 @@ fn trajectory_classifier_separates_strategies() {
     };
     let rates = keep_rates(&SyntheticConfig::two_strategies(11), &cfg);
     assert!(rates["reliable"] > rates["unreliable"] + 0.5, "{rates:?}");
+    // Selected by AUROC of the held-out rollouts' probabilities instead.
+    let by_auc = CurateConfig {
+        select: Selection::Auc,
+        epochs: Some(20),
+        ..cfg
+    };
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
+    let r = curate_sets(&demos, &sets, &by_auc);
+    let c = &r.candidates[r.chosen];
+    assert!(c.best_auc.is_some_and(|a| a > 0.5), "{:?}", c.best_auc);
+    assert_eq!(c.best_loss, c.curve[c.best_epoch - 1]);
 }
 
 #[test]
