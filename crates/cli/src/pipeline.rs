@@ -415,9 +415,15 @@ impl Ctx<'_> {
         weights: Option<&[Vec<f32>]>,
         what: &str,
     ) -> Result<f64, CliError> {
+        let seconds_file = run.join("pipeline_train_seconds.json");
         if saved_checkpoints(run).last() == Some(&req.steps) {
             log(&format!("{what}: trained already, skipped"));
-            return Ok(0.0);
+            // The time the earlier invocation took, so results rebuilt from a
+            // cached run do not report 0 (absent for runs trained before this).
+            let earlier = read_json(&seconds_file)
+                .ok()
+                .and_then(|v| v["seconds"].as_f64());
+            return Ok(earlier.unwrap_or(0.0));
         }
         tch::set_num_threads(self.cfg.threads.max(1) as i32);
         log(&format!(
@@ -449,6 +455,7 @@ impl Ctx<'_> {
         )?;
         let secs = t.elapsed().as_secs_f64();
         self.timings.insert(format!("train {what}"), secs);
+        write_json(&seconds_file, &json!({ "seconds": secs }))?;
         Ok(secs)
     }
 }

@@ -132,6 +132,8 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     );
     for x in r["results"].as_array().unwrap() {
         assert_eq!(x["success"]["episodes"], 16, "{x}");
+        // Base was trained by the killed invocation: its time is still reported.
+        assert!(x["train_seconds"].as_f64().is_some_and(|s| s > 0.0), "{x}");
     }
     // The config's curate flags reach every Demo-SCORE variant's curation.
     let scores = read(&out.join("curate/demo-score/scores.json"));
