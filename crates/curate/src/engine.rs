@@ -183,8 +183,6 @@ fn gather(m: &StateMatrix, labels: &[f32], episodes: &[usize], cfg: &CurateConfi
 
 struct Trained {
     model: Mlp,
-    /// What the choice between candidates minimises (BCE, or 1 − AUROC).
-    criterion: f64,
     report: CandidateReport,
 }
 
@@ -210,8 +208,8 @@ fn train_candidate(
         vec![0f32; batch],
     );
     let epochs = cfg.epochs();
-    // (criterion to minimise, BCE, AUROC, epoch, model)
-    let mut best = (f64::INFINITY, f64::INFINITY, None, 0usize, model.clone());
+    // (BCE, AUROC, epoch, model) of the best epoch so far.
+    let mut best = (f64::INFINITY, None, 0usize, model.clone());
     let mut curve = Vec::with_capacity(epochs);
     let mut val_probs = vec![0f32; val.labels.len()];
     for epoch in 0..epochs {
@@ -230,17 +228,13 @@ fn train_candidate(
         }
         let loss = model.mean_bce(&val.states, &val.labels);
         curve.push(loss);
-        let (criterion, auc) = match cfg.select {
-            Selection::Loss => (loss, None),
-            Selection::Auc => {
-                model.predict(&val.states, &mut val_probs);
-                let auc = auroc(&val_probs, &val.labels);
-                (1.0 - auc, Some(auc))
-            }
-        };
+        let auc = (cfg.select == Selection::Auc).then(|| {
+            model.predict(&val.states, &mut val_probs);
+            auroc(&val_probs, &val.labels)
+        });
         // Strictly better only: ties keep the earlier epoch, deterministically.
-        if criterion < best.0 {
-            best = (criterion, loss, auc, epoch + 1, model.clone());
+        if held_out_criterion(loss, auc) < held_out_criterion(best.0, best.1) {
+            best = (loss, auc, epoch + 1, model.clone());
         }
         progress(Progress {
             candidate: k,
@@ -249,10 +243,9 @@ fn train_candidate(
             val_loss: loss,
         });
     }
-    let (criterion, best_loss, best_auc, best_epoch, model) = best;
+    let (best_loss, best_auc, best_epoch, model) = best;
     Trained {
         model,
-        criterion,
         report: CandidateReport {
             checkpoint: k,
             name: name.to_string(),
@@ -265,6 +258,19 @@ fn train_candidate(
             curve,
         },
     }
+}
+
+impl CandidateReport {
+    /// What the choice between candidates minimises at `best_epoch`.
+    pub fn criterion(&self) -> f64 {
+        held_out_criterion(self.best_loss, self.best_auc)
+    }
+}
+
+/// What selection minimises for one epoch: 1 − AUROC when it was computed
+/// (`select = auc`), else the held-out BCE.
+pub(crate) fn held_out_criterion(loss: f64, auc: Option<f64>) -> f64 {
+    auc.map_or(loss, |a| 1.0 - a)
 }
 
 /// Area under the ROC curve of `scores` for `labels` ≥ 0.5 against the rest
@@ -521,7 +527,10 @@ pub fn curate(
     let chosen = trained
         .iter()
         .enumerate()
-        .min_by(|a, b| a.1.criterion.total_cmp(&b.1.criterion).then(a.0.cmp(&b.0)))
+        .min_by(|a, b| {
+            let (ca, cb) = (a.1.report.criterion(), b.1.report.criterion());
+            ca.total_cmp(&cb).then(a.0.cmp(&b.0))
+        })
         .map(|(k, _)| k)
         .unwrap_or(0);
     let model = &trained[chosen].model;

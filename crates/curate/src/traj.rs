@@ -8,7 +8,7 @@ use tch::nn::{self, Module, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
 use crate::config::{CurateConfig, Selection, Threshold};
-use crate::engine::{auroc, CandidateReport, Progress};
+use crate::engine::{auroc, held_out_criterion, CandidateReport, Progress};
 use crate::features::StateMatrix;
 use crate::rng::Rng;
 
@@ -198,8 +198,8 @@ pub(crate) fn train_and_score(
         .map_err(|e| DataError::runtime("building the optimiser", e))?;
         let m = &inp.sets[*set];
         let mut order = eps.clone();
-        // (criterion to minimise, epoch, BCE, AUROC)
-        let mut best = (f64::INFINITY, 0usize, f64::INFINITY, None);
+        // (BCE, AUROC, epoch) of the best epoch so far.
+        let mut best = (f64::INFINITY, None, 0usize);
         let mut best_vs = nn::VarStore::new(Device::Cpu);
         let _ = TrajectoryNet::new(
             &best_vs.root(),
@@ -241,9 +241,8 @@ pub(crate) fn train_and_score(
                 (loss, auc)
             });
             curve.push(loss);
-            let criterion = auc.map_or(loss, |a| 1.0 - a);
-            if criterion < best.0 {
-                best = (criterion, epoch + 1, loss, auc);
+            if held_out_criterion(loss, auc) < held_out_criterion(best.0, best.1) {
+                best = (loss, auc, epoch + 1);
                 best_vs
                     .copy(&vs)
                     .map_err(|e| DataError::runtime("saving the best epoch", e))?;
@@ -261,13 +260,14 @@ pub(crate) fn train_and_score(
             train_rollouts: eps.len(),
             train_states: eps.iter().map(|&e| m.episode_len(e).min(steps)).sum(),
             train_successes: eps.iter().filter(|&&e| inp.labels[*set][e] >= 0.5).count(),
-            best_epoch: best.1,
-            best_loss: best.2,
-            best_auc: best.3,
+            best_epoch: best.2,
+            best_loss: best.0,
+            best_auc: best.1,
             curve,
         });
-        if best_overall.as_ref().is_none_or(|b| best.0 < b.0) {
-            best_overall = Some((best.0, k, best_vs));
+        let criterion = held_out_criterion(best.0, best.1);
+        if best_overall.as_ref().is_none_or(|b| criterion < b.0) {
+            best_overall = Some((criterion, k, best_vs));
         }
     }
     let (_, chosen, vs) =
