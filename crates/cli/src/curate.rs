@@ -14,6 +14,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use crate::exit::CliError;
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct CurateArgs {
     /// The demonstrations to score (LeRobot folder, robomimic .hdf5, ALOHA folder).
     #[arg(long)]
@@ -58,9 +59,10 @@ pub struct CurateArgs {
     /// Chunk level: policy training window length.
     #[arg(long, default_value_t = 16)]
     pub chunk_len: usize,
-    /// gamma (mean of per-rollout means), gamma-states (mean over states), or a number.
-    #[arg(long, default_value = "gamma")]
-    pub threshold: String,
+    /// gamma (mean of per-rollout means; the default), gamma-states (mean
+    /// over states), or a fixed probability in [0, 1].
+    #[arg(long, conflicts_with = "keep_fraction")]
+    pub threshold: Option<String>,
     /// Keep this top fraction of demos by score instead of thresholding.
     #[arg(long)]
     pub keep_fraction: Option<f32>,
@@ -76,8 +78,8 @@ pub struct CurateArgs {
     pub select: SelectArg,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Worker threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
+    /// Worker threads (0 = all cores; capped at the core count).
+    #[arg(long, default_value_t = 0, value_parser = crate::args::threads)]
     pub threads: usize,
     /// Rollout label = 1 when the episode's final reward is at least R.
     #[arg(long, value_name = "R")]
@@ -113,43 +115,22 @@ pub enum LevelArg {
 
 impl CurateArgs {
     pub fn config(&self) -> Result<CurateConfig, CliError> {
-        let threshold = Threshold::parse(&self.threshold).ok_or_else(|| {
-            CliError::bad_input(format!(
-                "--threshold: expected gamma, gamma-states or a number, got {:?}",
-                self.threshold
-            ))
-        })?;
-        if let Some(f) = self.keep_fraction {
-            if !(f > 0.0 && f <= 1.0) {
+        let threshold = match &self.threshold {
+            None => Threshold::Gamma,
+            Some(t) => Threshold::parse(t).ok_or_else(|| {
+                CliError::bad_input(format!(
+                    "--threshold: expected gamma, gamma-states or a number, got {t:?}"
+                ))
+            })?,
+        };
+        if let Some(r) = self.success_reward {
+            if !r.is_finite() {
                 return Err(CliError::bad_input(format!(
-                    "--keep-fraction must be in (0, 1], got {f}"
+                    "--success-reward must be a finite reward, got {r}"
                 )));
             }
         }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(CliError::bad_input(
-                "--hidden: give one or more positive layer sizes, e.g. 8,8",
-            ));
-        }
-        if !(0.0..1.0).contains(&self.dropout) {
-            return Err(CliError::bad_input(format!(
-                "--dropout must be in [0, 1), got {}",
-                self.dropout
-            )));
-        }
-        if self.batch == 0 || self.chunk_len == 0 || self.epochs == Some(0) || self.traj_steps == 0
-        {
-            return Err(CliError::bad_input(
-                "--batch, --chunk-len, --epochs and --traj-steps must be positive",
-            ));
-        }
-        if !(self.lr > 0.0 && self.lr.is_finite()) {
-            return Err(CliError::bad_input(format!(
-                "--lr must be positive, got {}",
-                self.lr
-            )));
-        }
-        Ok(CurateConfig {
+        let cfg = CurateConfig {
             features: self.features.clone(),
             normalize: self.normalize,
             classifier: match self.classifier {
@@ -179,7 +160,10 @@ impl CurateArgs {
             traj_batch: 32,
             seed: self.seed,
             threads: self.threads,
-        })
+        };
+        cfg.validate()
+            .map_err(|e| CliError::bad_input(e.to_string()))?;
+        Ok(cfg)
     }
 }
 
@@ -193,6 +177,12 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             a.labels.len()
         )));
     }
+    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("--demos", a.demos.as_path())];
+    inputs.extend(a.rollouts.iter().map(|p| ("--rollouts", p.as_path())));
+    inputs.extend(a.val.iter().map(|p| ("--val", p.as_path())));
+    inputs.extend(a.labels.iter().map(|p| ("--labels", p.as_path())));
+    data::atomic::refuse_overlap("--out", &a.out, &inputs)?;
+    refuse_repeated_sets(&set_paths)?;
     let demos = data::open(&a.demos, &ReadOptions::default())?;
     let mut sets = Vec::new();
     for (i, p) in set_paths.iter().enumerate() {
@@ -255,6 +245,9 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         &OutputOptions { dry_run: a.dry_run },
     )?;
     let s = &written.summary;
+    if let Some(w) = s["warning"].as_str() {
+        eprintln!("warning: {w}");
+    }
     if a.json {
         println!(
             "{}",
@@ -308,6 +301,24 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             );
         }
         println!("curated in {elapsed:.1} s; outputs in {}", a.out.display());
+    }
+    Ok(())
+}
+
+/// The same rollout folder given twice (say `--val` equal to a `--rollouts`)
+/// would cross-validate a classifier on its own training data.
+fn refuse_repeated_sets(paths: &[PathBuf]) -> Result<(), CliError> {
+    let mut seen: Vec<(PathBuf, &PathBuf)> = Vec::new();
+    for p in paths {
+        let r = data::atomic::resolve(p).unwrap_or_else(|_| p.clone());
+        if let Some((_, first)) = seen.iter().find(|(q, _)| *q == r) {
+            return Err(CliError::bad_input(format!(
+                "{} and {} are the same rollout set: every --rollouts and --val must be a different checkpoint's rollouts",
+                first.display(),
+                p.display()
+            )));
+        }
+        seen.push((r, p));
     }
     Ok(())
 }

@@ -20,6 +20,7 @@ use crate::exit::CliError;
 use crate::pipeline::{self, PipelineArgs};
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct DemoArgs {
     /// Where the stages write their outputs.
     #[arg(long, default_value = "runs/demo")]

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
+mod args;
 mod curate;
 mod demo;
 mod exit;

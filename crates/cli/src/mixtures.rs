@@ -176,6 +176,9 @@ pub fn run(a: &MixtureBenchArgs) -> Result<(), CliError> {
         (false, "paper") => "paper",
         (false, _) => "cpu",
     };
+    if let Some(p) = &a.policy_config {
+        demo_score_data::atomic::refuse_overlap("--out", &a.out, &[("--policy-config", p)])?;
+    }
     let root = a.out.join(&a.task).join(&a.scale);
     let mut rows: Vec<(String, u64, MethodResult)> = Vec::new();
     for name in &a.mixture {

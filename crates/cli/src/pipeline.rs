@@ -113,6 +113,7 @@ impl Default for PipelineConfig {
 }
 
 #[derive(Args, Debug, Default)]
+#[command(allow_negative_numbers = true)]
 pub struct PipelineArgs {
     /// TOML file with any of the fields below (flags override it).
     #[arg(long)]
@@ -154,7 +155,8 @@ pub struct PipelineArgs {
     /// One extra `curate` flag (repeat), e.g. --curate-arg=--normalize.
     #[arg(long = "curate-arg", allow_hyphen_values = true)]
     pub curate: Option<Vec<String>>,
-    #[arg(long)]
+    /// LibTorch threads for training (capped at the core count).
+    #[arg(long, value_parser = crate::args::threads)]
     pub threads: Option<usize>,
     /// Policy input feature keys, comma-separated.
     #[arg(long, value_delimiter = ',')]
@@ -534,7 +536,23 @@ pub fn run(a: &PipelineArgs) -> Result<Vec<MethodResult>, CliError> {
         }
     }
     let out = a.out.as_path();
+    let mut inputs: Vec<(&str, &Path)> = Vec::new();
+    inputs.extend(a.config.iter().map(|p| ("--config", p.as_path())));
+    inputs.extend(cfg.demos.iter().map(|p| ("--demos", p.as_path())));
+    inputs.extend(
+        a.policy_config
+            .iter()
+            .map(|p| ("--policy-config", p.as_path())),
+    );
+    atomic::refuse_overlap("--out", out, &inputs)?;
+    let _lock = atomic::OutputLock::acquire(out)?;
     std::fs::create_dir_all(out).map_err(rt)?;
+    for stale in atomic::clean_stale(out) {
+        log(&format!(
+            "removed {}, left by a killed run",
+            stale.display()
+        ));
+    }
     let mut ctx = Ctx {
         cfg: &cfg,
         force: &a.force,

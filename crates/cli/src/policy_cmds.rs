@@ -14,6 +14,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::exit::CliError;
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct TrainArgs {
     /// Demonstrations (any supported format).
     #[arg(long)]
@@ -58,9 +59,9 @@ pub struct TrainArgs {
     /// cpu | cuda | auto (CUDA when LibTorch sees a GPU).
     #[arg(long, default_value = "auto")]
     pub device: String,
-    /// LibTorch intra-op threads (0 = LibTorch's default).
-    #[arg(long, default_value_t = 0)]
-    pub threads: i32,
+    /// LibTorch intra-op threads (0 = LibTorch's default; capped at the core count).
+    #[arg(long, default_value_t = 0, value_parser = crate::args::threads)]
+    pub threads: usize,
 }
 
 fn default_keys(
@@ -82,13 +83,21 @@ fn default_keys(
 }
 
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
+    let mut inputs = vec![("--data", a.data.as_path())];
+    inputs.extend(
+        a.policy_config
+            .iter()
+            .map(|p| ("--policy-config", p.as_path())),
+    );
+    data::atomic::refuse_overlap("--out", &a.out, &inputs)?;
+    let _lock = data::atomic::OutputLock::acquire(&a.out)?;
     let mut config = match &a.policy_config {
         Some(path) => crate::pipeline::read_policy_config(path)?,
         None => PolicyConfig::preset(&a.policy, &a.preset).map_err(CliError::bad_input)?,
     };
     let device = parse_device(&a.device).map_err(CliError::bad_input)?;
     if a.threads > 0 {
-        tch::set_num_threads(a.threads);
+        tch::set_num_threads(a.threads as i32);
     }
     let ds = data::open(&a.data, &ReadOptions::default())?;
     if let Some(b) = a.batch {
@@ -147,6 +156,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct LossesArgs {
     /// A training run folder.
     #[arg(long)]
@@ -171,6 +181,13 @@ pub struct LossesArgs {
 
 /// `demo-score losses`: each episode's mean training loss under a checkpoint.
 pub fn losses_cmd(a: LossesArgs) -> Result<(), CliError> {
+    if let Some(out) = &a.out {
+        data::atomic::refuse_overlap(
+            "--out",
+            out,
+            &[("--run", a.run.as_path()), ("--data", a.data.as_path())],
+        )?;
+    }
     let device = parse_device(&a.device).map_err(CliError::bad_input)?;
     let dir = resolve(&a.run, &a.checkpoint)?;
     let ds = data::open(&a.data, &ReadOptions::default())?;
@@ -208,6 +225,7 @@ fn resolve(run: &Path, checkpoint: &str) -> Result<PathBuf, CliError> {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct RolloutArgs {
     #[arg(long)]
     pub run: PathBuf,
@@ -260,6 +278,7 @@ fn roll_out_checkpoint(
 }
 
 pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
+    data::atomic::refuse_overlap("--out", &a.out, &[("--run", a.run.as_path())])?;
     let (label, ds) = roll_out_checkpoint(
         &a.run,
         &a.checkpoint,
@@ -283,6 +302,7 @@ pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct EvalArgs {
     #[arg(long)]
     pub run: PathBuf,

@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::exit::CliError;
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct TasksArgs {
     #[arg(long)]
     pub json: bool,
@@ -51,6 +52,7 @@ pub fn tasks(a: TasksArgs) -> Result<(), CliError> {
 }
 
 #[derive(Args)]
+#[command(allow_negative_numbers = true)]
 pub struct CollectArgs {
     #[arg(long)]
     pub task: String,

@@ -123,7 +123,88 @@ impl Default for CurateConfig {
     }
 }
 
+/// A [`CurateConfig`] field out of its range: the message names the field
+/// as the command line spells it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct ConfigError {
+    /// The option, e.g. `--lr` (the TOML key is the same without dashes).
+    pub field: &'static str,
+    pub message: String,
+}
+
+fn check(
+    ok: bool,
+    field: &'static str,
+    message: impl FnOnce() -> String,
+) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field,
+            message: message(),
+        })
+    }
+}
+
 impl CurateConfig {
+    /// Check every field's range, so that no run starts on a value that
+    /// would train nothing, divide by zero or silently mean something else.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(
+            !self.hidden.is_empty() && !self.hidden.contains(&0),
+            "--hidden",
+            || "give one or more positive layer sizes, e.g. 8,8".into(),
+        )?;
+        check((0.0..1.0).contains(&self.dropout), "--dropout", || {
+            format!("must be in [0, 1), got {}", self.dropout)
+        })?;
+        check(self.lr > 0.0 && self.lr.is_finite(), "--lr", || {
+            format!("must be positive, got {}", self.lr)
+        })?;
+        check(
+            self.weight_decay >= 0.0 && self.weight_decay.is_finite(),
+            "--weight-decay",
+            || format!("must be 0 or more, got {}", self.weight_decay),
+        )?;
+        check(
+            self.success_weight > 0.0 && self.success_weight.is_finite(),
+            "--success-weight",
+            || {
+                format!(
+                    "must be positive (1 weighs successes and failures alike), got {}",
+                    self.success_weight
+                )
+            },
+        )?;
+        for (field, v) in [
+            ("--batch", self.batch),
+            ("--chunk-len", self.chunk_len),
+            ("--traj-steps", self.traj_steps),
+            ("traj_batch", self.traj_batch),
+            ("--epochs", self.epochs.unwrap_or(1)),
+        ] {
+            check(v > 0, field, || "must be positive".into())?;
+        }
+        if let Some(f) = self.keep_fraction {
+            check(f > 0.0 && f <= 1.0, "--keep-fraction", || {
+                format!("must be in (0, 1], got {f}")
+            })?;
+        }
+        if let Threshold::Fixed(g) = self.threshold {
+            check((0.0..=1.0).contains(&g), "--threshold", || {
+                format!("a fixed γ is a probability in [0, 1], got {g}")
+            })?;
+        }
+        check(
+            !self.features.iter().any(|f| f.is_empty()),
+            "--features",
+            || "a feature key is empty".into(),
+        )?;
+        Ok(())
+    }
+
     pub fn epochs(&self) -> usize {
         self.epochs.unwrap_or(match self.classifier {
             ClassifierKind::Step => 3000,
