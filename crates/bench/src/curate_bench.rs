@@ -135,7 +135,7 @@ pub fn run(
     log(&format!("curate: {curate_seconds:.1} s"));
 
     // Scoring throughput: every rollout state, repeatedly.
-    let key = vec!["observation.state".to_string()];
+    let key = vec![demo_score_data::keys::STATE.to_string()];
     let all: Vec<StateMatrix> = sets
         .iter()
         .map(|s| StateMatrix::from_dataset(s, &key))

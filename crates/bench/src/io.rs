@@ -64,7 +64,7 @@ pub fn synthetic(cfg: &IoBenchConfig) -> Dataset {
     let mut ds = Dataset::new(
         Format::LeRobot,
         vec![
-            FeatureSpec::new("observation.state", cfg.state_dims),
+            FeatureSpec::new(demo_score_data::keys::STATE, cfg.state_dims),
             FeatureSpec::new("action", cfg.action_dims),
         ],
     );
@@ -77,7 +77,7 @@ pub fn synthetic(cfg: &IoBenchConfig) -> Dataset {
             ..Default::default()
         };
         ep.features.insert(
-            "observation.state".into(),
+            demo_score_data::keys::STATE.into(),
             (0..cfg.frames * cfg.state_dims).map(|_| next()).collect(),
         );
         ep.features.insert(

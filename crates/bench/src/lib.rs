@@ -9,5 +9,4 @@ pub mod curate_bench;
 pub mod io;
 pub mod policy_bench;
 pub mod python;
-pub mod rollouts;
 pub mod sim_bench;

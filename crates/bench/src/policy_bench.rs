@@ -67,7 +67,7 @@ fn synthetic(frames_per_episode: usize, episodes: usize) -> Dataset {
     let mut ds = Dataset::new(
         Format::LeRobot,
         vec![
-            FeatureSpec::new("observation.state", DIMS),
+            FeatureSpec::new(demo_score_data::keys::STATE, DIMS),
             FeatureSpec::new("action", DIMS),
         ],
     );
@@ -78,7 +78,7 @@ fn synthetic(frames_per_episode: usize, episodes: usize) -> Dataset {
             source_index: e as i64,
             len: frames_per_episode,
             features: BTreeMap::from([
-                ("observation.state".to_string(), rng.normals(n)),
+                (demo_score_data::keys::STATE.to_string(), rng.normals(n)),
                 ("action".to_string(), rng.normals(n)),
             ]),
             ..Default::default()
@@ -112,7 +112,7 @@ pub fn measure(
         config,
         steps: warmup + steps,
         checkpoints: vec![],
-        obs_keys: vec!["observation.state".into()],
+        obs_keys: vec![demo_score_data::keys::STATE.into()],
         action_key: "action".into(),
         seed: 0,
         success_flag: false,

@@ -26,34 +26,60 @@ pub struct CurateArgs {
     /// Held-out rollouts for cross-validation (then every --rollouts trains a candidate).
     #[arg(long)]
     pub val: Option<PathBuf>,
-    /// Output folder (replaced atomically if it exists).
+    /// Output folder (replaced atomically if it exists; never one of the inputs).
     #[arg(long)]
     pub out: PathBuf,
+    /// Rollout label = 1 when the episode's final reward is at least R.
+    #[arg(long, value_name = "R")]
+    pub success_reward: Option<f32>,
+    /// CSV `episode_index,success` per rollout set, in the order of --rollouts then --val.
+    #[arg(long = "labels", value_name = "CSV")]
+    pub labels: Vec<PathBuf>,
+    /// Write only the scores.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub options: CurateOptions,
+}
+
+/// Demo-SCORE's options: the flags that make a [`CurateConfig`] (also what
+/// `pipeline --curate-arg` and `bench --curate-arg` take).
+#[derive(Args, Debug, Clone)]
+pub struct CurateOptions {
     /// Feature keys concatenated as classifier input (default: the format's state key).
     #[arg(long, value_delimiter = ',')]
     pub features: Vec<String>,
     /// Standardise inputs with mean/std of the training rollouts.
     #[arg(long)]
     pub normalize: bool,
+    /// Step classifier (per state; the paper's) or trajectory classifier.
     #[arg(long, value_enum, default_value = "step")]
     pub classifier: ClassifierArg,
     /// Hidden layer sizes of the step classifier.
     #[arg(long, value_delimiter = ',', default_value = "8,8")]
     pub hidden: Vec<usize>,
+    /// Dropout between hidden layers, in [0, 1).
     #[arg(long, default_value_t = 0.3)]
     pub dropout: f32,
+    /// AdamW learning rate (positive).
     #[arg(long, default_value_t = 1e-4)]
     pub lr: f32,
+    /// AdamW weight decay (0 or more).
     #[arg(long, default_value_t = 0.1)]
     pub weight_decay: f32,
     /// Training epochs (default 3000 for step, 300 for trajectory).
     #[arg(long)]
     pub epochs: Option<usize>,
+    /// States per training batch.
     #[arg(long, default_value_t = 1024)]
     pub batch: usize,
-    /// Successful states weigh this many times failed ones (4: weight = label + 1/3).
+    /// Successful states weigh this many times failed ones (4: weight = label + 1/3; positive).
     #[arg(long, default_value_t = 4.0)]
     pub success_weight: f32,
+    /// Keep or drop whole demos (episode) or policy training windows (chunk).
     #[arg(long, value_enum, default_value = "episode")]
     pub level: LevelArg,
     /// Chunk level: policy training window length.
@@ -76,44 +102,56 @@ pub struct CurateArgs {
     /// AUROC, which ignores how the held-out checkpoint's success rate differs.
     #[arg(long, value_enum, default_value = "loss")]
     pub select: SelectArg,
+    /// Seeds classifier initialisation, batches and the no-cross-val split.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Worker threads (0 = all cores; capped at the core count).
     #[arg(long, default_value_t = 0, value_parser = crate::args::threads)]
     pub threads: usize,
-    /// Rollout label = 1 when the episode's final reward is at least R.
-    #[arg(long, value_name = "R")]
-    pub success_reward: Option<f32>,
-    /// CSV `episode_index,success` per rollout set, in the order of --rollouts then --val.
-    #[arg(long = "labels", value_name = "CSV")]
-    pub labels: Vec<PathBuf>,
-    /// Write only the scores.
-    #[arg(long)]
-    pub dry_run: bool,
-    /// Print the summary as JSON on stdout.
-    #[arg(long)]
-    pub json: bool,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
+/// `--curate-arg` lists: the curate options alone, parsed as `curate` would.
+#[derive(clap::Parser)]
+#[command(no_binary_name = true, allow_negative_numbers = true)]
+struct CurateFlags {
+    #[command(flatten)]
+    options: CurateOptions,
+}
+
+/// A [`CurateConfig`] from `curate` flags (e.g. `["--select", "auc"]`).
+pub fn config_from_flags(flags: &[String]) -> Result<CurateConfig, CliError> {
+    use clap::Parser;
+    let parsed = CurateFlags::try_parse_from(flags)
+        .map_err(|e| CliError::bad_input(format!("--curate-arg {flags:?}: {e}")))?;
+    parsed.options.config()
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum ClassifierArg {
+    /// Per-state MLP; a demo's score is its states' mean probability.
     Step,
+    /// A small transformer over the first --traj-steps states.
     Trajectory,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum SelectArg {
+    /// Lowest held-out BCE (the paper).
     Loss,
+    /// Highest held-out AUROC.
     Auc,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum LevelArg {
+    /// Keep or drop whole demos.
     Episode,
+    /// Keep or drop policy training windows.
     Chunk,
 }
 
-impl CurateArgs {
+impl CurateOptions {
+    /// The validated config these flags describe.
     pub fn config(&self) -> Result<CurateConfig, CliError> {
         let threshold = match &self.threshold {
             None => Threshold::Gamma,
@@ -123,13 +161,6 @@ impl CurateArgs {
                 ))
             })?,
         };
-        if let Some(r) = self.success_reward {
-            if !r.is_finite() {
-                return Err(CliError::bad_input(format!(
-                    "--success-reward must be a finite reward, got {r}"
-                )));
-            }
-        }
         let cfg = CurateConfig {
             features: self.features.clone(),
             normalize: self.normalize,
@@ -168,7 +199,14 @@ impl CurateArgs {
 }
 
 pub fn run(a: CurateArgs) -> Result<(), CliError> {
-    let cfg = a.config()?;
+    let cfg = a.options.config()?;
+    if let Some(r) = a.success_reward {
+        if !r.is_finite() {
+            return Err(CliError::bad_input(format!(
+                "--success-reward must be a finite reward, got {r}"
+            )));
+        }
+    }
     let set_paths: Vec<PathBuf> = a.rollouts.iter().chain(a.val.iter()).cloned().collect();
     if !a.labels.is_empty() && a.labels.len() != set_paths.len() {
         return Err(CliError::bad_input(format!(
@@ -245,7 +283,7 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         &OutputOptions { dry_run: a.dry_run },
     )?;
     let s = &written.summary;
-    if let Some(w) = s["warning"].as_str() {
+    if let Some(w) = &s.warning {
         eprintln!("warning: {w}");
     }
     if a.json {
@@ -256,10 +294,7 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
     } else {
         println!(
             "γ = {:.4}  (chosen: {} at epoch {}, held-out BCE {:.4})",
-            result.gamma,
-            s["chosen"]["name"].as_str().unwrap_or(""),
-            s["chosen"]["epoch"],
-            s["chosen"]["held_out_loss"].as_f64().unwrap_or(f64::NAN)
+            result.gamma, s.chosen.name, s.chosen.epoch, s.chosen.held_out_loss
         );
         for c in &result.candidates {
             let auc = c
@@ -271,26 +306,26 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
                 c.name, c.best_loss, c.best_epoch
             );
         }
-        println!("demos kept {} / {}", s["demos_kept"], s["demos_total"]);
-        if let Some(per) = s["demos_per_strategy"].as_object() {
-            for (name, v) in per {
-                let distance = s["coverage"]["rollout_distance_per_strategy"][name]
-                    .as_f64()
-                    .map(|d| format!(", distance to rollouts {d:.2}"))
-                    .unwrap_or_default();
-                println!(
-                    "  {name}: kept {} dropped {} ({:.0}%){distance}",
-                    v["kept"],
-                    v["dropped"],
-                    100.0 * v["keep_rate"].as_f64().unwrap_or(0.0)
-                );
-            }
+        println!("demos kept {} / {}", s.demos_kept, s.demos_total);
+        for (name, v) in &s.demos_per_strategy {
+            let distance = s
+                .coverage
+                .rollout_distance_per_strategy
+                .get(name)
+                .map(|d| format!(", distance to rollouts {d:.2}"))
+                .unwrap_or_default();
+            println!(
+                "  {name}: kept {} dropped {} ({:.0}%){distance}",
+                v.kept,
+                v.dropped,
+                100.0 * v.keep_rate
+            );
         }
         println!(
             "successful rollouts kept {} / {}",
-            s["successful_rollouts_kept"], s["successful_rollouts"]
+            s.successful_rollouts_kept, s.successful_rollouts
         );
-        if let Some(w) = extrapolation_warning(s) {
+        if let Some(w) = s.extrapolation_warning() {
             eprintln!("{w}");
         }
         if result.windows_total > 0 {
@@ -321,35 +356,4 @@ fn refuse_repeated_sets(paths: &[PathBuf]) -> Result<(), CliError> {
         seen.push((r, p));
     }
     Ok(())
-}
-
-/// A warning when demos lie outside the chosen classifier's rollouts, naming
-/// how many per strategy: their scores are extrapolation, not evidence.
-pub fn extrapolation_warning(summary: &serde_json::Value) -> Option<String> {
-    let c = &summary["coverage"];
-    let n = c["demos_extrapolated"].as_u64().unwrap_or(0);
-    if n == 0 {
-        return None;
-    }
-    let per: Vec<String> = c["demos_extrapolated_per_strategy"]
-        .as_object()
-        .map(|m| {
-            m.iter()
-                .filter(|(_, v)| v["extrapolated"].as_u64().unwrap_or(0) > 0)
-                .map(|(k, v)| format!("{k} {}/{}", v["extrapolated"], v["of"]))
-                .collect()
-        })
-        .unwrap_or_default();
-    let per = if per.is_empty() {
-        String::new()
-    } else {
-        format!(" ({})", per.join(", "))
-    };
-    Some(format!(
-        "warning: {n} of {} demos{per} lie mostly outside the rollouts the chosen classifier was trained on \
-         (over half their frames are farther from every rollout frame than 99% of rollout frames are from another rollout); \
-         their scores are extrapolation, not evidence. The policy may never have tried their strategy: \
-         check the rollouts cover it (per-demo `outside_rollouts` in scores.csv)",
-        summary["demos_total"]
-    ))
 }

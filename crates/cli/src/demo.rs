@@ -15,9 +15,9 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use demo_score_experiment::{Method, Pipeline, PipelineConfig};
 
 use crate::exit::CliError;
-use crate::pipeline::{self, PipelineArgs};
 
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
@@ -25,13 +25,16 @@ pub struct DemoArgs {
     /// Where the stages write their outputs.
     #[arg(long, default_value = "runs/demo")]
     pub out: PathBuf,
+    /// Seeds every stage.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Policy training steps (base and curated).
     #[arg(long, default_value_t = 3000)]
     pub steps: usize,
+    /// Rollouts per checkpoint.
     #[arg(long, default_value_t = 60)]
     pub rollouts: usize,
+    /// Evaluation episodes per method.
     #[arg(long, default_value_t = 200)]
     pub eval_episodes: usize,
     /// Methods to compare (default: the base policy, Demo-SCORE, and Demo-SCORE without the
@@ -46,27 +49,42 @@ pub struct DemoArgs {
 
 pub fn run(a: DemoArgs) -> Result<(), CliError> {
     let methods = if a.methods.iter().any(|m| m == "all") {
-        pipeline::METHODS.iter().map(|m| m.to_string()).collect()
+        Method::ALL.to_vec()
     } else {
-        a.methods.clone()
+        a.methods
+            .iter()
+            .map(|m| {
+                Method::parse(m).ok_or_else(|| {
+                    CliError::bad_input(format!(
+                        "--methods: unknown method {m:?}; one of {} or all",
+                        Method::ALL.map(|m| m.name()).join(", ")
+                    ))
+                })
+            })
+            .collect::<Result<_, _>>()?
     };
-    let args = PipelineArgs {
-        out: a.out.clone(),
-        task: Some("gap-reach".into()),
-        mixture: Some("wide=40,wide-loop=30,narrow=30".into()),
-        steps: Some(a.steps),
-        checkpoints: Some(4),
-        rollouts: Some(a.rollouts),
-        eval_episodes: Some(a.eval_episodes),
-        seed: Some(a.seed),
-        methods: Some(methods),
+    let config = PipelineConfig {
+        task: "gap-reach".into(),
+        mixture: "wide=40,wide-loop=30,narrow=30".into(),
+        steps: a.steps,
+        checkpoints: 4,
+        rollouts: a.rollouts,
+        eval_episodes: a.eval_episodes,
+        seed: a.seed,
+        methods,
         ..Default::default()
     };
     eprintln!(
         "[demo] Algorithm 1 on gap-reach: 100 scripted demos (wide 40, wide-loop 30, narrow 30) → \
          Diffusion Policy with 4 checkpoints → rollouts → Demo-SCORE → retrain → evaluate"
     );
-    let results = pipeline::run(&args)?;
-    pipeline::print_summary(&a.out, &results);
+    let p = Pipeline {
+        config,
+        out: a.out.clone(),
+        force: vec![],
+        config_files: vec![],
+    };
+    let results = p.run(&|line| eprintln!("[pipeline] {line}"))?;
+    crate::pipeline::print_summary(&a.out, &results);
     Ok(())
 }

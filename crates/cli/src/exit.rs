@@ -17,7 +17,6 @@ impl CliError {
             bad_input: false,
         }
     }
-    #[allow(dead_code)]
     pub fn bad_input(message: impl Into<String>) -> Self {
         CliError {
             message: message.into(),
@@ -36,6 +35,15 @@ impl CliError {
 impl fmt::Display for CliError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(&self.message)
+    }
+}
+
+impl From<demo_score_experiment::Error> for CliError {
+    fn from(e: demo_score_experiment::Error) -> Self {
+        CliError {
+            bad_input: e.is_bad_input(),
+            message: e.to_string(),
+        }
     }
 }
 

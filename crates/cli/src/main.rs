@@ -11,10 +11,8 @@ mod curate;
 mod demo;
 mod exit;
 mod inspect;
-mod mixtures;
 mod pipeline;
 mod policy_cmds;
-mod report;
 mod sim_cmds;
 
 use exit::CliError;
@@ -78,7 +76,7 @@ struct BenchArgs {
     #[command(subcommand)]
     which: Option<BenchCommand>,
     #[command(flatten)]
-    mixtures: mixtures::MixtureBenchArgs,
+    mixtures: pipeline::MixtureBenchArgs,
 }
 
 #[derive(Subcommand)]
@@ -237,14 +235,14 @@ fn main() -> ExitCode {
         Command::Rollout(a) => policy_cmds::rollout_cmd(a),
         Command::Eval(a) => policy_cmds::eval_cmd(a),
         Command::Losses(a) => policy_cmds::losses_cmd(a),
-        Command::Pipeline(a) => pipeline::run(&a).map(|r| pipeline::print_summary(&a.out, &r)),
+        Command::Pipeline(a) => pipeline::run(&a),
         Command::Collect(a) => sim_cmds::collect(a),
         Command::Bench(b) => match b.which {
             Some(BenchCommand::Io(a)) => bench_io(a),
             Some(BenchCommand::Curate(a)) => bench_curate(a),
             Some(BenchCommand::Sim(a)) => bench_sim(a),
             Some(BenchCommand::Policy(a)) => bench_policy(a),
-            None => mixtures::run(&b.mixtures),
+            None => pipeline::bench(&b.mixtures),
         },
     };
     match result {

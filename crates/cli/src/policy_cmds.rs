@@ -3,8 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use demo_score_bench::rollouts::{rollouts, wilson90};
 use demo_score_data::{self as data, Format, ReadOptions};
+use demo_score_experiment::rollout::{rollouts, wilson90};
 use demo_score_policy::train::{
     checkpoint_path, episode_losses, even_checkpoints, train, TrainRequest,
 };

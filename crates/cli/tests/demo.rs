@@ -57,9 +57,9 @@ fn demo_runs_the_loop_and_resumes() {
     assert!(o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("demos: exist, skipped")
-            && err.contains("base: trained already, skipped")
-            && err.contains("curation exists, skipped")
+        err.contains("demos: done, skipped")
+            && err.contains("base: done, skipped")
+            && err.contains("curate/demo-score: done, skipped")
             && !err.contains("training"),
         "{err}"
     );
@@ -73,7 +73,7 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     let config = dir.path().join("run.toml");
     std::fs::write(
         &config,
-        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 16\nbatch = 64\nwarmup_steps = 50\nthreads = 1\ncurate = [\"--epochs\", \"200\", \"--select\", \"auc\"]\n",
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 16\nbatch = 64\nwarmup_steps = 50\nthreads = 1\n[curate]\nepochs = 200\nselect = \"auc\"\n",
     )
     .unwrap();
     let args = |cmd: &mut Command| {
@@ -108,7 +108,7 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     let o = second.output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("base: trained already, skipped"), "{err}");
+    assert!(err.contains("base: done, skipped"), "{err}");
     let r = read(&out.join("results.json"));
     let methods: Vec<&str> = r["results"]
         .as_array()
@@ -135,7 +135,7 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
         // Base was trained by the killed invocation: its time is still reported.
         assert!(x["train_seconds"].as_f64().is_some_and(|s| s > 0.0), "{x}");
     }
-    // The config's curate flags reach every Demo-SCORE variant's curation.
+    // The config's [curate] table reaches every Demo-SCORE variant's curation.
     let scores = read(&out.join("curate/demo-score/scores.json"));
     assert_eq!(scores["summary"]["options"]["select"], "auc");
     assert!(scores["summary"]["chosen"]["held_out_auc"]
@@ -143,11 +143,11 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
         .is_some());
     // The resumed invocation times what it ran, retraining and evaluation included.
     let t = &read(&out.join("run.json"))["timings_seconds_this_invocation"];
-    for k in ["train auto-il", "eval base", "eval demo-score-no-cv"] {
+    for k in ["train/auto-il", "eval/base", "eval/demo-score-no-cv"] {
         assert!(t[k].as_f64().is_some_and(|s| s > 0.0), "{k}: {t}");
     }
     assert!(
-        t.get("train base").is_none(),
+        t.get("base").is_none(),
         "base was trained before the kill: {t}"
     );
     for f in [
@@ -193,6 +193,55 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     assert!(o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("training"));
     assert_eq!(methods_in(&out.join("results.json")), ["base"]);
+}
+
+/// `--plan` prints the stage graph and runs nothing.
+#[test]
+fn plan_prints_the_stage_graph_without_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = bin()
+        .args(["pipeline", "--plan", "--out", out.to_str().unwrap()])
+        .args([
+            "--methods",
+            "base,demo-score,demo-score-demos",
+            "--steps",
+            "100",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let g: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let ids: Vec<&str> = g["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        ids,
+        [
+            "demos",
+            "base",
+            "rollouts/step_0000025",
+            "rollouts/step_0000050",
+            "rollouts/step_0000075",
+            "rollouts/step_0000100",
+            "curate/demo-score",
+            "eval/base",
+            "train/demo-score",
+            "eval/demo-score",
+            "train/demo-score-demos",
+            "eval/demo-score-demos",
+            "report"
+        ]
+    );
+    let curate = &g["nodes"][6];
+    assert_eq!(curate["stage"], "curate");
+    assert_eq!(curate["job"]["kind"], "curate");
+    assert_eq!(curate["after"].as_array().unwrap().len(), 5);
+    assert_eq!(g["nodes"][1]["resources"]["gpu"], true);
+    assert!(!out.exists(), "--plan wrote nothing");
 }
 
 /// Screenshot the report in headless Chromium and check that charts were drawn

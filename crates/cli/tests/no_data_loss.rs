@@ -190,7 +190,15 @@ fn train_rollout_losses_pipeline_and_bench_refuse_overlapping_outputs() {
         );
         refused(
             &f,
-            &s(&["pipeline", "--demos", &d, "--out", &p(&out), "--steps", "1"]),
+            &s(&[
+                "pipeline",
+                "--demos",
+                &d,
+                "--out",
+                &p(&out),
+                "--steps",
+                "10",
+            ]),
             &["--out", "--demos"],
         );
     }

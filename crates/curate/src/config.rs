@@ -21,7 +21,9 @@ pub enum Level {
     Chunk,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// Written as `{"kind": "gamma"}` or `{"kind": "fixed", "value": 0.5}`;
+/// read from that, or from `"gamma"`, `"gamma-states"` or a number.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(rename_all = "kebab-case", tag = "kind", content = "value")]
 pub enum Threshold {
     /// γ = mean over the classifier's training rollouts of each rollout's mean probability.
@@ -45,7 +47,42 @@ pub enum Selection {
     Auc,
 }
 
+/// The tagged form [`Threshold`] is written in.
+#[derive(Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind", content = "value")]
+enum TaggedThreshold {
+    Gamma,
+    GammaStates,
+    Fixed(f32),
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum AnyThreshold {
+    Tagged(TaggedThreshold),
+    Name(String),
+    Value(f32),
+}
+
+impl<'de> Deserialize<'de> for Threshold {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match AnyThreshold::deserialize(d)? {
+            AnyThreshold::Tagged(TaggedThreshold::Gamma) => Ok(Threshold::Gamma),
+            AnyThreshold::Tagged(TaggedThreshold::GammaStates) => Ok(Threshold::GammaStates),
+            AnyThreshold::Tagged(TaggedThreshold::Fixed(v)) | AnyThreshold::Value(v) => {
+                Ok(Threshold::Fixed(v))
+            }
+            AnyThreshold::Name(s) => Threshold::parse(&s).ok_or_else(|| {
+                serde::de::Error::custom(format!(
+                    "threshold {s:?}: expected \"gamma\", \"gamma-states\" or a number"
+                ))
+            }),
+        }
+    }
+}
+
 impl Threshold {
+    /// `gamma`, `gamma-states` or a finite number.
     pub fn parse(s: &str) -> Option<Threshold> {
         match s {
             "gamma" => Some(Threshold::Gamma),
@@ -59,7 +96,10 @@ impl Threshold {
     }
 }
 
+/// Every field has a default, so a config file names only what it changes;
+/// an unknown field is an error (a typo must not silently keep a default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct CurateConfig {
     /// Feature keys concatenated into the classifier input (default: the
     /// format's state key, e.g. `observation.state`).

@@ -25,10 +25,12 @@ pub mod features;
 pub mod mlp;
 pub mod output;
 pub mod rng;
+pub mod summary;
 pub mod synthetic;
 mod traj;
 
-pub use config::{ClassifierKind, CurateConfig, Level, Selection, Threshold};
+pub use config::{ClassifierKind, ConfigError, CurateConfig, Level, Selection, Threshold};
 pub use engine::{
     curate, CandidateReport, CurateResult, Progress, RolloutScore, RolloutSet, Window,
 };
+pub use summary::{ScoresFile, ScoresSummary};

@@ -4,188 +4,21 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use crate::config::CurateConfig;
+use crate::engine::{CurateResult, RolloutSet};
+use crate::summary::{ScoresFile, ScoresSummary};
 use demo_score_data::table::{write_parquet, Column};
 use demo_score_data::{self as data, atomic, DataError, Dataset, Format};
 use demo_score_plot::{write_histogram, write_line_chart, Histogram, LineChart};
-use serde_json::{json, Value};
-
-use crate::config::CurateConfig;
-use crate::coverage;
-use crate::engine::{CurateResult, RolloutSet};
 
 pub struct OutputOptions {
     /// Write only the scores (scores.json, scores.csv, step_scores.parquet).
     pub dry_run: bool,
 }
 
-/// What was written, for the CLI to print.
+/// What was written, for the caller to print.
 pub struct Written {
-    pub summary: Value,
-}
-
-fn counts_by_strategy(ds: &Dataset, keep: &[bool]) -> Value {
-    let mut m: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-    for (ep, &k) in ds.episodes.iter().zip(keep) {
-        if let Some(s) = &ep.strategy {
-            let e = m.entry(s.clone()).or_default();
-            if k {
-                e.0 += 1;
-            } else {
-                e.1 += 1;
-            }
-        }
-    }
-    Value::Object(
-        m.into_iter()
-            .map(|(s, (k, d))| {
-                (
-                    s,
-                    json!({"kept": k, "dropped": d, "keep_rate": k as f64 / (k + d).max(1) as f64}),
-                )
-            })
-            .collect(),
-    )
-}
-
-fn path_of(ds: &Dataset) -> String {
-    ds.source
-        .as_ref()
-        .map(|p| p.display().to_string())
-        .unwrap_or_else(|| "<in memory>".into())
-}
-
-/// The run summary recorded in scores.json (and printed by `--json`).
-pub fn summary(
-    demos: &Dataset,
-    sets: &[RolloutSet],
-    val_given: bool,
-    r: &CurateResult,
-    cfg: &CurateConfig,
-) -> Value {
-    let kept = r.demo_keep.iter().filter(|&&k| k).count();
-    let chosen = &r.candidates[r.chosen];
-    let rollouts_kept = r.rollout_scores.iter().filter(|s| s.keep).count();
-    let mut rollout_strategies: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-    for s in &r.rollout_scores {
-        if let Some(name) = &sets[s.set].data.episodes[s.episode].strategy {
-            let e = rollout_strategies.entry(name.clone()).or_default();
-            if s.keep {
-                e.0 += 1;
-            } else {
-                e.1 += 1;
-            }
-        }
-    }
-    let extrapolated = r.coverage.extrapolated();
-    json!({
-        "tool": format!("demo-score {}", env!("CARGO_PKG_VERSION")),
-        "demos": path_of(demos),
-        "rollouts": sets.iter().map(|s| json!({"name": s.name, "path": path_of(s.data), "episodes": s.data.episodes.len()})).collect::<Vec<_>>(),
-        "validation": if cfg.cross_val { json!(sets.last().map(|s| s.name.clone())) } else { json!("random 50/50 split of the single checkpoint") },
-        "validation_given_by_flag": val_given,
-        "options": cfg,
-        "epochs": cfg.epochs(),
-        "seed": cfg.seed,
-        "features": r.features,
-        "input_dims": r.input_dims,
-        "normalizer": r.normalizer,
-        "gamma": r.gamma,
-        "chosen": {"checkpoint": chosen.checkpoint, "name": chosen.name, "epoch": chosen.best_epoch, "held_out_loss": chosen.best_loss, "held_out_auc": chosen.best_auc},
-        "candidates": r.candidates.iter().map(|c| json!({
-            "checkpoint": c.checkpoint, "name": c.name, "train_rollouts": c.train_rollouts,
-            "train_successes": c.train_successes, "train_states": c.train_states,
-            "best_epoch": c.best_epoch, "best_held_out_loss": c.best_loss, "best_held_out_auc": c.best_auc,
-        })).collect::<Vec<_>>(),
-        "demos_total": r.demo_keep.len(),
-        "demos_kept": kept,
-        "demos_dropped": r.demo_keep.len() - kept,
-        "demos_per_strategy": counts_by_strategy(demos, &r.demo_keep),
-        "successful_rollouts": r.rollout_scores.len(),
-        "successful_rollouts_kept": rollouts_kept,
-        "successful_rollouts_per_strategy": Value::Object(rollout_strategies.into_iter().map(|(s, (k, d))| (s, json!({"kept": k, "dropped": d}))).collect()),
-        "windows_total": r.windows_total,
-        "windows_kept": r.kept_windows.len(),
-        "coverage": {
-            "what": "distances in standardised units to the nearest frame of the chosen classifier's training rollouts; `rollout_distance` is a demo's median in units of `typical_distance`, the median distance of a rollout frame to another rollout; a frame is outside beyond `radius`, the 0.99 quantile of those; a demo with over half its frames outside was scored by extrapolation",
-            "radius": r.coverage.radius,
-            "quantile": coverage::QUANTILE,
-            "typical_distance": r.coverage.typical,
-            "rollout_distance_per_strategy": distance_by_strategy(demos, &r.coverage.distance),
-            "demos_extrapolated": extrapolated.iter().filter(|&&x| x).count(),
-            "demos_extrapolated_per_strategy": extrapolated_by_strategy(demos, &extrapolated),
-        },
-    })
-}
-
-/// Per strategy: median of the demos' `rollout_distance`.
-fn distance_by_strategy(ds: &Dataset, distance: &[f32]) -> Value {
-    let mut m: BTreeMap<String, Vec<f32>> = BTreeMap::new();
-    for (ep, &x) in ds.episodes.iter().zip(distance) {
-        if let Some(s) = &ep.strategy {
-            m.entry(s.clone()).or_default().push(x);
-        }
-    }
-    Value::Object(
-        m.into_iter()
-            .map(|(s, mut v)| {
-                v.sort_by(f32::total_cmp);
-                (s, json!(v[v.len() / 2]))
-            })
-            .collect(),
-    )
-}
-
-/// Per strategy: how many demos were scored by extrapolation, of how many.
-fn extrapolated_by_strategy(ds: &Dataset, flags: &[bool]) -> Value {
-    let mut m: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-    for (ep, &x) in ds.episodes.iter().zip(flags) {
-        if let Some(s) = &ep.strategy {
-            let e = m.entry(s.clone()).or_default();
-            e.0 += x as usize;
-            e.1 += 1;
-        }
-    }
-    Value::Object(
-        m.into_iter()
-            .map(|(s, (x, n))| (s, json!({"extrapolated": x, "of": n})))
-            .collect(),
-    )
-}
-
-fn scores_json(demos: &Dataset, r: &CurateResult, summary: &Value) -> Value {
-    let extrapolated = r.coverage.extrapolated();
-    let rows: Vec<Value> = demos
-        .episodes
-        .iter()
-        .enumerate()
-        .map(|(i, ep)| {
-            let mut row = json!({
-                "episode_index": ep.source_index, "length": ep.len,
-                "score": r.demo_scores[i], "keep": r.demo_keep[i],
-                "outside_rollouts": r.coverage.outside[i],
-                "rollout_distance": r.coverage.distance[i],
-                "extrapolated": extrapolated[i],
-            });
-            if let Some(s) = &ep.strategy {
-                row["strategy"] = json!(s);
-            }
-            row
-        })
-        .collect();
-    let rollouts: Vec<Value> = r
-        .rollout_scores
-        .iter()
-        .map(|s| json!({"set": s.set, "episode": s.episode, "score": s.score, "keep": s.keep}))
-        .collect();
-    let mut v = json!({"summary": summary, "demos": rows, "successful_rollouts": rollouts});
-    if r.windows_total > 0 {
-        v["kept_windows"] = json!(r
-            .kept_windows
-            .iter()
-            .map(|w| json!([demos.episodes[w.episode].source_index, w.start, w.end]))
-            .collect::<Vec<_>>());
-    }
-    v
+    pub summary: ScoresSummary,
 }
 
 fn write_text(path: &Path, text: &str) -> Result<(), DataError> {
@@ -251,7 +84,7 @@ pub fn write_outputs(
     cfg: &CurateConfig,
     opts: &OutputOptions,
 ) -> Result<Written, DataError> {
-    let mut summary = summary(demos, sets, val_given, r, cfg);
+    let mut summary = ScoresSummary::new(demos, sets, val_given, r, cfg);
     atomic::write_dir(out, |tmp| {
         // Per-frame tables. `index` is the global frame index of the input.
         let (mut ep_col, mut frame_col, mut index_col, mut score_col, mut weight_col) =
@@ -278,27 +111,7 @@ pub fn write_outputs(
         )?;
 
         // The contract's columns first (DESIGN.md §4.2), then coverage.
-        let extrapolated = r.coverage.extrapolated();
-        let mut csv = String::from("episode_index,length,score,keep");
-        let with_strategy = demos.episodes.iter().any(|e| e.strategy.is_some());
-        if with_strategy {
-            csv += ",strategy";
-        }
-        csv += ",outside_rollouts,rollout_distance,extrapolated\n";
-        for (i, ep) in demos.episodes.iter().enumerate() {
-            csv += &format!(
-                "{},{},{},{}",
-                ep.source_index, ep.len, r.demo_scores[i], r.demo_keep[i]
-            );
-            if with_strategy {
-                csv += &format!(",{}", ep.strategy.as_deref().unwrap_or(""));
-            }
-            csv += &format!(
-                ",{},{},{}\n",
-                r.coverage.outside[i], r.coverage.distance[i], extrapolated[i]
-            );
-        }
-        write_text(&tmp.join("scores.csv"), &csv)?;
+        write_scores_csv(&tmp.join("scores.csv"), demos, r)?;
 
         if !opts.dry_run {
             write_parquet(
@@ -312,7 +125,10 @@ pub fn write_outputs(
                 .filter(|&i| r.demo_keep[i])
                 .collect();
             if kept.is_empty() {
-                summary["warning"] = json!("no demo scored above the threshold; demos/ and demos_plus_rollouts/ were not written");
+                summary.warning = Some(
+                    "no demo scored above the threshold; demos/ and demos_plus_rollouts/ were not written"
+                        .into(),
+                );
             } else {
                 let dir = tmp.join("demos");
                 std::fs::create_dir_all(&dir).map_err(|e| DataError::io("creating demos/", e))?;
@@ -361,37 +177,80 @@ pub fn write_outputs(
                     data::write_new(&ds, demos.format, &dataset_target(&dir, demos))?;
                     "new"
                 };
-                summary["demos_plus_rollouts_written_as"] = json!(mode);
+                summary.demos_plus_rollouts_written_as = Some(mode.into());
             }
             write_plots(tmp, demos, r).map_err(|e| DataError::runtime("drawing plots", e))?;
-            let mut curves = String::from("epoch");
-            for c in &r.candidates {
-                curves += &format!(",{}", c.name.replace(',', ";"));
-            }
-            curves += "\n";
-            let epochs = r
-                .candidates
-                .iter()
-                .map(|c| c.curve.len())
-                .max()
-                .unwrap_or(0);
-            for e in 0..epochs {
-                curves += &(e + 1).to_string();
-                for c in &r.candidates {
-                    curves += &format!(
-                        ",{}",
-                        c.curve.get(e).map(|v| v.to_string()).unwrap_or_default()
-                    );
-                }
-                curves += "\n";
-            }
-            write_text(&tmp.join("loss_curves.csv"), &curves)?;
+            write_loss_curves_csv(&tmp.join("loss_curves.csv"), r)?;
         }
-        let text = serde_json::to_string_pretty(&scores_json(demos, r, &summary))
+        let text = serde_json::to_string_pretty(&ScoresFile::new(demos, r, summary.clone()))
             .map_err(|e| DataError::runtime("serialising scores.json", e))?;
         write_text(&tmp.join("scores.json"), &(text + "\n"))
     })?;
     Ok(Written { summary })
+}
+
+fn csv_err(path: &Path) -> impl Fn(csv::Error) -> DataError + '_ {
+    move |e| DataError::runtime(format!("writing {}", path.display()), e)
+}
+
+/// `scores.csv`: one row per demo; a strategy label with a comma or a quote
+/// is quoted as CSV requires.
+fn write_scores_csv(path: &Path, demos: &Dataset, r: &CurateResult) -> Result<(), DataError> {
+    let err = csv_err(path);
+    let mut w = csv::Writer::from_path(path).map_err(&err)?;
+    let with_strategy = demos.episodes.iter().any(|e| e.strategy.is_some());
+    let mut header = vec!["episode_index", "length", "score", "keep"];
+    if with_strategy {
+        header.push("strategy");
+    }
+    header.extend(["outside_rollouts", "rollout_distance", "extrapolated"]);
+    w.write_record(&header).map_err(&err)?;
+    let extrapolated = r.coverage.extrapolated();
+    for (i, ep) in demos.episodes.iter().enumerate() {
+        let mut row = vec![
+            ep.source_index.to_string(),
+            ep.len.to_string(),
+            r.demo_scores[i].to_string(),
+            r.demo_keep[i].to_string(),
+        ];
+        if with_strategy {
+            row.push(ep.strategy.clone().unwrap_or_default());
+        }
+        row.extend([
+            r.coverage.outside[i].to_string(),
+            r.coverage.distance[i].to_string(),
+            extrapolated[i].to_string(),
+        ]);
+        w.write_record(&row).map_err(&err)?;
+    }
+    w.flush()
+        .map_err(|e| DataError::io(format!("writing {}", path.display()), e))
+}
+
+/// `loss_curves.csv`: held-out loss per epoch (rows) and candidate (columns).
+fn write_loss_curves_csv(path: &Path, r: &CurateResult) -> Result<(), DataError> {
+    let err = csv_err(path);
+    let mut w = csv::Writer::from_path(path).map_err(&err)?;
+    let mut header = vec!["epoch".to_string()];
+    header.extend(r.candidates.iter().map(|c| c.name.clone()));
+    w.write_record(&header).map_err(&err)?;
+    let epochs = r
+        .candidates
+        .iter()
+        .map(|c| c.curve.len())
+        .max()
+        .unwrap_or(0);
+    for e in 0..epochs {
+        let mut row = vec![(e + 1).to_string()];
+        row.extend(
+            r.candidates
+                .iter()
+                .map(|c| c.curve.get(e).map(|v| v.to_string()).unwrap_or_default()),
+        );
+        w.write_record(&row).map_err(&err)?;
+    }
+    w.flush()
+        .map_err(|e| DataError::io(format!("writing {}", path.display()), e))
 }
 
 fn write_plots(dir: &Path, demos: &Dataset, r: &CurateResult) -> Result<(), String> {

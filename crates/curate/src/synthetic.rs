@@ -100,7 +100,7 @@ fn episode(
 
 /// (demos, rollout sets in checkpoint order). Strategy labels are stored on every episode.
 pub fn generate(cfg: &SyntheticConfig) -> (Dataset, Vec<Dataset>) {
-    let key = "observation.state".to_string();
+    let key = demo_score_data::keys::STATE.to_string();
     let mut rng = Rng::new(cfg.seed);
     let mut demos = Dataset::new(
         Format::LeRobot,

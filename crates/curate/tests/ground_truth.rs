@@ -241,3 +241,65 @@ fn demos_of_a_strategy_the_rollouts_never_tried_are_flagged_as_extrapolated() {
         assert_eq!(x, untried, "{:?}: distance {d}", ep.strategy);
     }
 }
+
+/// scores.json is a typed contract: what `write_outputs` writes reads back
+/// into the same `ScoresFile`, and a strategy label with a comma or a quote
+/// survives scores.csv.
+#[test]
+fn scores_json_and_csv_round_trip() {
+    use demo_score_curate::output::{write_outputs, OutputOptions};
+    use demo_score_curate::ScoresFile;
+    let (mut demos, sets) = generate(&SyntheticConfig::two_strategies(5));
+    for ep in &mut demos.episodes {
+        if ep.strategy.as_deref() == Some("reliable") {
+            ep.strategy = Some("wide, \"safe\"".into());
+        }
+    }
+    let ccfg = CurateConfig {
+        epochs: Some(5),
+        ..Default::default()
+    };
+    let named: Vec<RolloutSet> = sets
+        .iter()
+        .enumerate()
+        .map(|(c, d)| RolloutSet {
+            name: format!("checkpoint-{c}"),
+            data: d,
+        })
+        .collect();
+    let (train, val) = named.split_at(named.len() - 1);
+    let r = curate(&demos, train, val.first(), &ccfg, &|_| {}).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let w = write_outputs(
+        &out,
+        &demos,
+        &named,
+        false,
+        &r,
+        &ccfg,
+        &OutputOptions { dry_run: true },
+    )
+    .unwrap();
+    let back = ScoresFile::read(&out.join("scores.json")).unwrap();
+    assert_eq!(back.summary, w.summary);
+    assert_eq!(back.demos.len(), demos.episodes.len());
+    assert_eq!(back.summary.options, ccfg);
+    let text = std::fs::read_to_string(out.join("scores.csv")).unwrap();
+    assert!(text.contains("\"wide, \"\"safe\"\"\""), "{text}");
+    let strategy_col = text
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == "strategy")
+        .unwrap();
+    assert_eq!(strategy_col, 4);
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{\"summary\": 3}").unwrap();
+    let e = ScoresFile::read(&bad).unwrap_err();
+    assert!(
+        e.is_bad_input() && e.to_string().contains("bad.json"),
+        "{e}"
+    );
+}

@@ -67,7 +67,7 @@ pub fn open(path: &Path, options: &ReadOptions) -> Result<Dataset> {
 }
 
 fn reward_key(ds: &Dataset) -> Option<&'static str> {
-    ["next.reward", "rewards", "reward"]
+    [crate::keys::NEXT_REWARD, "rewards", "reward"]
         .into_iter()
         .find(|k| ds.feature_spec(k).is_some())
 }
@@ -75,7 +75,7 @@ fn reward_key(ds: &Dataset) -> Option<&'static str> {
 fn apply_reward_threshold(ds: &mut Dataset, threshold: f32) -> Result<()> {
     let origin = ds.source.clone().unwrap_or_default();
     let key = reward_key(ds).ok_or_else(|| {
-        DataError::bad(Location::file(&origin).field("next.reward"), "--success-reward needs a reward feature (next.reward or rewards), and this dataset has none")
+        DataError::bad(Location::file(&origin).field(crate::keys::NEXT_REWARD), "--success-reward needs a reward feature (next.reward or rewards), and this dataset has none")
     })?;
     for ep in &mut ds.episodes {
         let max = ep

@@ -10,6 +10,7 @@
 
 pub mod atomic;
 pub mod error;
+pub mod keys;
 pub mod lerobot;
 mod model;
 

@@ -38,7 +38,7 @@ impl Format {
     /// The feature a state classifier uses by default in this format.
     pub fn default_state_key(self) -> &'static str {
         match self {
-            Format::LeRobot => "observation.state",
+            Format::LeRobot => crate::keys::STATE,
             Format::Robomimic => "actions",
             Format::Aloha => "observations/qpos",
         }

@@ -303,9 +303,9 @@ pub fn spec() -> EnvSpec {
     EnvSpec {
         name: NAME,
         observation: vec![
-            ("observation.state", 14),
-            ("observation.velocity", 14),
-            ("observation.environment_state", 14),
+            (demo_score_data::keys::STATE, 14),
+            (demo_score_data::keys::VELOCITY, 14),
+            (demo_score_data::keys::ENVIRONMENT_STATE, 14),
         ],
         action_dims: 14,
         max_steps: MAX_STEPS,

@@ -333,7 +333,7 @@ mod tests {
         for seed in 0..4 {
             let ep = rollout(&mut env, &mut script, seed);
             assert!(script.error.is_none());
-            let r = ep.feature("next.reward").unwrap();
+            let r = ep.feature(demo_score_data::keys::NEXT_REWARD).unwrap();
             let max = r.iter().cloned().fold(0.0f32, f32::max);
             eprintln!(
                 "seed {seed}: len {}, max reward {max}, success {:?}",

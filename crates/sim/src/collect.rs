@@ -147,10 +147,10 @@ pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
         match (format, k) {
             (Format::LeRobot, k) => k.to_string(),
             (Format::Robomimic, "action") => "actions".into(),
-            (Format::Robomimic, "next.reward") => "rewards".into(),
-            (Format::Robomimic, "next.success") => "success".into(),
+            (Format::Robomimic, demo_score_data::keys::NEXT_REWARD) => "rewards".into(),
+            (Format::Robomimic, demo_score_data::keys::NEXT_SUCCESS) => "success".into(),
             (Format::Robomimic, k) => format!("obs/{}", k.trim_start_matches("observation.")),
-            (Format::Aloha, "observation.state") => "observations/qpos".into(),
+            (Format::Aloha, demo_score_data::keys::STATE) => "observations/qpos".into(),
             (Format::Aloha, "action") => "action".into(),
             (Format::Aloha, k) => format!(
                 "observations/{}",

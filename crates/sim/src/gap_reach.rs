@@ -48,7 +48,7 @@ pub fn info() -> TaskInfo {
                 reliable: false,
             },
         ],
-        observation: vec![("observation.state", 4)],
+        observation: vec![(demo_score_data::keys::STATE, 4)],
         action_dims: 2,
         max_steps: MAX_STEPS,
         mujoco: false,
@@ -95,7 +95,7 @@ impl Env for GapReach {
     fn spec(&self) -> EnvSpec {
         EnvSpec {
             name: NAME,
-            observation: vec![("observation.state", 4)],
+            observation: vec![(demo_score_data::keys::STATE, 4)],
             action_dims: 2,
             max_steps: MAX_STEPS,
             fps: FPS,

@@ -49,8 +49,10 @@ pub fn rollout(env: &mut dyn Env, policy: &mut dyn Policy, seed: u64) -> Episode
         ep.features.insert(key.to_string(), c);
     }
     ep.features.insert("action".into(), actions);
-    ep.features.insert("next.reward".into(), rewards);
-    ep.features.insert("next.success".into(), successes);
+    ep.features
+        .insert(demo_score_data::keys::NEXT_REWARD.into(), rewards);
+    ep.features
+        .insert(demo_score_data::keys::NEXT_SUCCESS.into(), successes);
     ep.success = Some(success as u8 as f32);
     ep
 }
@@ -94,9 +96,9 @@ pub fn features(spec: &crate::EnvSpec) -> Vec<FeatureSpec> {
         .map(|(k, d)| FeatureSpec::new(*k, *d))
         .collect();
     f.push(FeatureSpec::new("action", spec.action_dims));
-    f.push(FeatureSpec::new("next.reward", 1));
+    f.push(FeatureSpec::new(demo_score_data::keys::NEXT_REWARD, 1));
     f.push(FeatureSpec {
-        key: "next.success".into(),
+        key: demo_score_data::keys::NEXT_SUCCESS.into(),
         dims: 1,
         dtype: "bool".into(),
         names: None,

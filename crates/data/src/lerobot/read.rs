@@ -535,7 +535,7 @@ impl Tables {
                 ep.features.insert(spec.key.clone(), values);
             }
             if ep.success.is_none() {
-                if let Some(s) = ep.feature("next.success") {
+                if let Some(s) = ep.feature(crate::keys::NEXT_SUCCESS) {
                     ep.success = Some(if s.iter().any(|&v| v != 0.0) {
                         1.0
                     } else {

@@ -5,13 +5,14 @@ use std::path::Path;
 
 use demo_score_data::Dataset;
 use demo_score_sim::runner::{self, EpisodePlan};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use demo_score_policy::{Actor, Loaded};
 
 /// A policy checkpoint as a simulator policy: feeds it the env's observation
 /// features named by the checkpoint's `obs_keys`, in that order.
 pub struct SimActor {
+    /// The loaded checkpoint, acting.
     pub actor: Actor,
     /// Index into the env's observation features, per policy input key.
     pub features: Vec<usize>,
@@ -108,12 +109,17 @@ pub fn rollouts(
 }
 
 /// A success rate with its 90% Wilson score interval.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SuccessRate {
+    /// Successful episodes.
     pub successes: usize,
+    /// Episodes run.
     pub episodes: usize,
+    /// successes / episodes.
     pub rate: f64,
+    /// Lower end of the 90% Wilson score interval.
     pub ci90_low: f64,
+    /// Upper end of the 90% Wilson score interval.
     pub ci90_high: f64,
 }
 

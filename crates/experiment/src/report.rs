@@ -10,14 +10,15 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use demo_score_curate::ScoresFile;
+use demo_score_data::keys::STATE;
 use demo_score_data::{self as data, atomic, DataError, Dataset, ReadOptions};
 use demo_score_plot as plot;
-use serde_json::Value;
 
-use crate::exit::CliError;
-use crate::pipeline::{MethodResult, PipelineConfig};
-
-const STATE: &str = "observation.state";
+use crate::config::PipelineConfig;
+use crate::error::Result;
+use crate::method::Method;
+use crate::results::MethodResult;
 
 /// First principal component of the rows (power iteration on the covariance).
 pub fn first_pc(rows: &[f32], dims: usize) -> (Vec<f64>, Vec<f64>) {
@@ -104,14 +105,15 @@ fn inline_svg(path: &Path) -> String {
     }
 }
 
+/// Write `plots/` and `report.html` into the run folder `out`.
 pub fn write(
     out: &Path,
     demos: &Dataset,
     sets: &[(PathBuf, Dataset)],
-    curated: &BTreeMap<String, PathBuf>,
+    curated: &BTreeMap<Method, PathBuf>,
     results: &[MethodResult],
     cfg: &PipelineConfig,
-) -> Result<(), CliError> {
+) -> Result<()> {
     let plots = out.join("plots");
     let rt = |e: String| DataError::runtime("drawing the report", e);
     let dims = demos.feature_spec(STATE).map(|f| f.dims).unwrap_or(0);
@@ -125,26 +127,19 @@ pub fn write(
     let pc = first_pc(&demo_rows, dims.max(1));
     // Which demo-score variant the Figure 5 view shows.
     let variant = [
-        "demo-score",
-        "demo-score-chunk",
-        "demo-score-traj",
-        "demo-score-no-cv",
+        Method::DemoScore,
+        Method::DemoScoreChunk,
+        Method::DemoScoreTraj,
+        Method::DemoScoreNoCv,
     ]
     .into_iter()
-    .find(|v| curated.contains_key(*v));
+    .find(|v| curated.contains_key(v));
     let keep: Option<Vec<bool>> = variant.and_then(|v| {
-        let text = std::fs::read_to_string(curated[v].join("scores.json")).ok()?;
-        let s: Value = serde_json::from_str(&text).ok()?;
-        Some(
-            s["demos"]
-                .as_array()?
-                .iter()
-                .map(|r| r["keep"].as_bool().unwrap_or(false))
-                .collect(),
-        )
+        let s = ScoresFile::read(&curated[&v].join("scores.json")).ok()?;
+        Some(s.demos.iter().map(|r| r.keep).collect())
     });
     let final_rollouts = variant
-        .map(|v| out.join("eval").join(v))
+        .map(|v| out.join("eval").join(v.name()))
         .filter(|p| p.exists())
         .and_then(|p| data::open(&p, &ReadOptions::default()).ok());
 
@@ -158,7 +153,7 @@ pub fn write(
                     .iter()
                     .map(|r| {
                         (
-                            r.method.clone(),
+                            r.method.to_string(),
                             r.success.rate,
                             r.success.ci90_low,
                             r.success.ci90_high,
@@ -249,7 +244,7 @@ pub fn write(
     for r in results {
         html.push_str(&format!(
             "<tr><td>{}</td><td>{:.1}%</td><td>[{:.1}, {:.1}]</td><td>{}</td><td>{}</td></tr>",
-            esc(&r.method),
+            esc(r.method.name()),
             100.0 * r.success.rate,
             100.0 * r.success.ci90_low,
             100.0 * r.success.ci90_high,
@@ -258,14 +253,15 @@ pub fn write(
         ));
     }
     html.push_str("</table><h2>Demos kept per strategy</h2><table><tr><th>method</th><th>strategy</th><th>kept</th><th>keep rate</th></tr>");
+    // Methods that train on every demo keep them all: nothing to show.
     for r in results
         .iter()
-        .filter(|r| r.method != "base" && r.method != "auto-il" && r.method != "rcp")
+        .filter(|r| r.method.curates() || r.method == Method::LossWeight)
     {
         for (s, (k, n)) in &r.demos_kept_per_strategy {
             html.push_str(&format!(
                 "<tr><td>{}</td><td>{}</td><td>{k} of {n}</td><td>{:.0}%</td></tr>",
-                esc(&r.method),
+                esc(r.method.name()),
                 esc(s),
                 100.0 * *k as f64 / (*n).max(1) as f64
             ));
@@ -279,7 +275,7 @@ pub fn write(
             if !seen.insert(dir.clone()) {
                 continue;
             }
-            html.push_str(&format!("<h3>{}</h3>", esc(v)));
+            html.push_str(&format!("<h3>{}</h3>", esc(v.name())));
             html.push_str(&inline_svg(&dir.join("score_histogram.svg")));
             html.push_str(&coverage_note(dir));
         }
@@ -303,21 +299,19 @@ pub fn write(
 /// One paragraph on how far the demos lie from the chosen classifier's
 /// rollouts (from the variant's scores.json), or nothing when absent.
 fn coverage_note(curate_dir: &Path) -> String {
-    let Ok(text) = std::fs::read_to_string(curate_dir.join("scores.json")) else {
+    let Ok(s) = ScoresFile::read(&curate_dir.join("scores.json")) else {
         return String::new();
     };
-    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+    let c = &s.summary.coverage;
+    if c.rollout_distance_per_strategy.is_empty() {
         return String::new();
-    };
-    let c = &v["summary"]["coverage"];
-    let Some(per) = c["rollout_distance_per_strategy"].as_object() else {
-        return String::new();
-    };
-    let parts: Vec<String> = per
+    }
+    let parts: Vec<String> = c
+        .rollout_distance_per_strategy
         .iter()
-        .map(|(k, d)| format!("{} {:.2}", esc(k), d.as_f64().unwrap_or(f64::NAN)))
+        .map(|(k, d)| format!("{} {d:.2}", esc(k)))
         .collect();
-    let n = c["demos_extrapolated"].as_u64().unwrap_or(0);
+    let n = c.demos_extrapolated;
     format!(
         "<p>Median distance of each strategy's demos to the chosen classifier's rollouts \
          (1 = as far as a rollout is from the other rollouts): {}. {}</p>",

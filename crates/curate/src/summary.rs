@@ -1,0 +1,423 @@
+//! `scores.json`, the contract between `curate` and whatever reads its
+//! output (the pipeline, the report, a user's script), as types that write
+//! and read back: [`ScoresFile`] holds the run [`ScoresSummary`] and one row
+//! per demo and per successful rollout.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use demo_score_data::{DataError, Dataset, Location};
+use serde::{Deserialize, Deserializer, Serialize};
+
+use crate::config::CurateConfig;
+use crate::coverage;
+use crate::engine::{CurateResult, RolloutSet};
+use crate::features::Normalizer;
+
+/// JSON has no NaN: serde_json writes it as `null`; read `null` back as NaN.
+fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// Kept and dropped demos of one strategy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StrategyKeep {
+    pub kept: usize,
+    pub dropped: usize,
+    /// kept / (kept + dropped).
+    pub keep_rate: f64,
+}
+
+/// Kept and dropped successful rollouts of one strategy label.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RolloutKeep {
+    pub kept: usize,
+    pub dropped: usize,
+}
+
+/// One rollout set as given to `curate`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RolloutSetInfo {
+    pub name: String,
+    pub path: String,
+    pub episodes: usize,
+}
+
+/// The chosen (checkpoint, epoch).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Chosen {
+    /// Index of the training rollout set (checkpoint order).
+    pub checkpoint: usize,
+    pub name: String,
+    pub epoch: usize,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub held_out_loss: f64,
+    pub held_out_auc: Option<f64>,
+}
+
+/// One candidate classifier's training set and held-out result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CandidateSummary {
+    pub checkpoint: usize,
+    pub name: String,
+    pub train_rollouts: usize,
+    pub train_successes: usize,
+    pub train_states: usize,
+    pub best_epoch: usize,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub best_held_out_loss: f64,
+    pub best_held_out_auc: Option<f64>,
+}
+
+/// Demos scored by extrapolation, of how many, for one strategy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExtrapolatedCount {
+    pub extrapolated: usize,
+    pub of: usize,
+}
+
+/// How far the demos lie from the chosen classifier's training rollouts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CoverageSummary {
+    /// The definition, for a reader of the file.
+    pub what: String,
+    pub radius: f32,
+    pub quantile: f32,
+    pub typical_distance: f32,
+    /// Per strategy: the median of its demos' `rollout_distance`.
+    pub rollout_distance_per_strategy: BTreeMap<String, f32>,
+    pub demos_extrapolated: usize,
+    pub demos_extrapolated_per_strategy: BTreeMap<String, ExtrapolatedCount>,
+}
+
+/// The run summary of `scores.json` (and `curate --json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScoresSummary {
+    /// `demo-score VERSION`.
+    pub tool: String,
+    /// The demos' path.
+    pub demos: String,
+    pub rollouts: Vec<RolloutSetInfo>,
+    /// The held-out set's name, or how the no-cross-validation split was made.
+    pub validation: Option<String>,
+    pub validation_given_by_flag: bool,
+    /// Every option, defaults filled in.
+    pub options: CurateConfig,
+    pub epochs: usize,
+    pub seed: u64,
+    pub features: Vec<String>,
+    pub input_dims: usize,
+    pub normalizer: Option<Normalizer>,
+    pub gamma: f32,
+    pub chosen: Chosen,
+    pub candidates: Vec<CandidateSummary>,
+    pub demos_total: usize,
+    pub demos_kept: usize,
+    pub demos_dropped: usize,
+    pub demos_per_strategy: BTreeMap<String, StrategyKeep>,
+    pub successful_rollouts: usize,
+    pub successful_rollouts_kept: usize,
+    pub successful_rollouts_per_strategy: BTreeMap<String, RolloutKeep>,
+    pub windows_total: usize,
+    pub windows_kept: usize,
+    pub coverage: CoverageSummary,
+    /// How `demos_plus_rollouts/` was written: `copy`, `common-features` or `new`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub demos_plus_rollouts_written_as: Option<String>,
+    /// Set when nothing was kept (no `demos/` was written).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
+}
+
+/// One demo's row of `scores.json` (the same columns as `scores.csv`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoRow {
+    pub episode_index: i64,
+    pub length: usize,
+    pub score: f32,
+    pub keep: bool,
+    pub outside_rollouts: f32,
+    pub rollout_distance: f32,
+    pub extrapolated: bool,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strategy: Option<String>,
+}
+
+/// One successful rollout's score.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RolloutRow {
+    /// Index into the rollout sets as given (validation set last).
+    pub set: usize,
+    /// Position of the episode in its set.
+    pub episode: usize,
+    pub score: f32,
+    pub keep: bool,
+}
+
+/// A kept policy-training window: `(episode_index, start, end)`.
+pub type KeptWindow = (i64, usize, usize);
+
+/// The whole `scores.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScoresFile {
+    pub summary: ScoresSummary,
+    pub demos: Vec<DemoRow>,
+    pub successful_rollouts: Vec<RolloutRow>,
+    /// Chunk level only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kept_windows: Option<Vec<KeptWindow>>,
+}
+
+impl ScoresFile {
+    /// Read a `scores.json`; a malformed one is bad input naming the file.
+    pub fn read(path: &Path) -> Result<ScoresFile, DataError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| DataError::io(format!("reading {}", path.display()), e))?;
+        serde_json::from_str(&text).map_err(|e| {
+            DataError::bad(
+                Location::file(path),
+                format!("not a demo-score scores.json: {e}"),
+            )
+        })
+    }
+
+    /// The file's rows for a curation of `demos`.
+    pub fn new(demos: &Dataset, r: &CurateResult, summary: ScoresSummary) -> ScoresFile {
+        let extrapolated = r.coverage.extrapolated();
+        let rows = demos
+            .episodes
+            .iter()
+            .enumerate()
+            .map(|(i, ep)| DemoRow {
+                episode_index: ep.source_index,
+                length: ep.len,
+                score: r.demo_scores[i],
+                keep: r.demo_keep[i],
+                outside_rollouts: r.coverage.outside[i],
+                rollout_distance: r.coverage.distance[i],
+                extrapolated: extrapolated[i],
+                strategy: ep.strategy.clone(),
+            })
+            .collect();
+        let rollouts = r
+            .rollout_scores
+            .iter()
+            .map(|s| RolloutRow {
+                set: s.set,
+                episode: s.episode,
+                score: s.score,
+                keep: s.keep,
+            })
+            .collect();
+        let kept_windows = (r.windows_total > 0).then(|| {
+            r.kept_windows
+                .iter()
+                .map(|w| (demos.episodes[w.episode].source_index, w.start, w.end))
+                .collect()
+        });
+        ScoresFile {
+            summary,
+            demos: rows,
+            successful_rollouts: rollouts,
+            kept_windows,
+        }
+    }
+}
+
+fn path_of(ds: &Dataset) -> String {
+    ds.source
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| "<in memory>".into())
+}
+
+/// Per-strategy (kept, dropped) of `flags` over the labelled episodes.
+fn per_strategy<'a>(
+    labels: impl Iterator<Item = Option<&'a String>>,
+    flags: impl Iterator<Item = bool>,
+) -> BTreeMap<String, (usize, usize)> {
+    let mut m: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    for (label, flag) in labels.zip(flags) {
+        if let Some(s) = label {
+            let e = m.entry(s.clone()).or_default();
+            if flag {
+                e.0 += 1;
+            } else {
+                e.1 += 1;
+            }
+        }
+    }
+    m
+}
+
+impl ScoresSummary {
+    /// The summary of curation `r` of `demos` against `sets`.
+    pub fn new(
+        demos: &Dataset,
+        sets: &[RolloutSet],
+        val_given: bool,
+        r: &CurateResult,
+        cfg: &CurateConfig,
+    ) -> ScoresSummary {
+        let kept = r.demo_keep.iter().filter(|&&k| k).count();
+        let chosen = &r.candidates[r.chosen];
+        let strategies = || demos.episodes.iter().map(|e| e.strategy.as_ref());
+        let demos_per_strategy = per_strategy(strategies(), r.demo_keep.iter().copied())
+            .into_iter()
+            .map(|(s, (k, d))| {
+                let keep_rate = k as f64 / (k + d).max(1) as f64;
+                (
+                    s,
+                    StrategyKeep {
+                        kept: k,
+                        dropped: d,
+                        keep_rate,
+                    },
+                )
+            })
+            .collect();
+        let successful_rollouts_per_strategy = per_strategy(
+            r.rollout_scores
+                .iter()
+                .map(|s| sets[s.set].data.episodes[s.episode].strategy.as_ref()),
+            r.rollout_scores.iter().map(|s| s.keep),
+        )
+        .into_iter()
+        .map(|(s, (kept, dropped))| (s, RolloutKeep { kept, dropped }))
+        .collect();
+        let extrapolated = r.coverage.extrapolated();
+        let mut distances: BTreeMap<String, Vec<f32>> = BTreeMap::new();
+        for (ep, &x) in demos.episodes.iter().zip(&r.coverage.distance) {
+            if let Some(s) = &ep.strategy {
+                distances.entry(s.clone()).or_default().push(x);
+            }
+        }
+        let rollout_distance_per_strategy = distances
+            .into_iter()
+            .map(|(s, mut v)| {
+                v.sort_by(f32::total_cmp);
+                (s, v[v.len() / 2])
+            })
+            .collect();
+        let demos_extrapolated_per_strategy =
+            per_strategy(strategies(), extrapolated.iter().copied())
+                .into_iter()
+                .map(|(s, (x, not))| {
+                    (
+                        s,
+                        ExtrapolatedCount {
+                            extrapolated: x,
+                            of: x + not,
+                        },
+                    )
+                })
+                .collect();
+        let rollouts_kept = r.rollout_scores.iter().filter(|s| s.keep).count();
+        ScoresSummary {
+            tool: format!("demo-score {}", env!("CARGO_PKG_VERSION")),
+            demos: path_of(demos),
+            rollouts: sets
+                .iter()
+                .map(|s| RolloutSetInfo {
+                    name: s.name.clone(),
+                    path: path_of(s.data),
+                    episodes: s.data.episodes.len(),
+                })
+                .collect(),
+            validation: if cfg.cross_val {
+                sets.last().map(|s| s.name.clone())
+            } else {
+                Some("random 50/50 split of the single checkpoint".into())
+            },
+            validation_given_by_flag: val_given,
+            options: cfg.clone(),
+            epochs: cfg.epochs(),
+            seed: cfg.seed,
+            features: r.features.clone(),
+            input_dims: r.input_dims,
+            normalizer: r.normalizer.clone(),
+            gamma: r.gamma,
+            chosen: Chosen {
+                checkpoint: chosen.checkpoint,
+                name: chosen.name.clone(),
+                epoch: chosen.best_epoch,
+                held_out_loss: chosen.best_loss,
+                held_out_auc: chosen.best_auc,
+            },
+            candidates: r
+                .candidates
+                .iter()
+                .map(|c| CandidateSummary {
+                    checkpoint: c.checkpoint,
+                    name: c.name.clone(),
+                    train_rollouts: c.train_rollouts,
+                    train_successes: c.train_successes,
+                    train_states: c.train_states,
+                    best_epoch: c.best_epoch,
+                    best_held_out_loss: c.best_loss,
+                    best_held_out_auc: c.best_auc,
+                })
+                .collect(),
+            demos_total: r.demo_keep.len(),
+            demos_kept: kept,
+            demos_dropped: r.demo_keep.len() - kept,
+            demos_per_strategy,
+            successful_rollouts: r.rollout_scores.len(),
+            successful_rollouts_kept: rollouts_kept,
+            successful_rollouts_per_strategy,
+            windows_total: r.windows_total,
+            windows_kept: r.kept_windows.len(),
+            coverage: CoverageSummary {
+                what: "distances in standardised units to the nearest frame of the chosen \
+                       classifier's training rollouts; `rollout_distance` is a demo's median in \
+                       units of `typical_distance`, the median distance of a rollout frame to \
+                       another rollout; a frame is outside beyond `radius`, the 0.99 quantile of \
+                       those; a demo with over half its frames outside was scored by extrapolation"
+                    .into(),
+                radius: r.coverage.radius,
+                quantile: coverage::QUANTILE,
+                typical_distance: r.coverage.typical,
+                rollout_distance_per_strategy,
+                demos_extrapolated: extrapolated.iter().filter(|&&x| x).count(),
+                demos_extrapolated_per_strategy,
+            },
+            demos_plus_rollouts_written_as: None,
+            warning: None,
+        }
+    }
+
+    /// Kept and total demos per strategy.
+    pub fn kept_per_strategy(&self) -> BTreeMap<String, (usize, usize)> {
+        self.demos_per_strategy
+            .iter()
+            .map(|(s, k)| (s.clone(), (k.kept, k.kept + k.dropped)))
+            .collect()
+    }
+
+    /// A warning when demos lie outside the chosen classifier's rollouts,
+    /// naming how many per strategy: their scores are extrapolation.
+    pub fn extrapolation_warning(&self) -> Option<String> {
+        let c = &self.coverage;
+        if c.demos_extrapolated == 0 {
+            return None;
+        }
+        let per: Vec<String> = c
+            .demos_extrapolated_per_strategy
+            .iter()
+            .filter(|(_, v)| v.extrapolated > 0)
+            .map(|(k, v)| format!("{k} {}/{}", v.extrapolated, v.of))
+            .collect();
+        let per = if per.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", per.join(", "))
+        };
+        Some(format!(
+            "warning: {} of {} demos{per} lie mostly outside the rollouts the chosen classifier was trained on \
+             (over half their frames are farther from every rollout frame than 99% of rollout frames are from another rollout); \
+             their scores are extrapolation, not evidence. The policy may never have tried their strategy: \
+             check the rollouts cover it (per-demo `outside_rollouts` in scores.csv)",
+            c.demos_extrapolated, self.demos_total
+        ))
+    }
+}

@@ -1,0 +1,446 @@
+//! Benchmarks of curation (`demo-score bench --task T --mixture M[,M]
+//! --methods … --scale quick|cpu|paper [--seeds S]`): the pipeline over mixtures × seeds, one run folder each (so
+//! the benchmark resumes like the pipeline), aggregated into
+//! `results.{md,csv,json}` beside them.
+//!
+//! Mixture names: a named mixture of the task (`even`, `few-unreliable`,
+//! `mostly-unreliable`, `all-reliable`, `default`; ALOHA adds `paper`) or tokens joined by `_`,
+//! each a strategy (or its short name) followed by a count, e.g.
+//! `wide40_loop30_narrow30`; the count may follow a `-` (`off2-50`), as in
+//! the paper's `center100_off2-50_off3-50`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use demo_score_curate::CurateConfig;
+use demo_score_policy::PolicyConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::config::PipelineConfig;
+use crate::error::{Error, Result};
+use crate::method::Method;
+use crate::pipeline::Pipeline;
+use crate::results::{
+    csv_table, markdown_table, write_json, write_text, MethodResult, Row, RunResults,
+};
+
+/// A benchmark: the pipeline over mixtures × seeds at one scale.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchConfig {
+    /// The task.
+    pub task: String,
+    /// Mixture names (see the module docs).
+    pub mixtures: Vec<String>,
+    /// Methods (all when `None`).
+    pub methods: Option<Vec<Method>>,
+    /// The budgets.
+    pub scale: ScaleName,
+    /// Seeds per mixture: `0..seeds`.
+    pub seeds: u64,
+    /// Root folder; runs go to `OUT/TASK/SCALE/MIXTURE/seedS`.
+    pub out: PathBuf,
+    /// Policy class instead of the scale's (it then gets that class's
+    /// preset of the scale).
+    pub policy: Option<String>,
+    /// A whole policy config instead of the scale's policy and preset.
+    pub policy_config: Option<PolicyConfig>,
+    /// Demo-SCORE's options for every variant.
+    pub curate: CurateConfig,
+    /// How `curate` was given, recorded in the results (e.g. the flags).
+    pub curate_note: String,
+    /// Files the config was read from, which `out` must not overlap.
+    pub config_files: Vec<(String, PathBuf)>,
+}
+
+/// The benchmark scales.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ScaleName {
+    /// The demo's budget.
+    Quick,
+    /// Sized so one mixture × all methods fits 90 min on 2 cores.
+    Cpu,
+    /// The paper's (C = 4, 100 rollouts per checkpoint, 256 evaluation
+    /// episodes, the paper presets); for GPUs.
+    Paper,
+}
+
+impl ScaleName {
+    /// Its name in paths and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            ScaleName::Quick => "quick",
+            ScaleName::Cpu => "cpu",
+            ScaleName::Paper => "paper",
+        }
+    }
+}
+
+/// Short names of a task's strategies and its named mixtures.
+fn task_names(
+    task: &str,
+) -> (
+    BTreeMap<&'static str, &'static str>,
+    BTreeMap<&'static str, &'static str>,
+) {
+    match task {
+        "gap-reach" => (
+            BTreeMap::from([
+                ("wide", "wide"),
+                ("loop", "wide-loop"),
+                ("narrow", "narrow"),
+            ]),
+            BTreeMap::from([
+                ("default", "wide40_loop30_narrow30"),
+                ("even", "wide50_narrow50"),
+                ("few-unreliable", "wide80_narrow20"),
+                ("mostly-unreliable", "wide20_narrow80"),
+                ("all-reliable", "wide50_loop50"),
+            ]),
+        ),
+        // Each mixture keeps 100 reliable demos where it can, so a curation
+        // that drops the unreliable ones is left with as much good data as
+        // a policy trained on `peg-center` alone. The unreliable strategy of
+        // the two-strategy mixtures is `steep-wrist`, the least reliable one
+        // for both policies (100 demos of one strategy, README): the `cpu`
+        // scale's Diffusion Policy succeeds 90% on `peg-center`, 43% on
+        // `peg-offset-3cm` and 28% on `steep-wrist`; ACT `cpu` 42%, 24%
+        // and 14%. Mixed 100/100 with `peg-center`, `steep-wrist` costs the
+        // Diffusion Policy 30 points, `peg-offset-3cm` only 10.
+        demo_score_sim::aloha::NAME => (
+            BTreeMap::from([
+                ("center", "peg-center"),
+                ("off2", "peg-offset-2cm"),
+                ("off3", "peg-offset-3cm"),
+                ("steep", "steep-wrist"),
+                ("high", "high-meet"),
+            ]),
+            BTreeMap::from([
+                ("default", "center100_off2-50_off3-50"),
+                ("paper", "center100_off2-50_off3-50"),
+                ("even", "center100_steep100"),
+                ("few-unreliable", "center100_steep25"),
+                ("mostly-unreliable", "center25_steep100"),
+                ("all-reliable", "center100_high100"),
+            ]),
+        ),
+        _ => (BTreeMap::new(), BTreeMap::new()),
+    }
+}
+
+/// `NAME` → the pipeline's `strategy=count,...` form.
+pub fn parse_mixture(task: &str, name: &str) -> Result<String, String> {
+    let (short, named) = task_names(task);
+    let spec = named.get(name).copied().unwrap_or(name);
+    let mut out = Vec::new();
+    for tok in spec.split('_').filter(|t| !t.is_empty()) {
+        let digits = tok.len() - tok.trim_end_matches(|c: char| c.is_ascii_digit()).len();
+        if digits == 0 {
+            return Err(format!(
+                "mixture {name:?}: {tok:?} has no count (e.g. wide40)"
+            ));
+        }
+        let (head, count) = tok.split_at(tok.len() - digits);
+        let head = head.strip_suffix('-').unwrap_or(head);
+        let strategy = short.get(head).copied().unwrap_or(head);
+        out.push(format!("{strategy}={count}"));
+    }
+    if out.is_empty() {
+        return Err(format!("mixture {name:?} is empty"));
+    }
+    Ok(out.join(","))
+}
+
+/// A benchmark scale's budgets for one task.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scale {
+    /// Policy class.
+    pub policy: &'static str,
+    /// Its preset.
+    pub preset: &'static str,
+    /// Training steps.
+    pub steps: usize,
+    /// Base checkpoints.
+    pub checkpoints: usize,
+    /// Rollouts per checkpoint.
+    pub rollouts: usize,
+    /// Evaluation episodes per method.
+    pub eval_episodes: usize,
+}
+
+/// `cpu` is sized so one mixture × all methods fits 90 min on 2 cores. On
+/// ALOHA that is Diffusion Policy with the residual-MLP x₀ denoiser
+/// (`resmlp`) for 20k steps, about 7 min a policy: it succeeds 90% on
+/// `peg-center` alone where ACT `cpu` succeeds 42%, and it samples one
+/// strategy per chunk where ACT blends them (which is what Demo-SCORE's
+/// rollouts need to show the unreliable strategy failing).
+pub fn scale(task: &str, s: ScaleName) -> Scale {
+    let aloha = task == demo_score_sim::aloha::NAME;
+    let (policy, preset, steps, checkpoints, rollouts, eval_episodes) = match (s, aloha) {
+        (ScaleName::Quick, false) => ("diffusion", "cpu", 3000, 4, 60, 200),
+        (ScaleName::Cpu, false) => ("diffusion", "cpu", 6000, 4, 100, 200),
+        (ScaleName::Quick, true) => ("diffusion", "resmlp", 10_000, 4, 50, 50),
+        (ScaleName::Cpu, true) => ("diffusion", "resmlp", 20_000, 4, 100, 200),
+        (ScaleName::Paper, _) => ("diffusion", "paper", 50_000, 4, 100, 256),
+    };
+    Scale {
+        policy,
+        preset,
+        steps,
+        checkpoints,
+        rollouts,
+        eval_episodes,
+    }
+}
+
+/// One row of a benchmark: the run it came from and a method's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchRow {
+    /// The mixture's name.
+    pub mixture: String,
+    /// The seed.
+    pub seed: u64,
+    /// The method's result in that run.
+    pub result: MethodResult,
+}
+
+/// The benchmark's `results.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchResults {
+    /// The task.
+    pub task: String,
+    /// The scale.
+    pub scale: ScaleName,
+    /// Always "90% Wilson score".
+    pub interval: String,
+    /// How curation was configured.
+    pub curation: String,
+    /// Every mixture × seed × method run at this scale.
+    pub rows: Vec<BenchRow>,
+}
+
+/// Run every mixture × seed (each a resumable pipeline run) and write the
+/// aggregate `results.{md,csv,json}`; returns the Markdown table.
+pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
+    let sc = scale(&b.task, b.scale);
+    let policy = b.policy.clone().unwrap_or_else(|| sc.policy.into());
+    // Another policy class than the scale's gets its own preset of the scale.
+    let preset = match (policy == sc.policy, b.scale) {
+        (true, _) => sc.preset,
+        (false, ScaleName::Paper) => "paper",
+        (false, _) => "cpu",
+    };
+    let inputs: Vec<(&str, &Path)> = b
+        .config_files
+        .iter()
+        .map(|(f, p)| (f.as_str(), p.as_path()))
+        .collect();
+    demo_score_data::atomic::refuse_overlap("--out", &b.out, &inputs)?;
+    let root = b.out.join(&b.task).join(b.scale.name());
+    let mut rows: Vec<BenchRow> = Vec::new();
+    for name in &b.mixtures {
+        let mixture = parse_mixture(&b.task, name).map_err(Error::bad)?;
+        for seed in 0..b.seeds.max(1) {
+            let out = root.join(name).join(format!("seed{seed}"));
+            log(&format!(
+                "[bench] {name} ({mixture}), seed {seed} → {}",
+                out.display()
+            ));
+            let config = PipelineConfig {
+                task: b.task.clone(),
+                mixture: mixture.clone(),
+                policy: policy.clone(),
+                preset: preset.into(),
+                policy_config: b.policy_config.clone(),
+                steps: sc.steps,
+                checkpoints: sc.checkpoints,
+                rollouts: sc.rollouts,
+                eval_episodes: sc.eval_episodes,
+                seed,
+                methods: b.methods.clone().unwrap_or_else(|| Method::ALL.to_vec()),
+                curate: b.curate.clone(),
+                ..Default::default()
+            };
+            let pipeline = Pipeline {
+                config,
+                out,
+                force: vec![],
+                config_files: b.config_files.clone(),
+            };
+            for result in pipeline.run(log)? {
+                rows.push(BenchRow {
+                    mixture: name.clone(),
+                    seed,
+                    result,
+                });
+            }
+        }
+    }
+    let ran: Vec<(String, u64)> = rows.iter().map(|r| (r.mixture.clone(), r.seed)).collect();
+    rows.extend(earlier_rows(&root, &ran)?);
+    rows.sort_by(|a, b| (&a.mixture, a.seed).cmp(&(&b.mixture, b.seed)));
+    write(&root, b, &rows)
+}
+
+/// Results of mixture × seed folders under `root` that this invocation did
+/// not run (earlier invocations'), so that the aggregate covers every
+/// mixture benchmarked at this scale, not only the latest.
+fn earlier_rows(root: &Path, ran: &[(String, u64)]) -> Result<Vec<BenchRow>> {
+    let mut out = Vec::new();
+    let Ok(mixtures) = std::fs::read_dir(root) else {
+        return Ok(out);
+    };
+    for m in mixtures.flatten() {
+        let name = m.file_name().to_string_lossy().to_string();
+        let Ok(seeds) = std::fs::read_dir(m.path()) else {
+            continue;
+        };
+        for s in seeds.flatten() {
+            let seed_name = s.file_name().to_string_lossy().to_string();
+            let Some(seed) = seed_name
+                .strip_prefix("seed")
+                .and_then(|x| x.parse::<u64>().ok())
+            else {
+                continue;
+            };
+            let path = s.path().join("results.json");
+            if ran.contains(&(name.clone(), seed)) || !path.is_file() {
+                continue;
+            }
+            for result in RunResults::read(&path)?.results {
+                out.push(BenchRow {
+                    mixture: name.clone(),
+                    seed,
+                    result,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn write(root: &Path, b: &BenchConfig, rows: &[BenchRow]) -> Result<String> {
+    let curation = if b.curate_note.is_empty() {
+        String::new()
+    } else {
+        format!(" Curation: `{}`.", b.curate_note)
+    };
+    let heading = format!(
+        "# demo-score bench — {}, scale {}\n\nSuccess rate with 90% Wilson interval per mixture × method × seed; demos kept per strategy.{curation}",
+        b.task,
+        b.scale.name()
+    );
+    let table: Vec<Row> = rows
+        .iter()
+        .map(|r| Row {
+            keys: vec![("mixture", r.mixture.clone()), ("seed", r.seed.to_string())],
+            result: &r.result,
+        })
+        .collect();
+    let md = markdown_table(&heading, &table, &[]);
+    std::fs::create_dir_all(root)
+        .map_err(|e| Error::runtime(format!("creating {}: {e}", root.display())))?;
+    write_text(&root.join("results.md"), &md)?;
+    write_text(&root.join("results.csv"), &csv_table(&table)?)?;
+    write_json(
+        &root.join("results.json"),
+        &BenchResults {
+            task: b.task.clone(),
+            scale: b.scale,
+            interval: "90% Wilson score".into(),
+            curation: b.curate_note.clone(),
+            rows: rows.to_vec(),
+        },
+    )?;
+    Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_aggregate_keeps_mixtures_of_earlier_invocations() {
+        let root = tempfile::tempdir().unwrap();
+        let result = |method: Method, successes: usize| MethodResult {
+            method,
+            success: crate::rollout::wilson90(successes, 10),
+            train_episodes: 10,
+            demos_kept_per_strategy: Default::default(),
+            rollouts_used: 0,
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+        };
+        for (mixture, seed, rate) in [("even", 0, 3), ("few-unreliable", 1, 7)] {
+            let dir = root.path().join(mixture).join(format!("seed{seed}"));
+            std::fs::create_dir_all(&dir).unwrap();
+            let r = RunResults {
+                task: "gap-reach".into(),
+                mixture: mixture.into(),
+                interval: "90% Wilson score".into(),
+                results: vec![
+                    result(Method::Base, rate),
+                    result(Method::DemoScore, rate + 1),
+                ],
+            };
+            write_json(&dir.join("results.json"), &r).unwrap();
+        }
+        // A folder without results (a run still going) is skipped.
+        std::fs::create_dir_all(root.path().join("paper/seed0")).unwrap();
+        let rows = earlier_rows(root.path(), &[("even".into(), 0)]).unwrap();
+        let got: Vec<(String, u64, Method, usize)> = rows
+            .into_iter()
+            .map(|r| {
+                (
+                    r.mixture,
+                    r.seed,
+                    r.result.method,
+                    r.result.success.successes,
+                )
+            })
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                ("few-unreliable".into(), 1, Method::Base, 7),
+                ("few-unreliable".into(), 1, Method::DemoScore, 8),
+            ],
+            "this invocation's (even, 0) is not read back; the earlier one is"
+        );
+    }
+
+    #[test]
+    fn mixture_names() {
+        assert_eq!(
+            parse_mixture("gap-reach", "even").unwrap(),
+            "wide=50,narrow=50"
+        );
+        assert_eq!(
+            parse_mixture("gap-reach", "wide40_loop30_narrow30").unwrap(),
+            "wide=40,wide-loop=30,narrow=30"
+        );
+        assert_eq!(
+            parse_mixture("aloha-insertion", "peg-center100_off2-50").unwrap(),
+            "peg-center=100,peg-offset-2cm=50"
+        );
+        assert!(parse_mixture("gap-reach", "wide_narrow").is_err());
+        assert_eq!(
+            parse_mixture("aloha-insertion", "paper").unwrap(),
+            "peg-center=100,peg-offset-2cm=50,peg-offset-3cm=50"
+        );
+        assert_eq!(
+            parse_mixture("aloha-insertion", "few-unreliable").unwrap(),
+            "peg-center=100,steep-wrist=25"
+        );
+    }
+
+    #[test]
+    fn scales_per_task() {
+        let aloha = scale("aloha-insertion", ScaleName::Cpu);
+        assert_eq!(
+            (aloha.policy, aloha.preset, aloha.steps),
+            ("diffusion", "resmlp", 20_000)
+        );
+        assert_eq!(scale("gap-reach", ScaleName::Quick).policy, "diffusion");
+    }
+}

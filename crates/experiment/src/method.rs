@@ -1,0 +1,232 @@
+//! The methods a pipeline compares: Demo-SCORE's variants and the paper's
+//! baselines. Each knows what its policy trains on and which curation it
+//! needs, so no stage matches on method names.
+
+use demo_score_curate::{ClassifierKind, CurateConfig, Level};
+use serde::{Deserialize, Serialize};
+
+/// A method of the comparison (report order).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The base policy on all demos.
+    Base,
+    /// Auto-IL: all demos plus every successful rollout.
+    AutoIl,
+    /// Return-conditioned policy: demos and every rollout, the success
+    /// flag as an input, set to 1 when acting.
+    Rcp,
+    /// Each demo weighted by 1 / its mean training loss under the base policy.
+    LossWeight,
+    /// Algorithm 1: kept demos plus kept successful rollouts.
+    DemoScore,
+    /// Ablation: the kept demos alone.
+    DemoScoreDemos,
+    /// Chunk-level curation: training windows weighted by their keep flag.
+    DemoScoreChunk,
+    /// The trajectory classifier instead of the step classifier.
+    DemoScoreTraj,
+    /// The paper's ablation: one checkpoint (the last), a random 50/50 split.
+    DemoScoreNoCv,
+}
+
+/// What a method's policy is trained on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainingData {
+    /// Every demo (the base run is reused).
+    AllDemos,
+    /// Every demo plus every successful rollout.
+    DemosAndSuccessfulRollouts,
+    /// Every demo (flag 1) and every rollout (its label), success-conditioned.
+    DemosAndRolloutsConditioned,
+    /// Every demo, each weighted by its inverse training loss.
+    LossWeightedDemos,
+    /// The curation's `demos_plus_rollouts/`.
+    KeptDemosAndRollouts,
+    /// The curation's `demos/`.
+    KeptDemos,
+    /// Every demo, each training window weighted by the curation's keep flag.
+    KeptWindows,
+}
+
+/// A curation a method needs: one `curate/<name>/` folder each, shared by
+/// the methods that need the same one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Curation {
+    /// The configured curation, as given.
+    Standard,
+    /// At chunk level.
+    Chunk,
+    /// With the trajectory classifier.
+    Trajectory,
+    /// On the last checkpoint alone, without cross-validation.
+    NoCrossVal,
+}
+
+impl Curation {
+    /// The folder under `curate/` (the name of the method that introduced it).
+    pub fn dir_name(self) -> &'static str {
+        match self {
+            Curation::Standard => "demo-score",
+            Curation::Chunk => "demo-score-chunk",
+            Curation::Trajectory => "demo-score-traj",
+            Curation::NoCrossVal => "demo-score-no-cv",
+        }
+    }
+
+    /// The pipeline's curation config with this variant's change applied.
+    pub fn config(self, base: &CurateConfig) -> CurateConfig {
+        let mut c = base.clone();
+        match self {
+            Curation::Standard => {}
+            Curation::Chunk => c.level = Level::Chunk,
+            Curation::Trajectory => c.classifier = ClassifierKind::Trajectory,
+            Curation::NoCrossVal => c.cross_val = false,
+        }
+        c
+    }
+
+    /// Whether it trains on the last usable checkpoint's rollouts alone.
+    pub fn last_checkpoint_only(self) -> bool {
+        self == Curation::NoCrossVal
+    }
+}
+
+impl Method {
+    /// Every method, in report order.
+    pub const ALL: [Method; 9] = [
+        Method::Base,
+        Method::AutoIl,
+        Method::Rcp,
+        Method::LossWeight,
+        Method::DemoScore,
+        Method::DemoScoreDemos,
+        Method::DemoScoreChunk,
+        Method::DemoScoreTraj,
+        Method::DemoScoreNoCv,
+    ];
+
+    /// The name used in flags, files and tables (`auto-il`, `demo-score-no-cv`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Base => "base",
+            Method::AutoIl => "auto-il",
+            Method::Rcp => "rcp",
+            Method::LossWeight => "loss-weight",
+            Method::DemoScore => "demo-score",
+            Method::DemoScoreDemos => "demo-score-demos",
+            Method::DemoScoreChunk => "demo-score-chunk",
+            Method::DemoScoreTraj => "demo-score-traj",
+            Method::DemoScoreNoCv => "demo-score-no-cv",
+        }
+    }
+
+    /// Parse a method name.
+    pub fn parse(s: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == s)
+    }
+
+    /// What its policy trains on.
+    pub fn training_data(self) -> TrainingData {
+        match self {
+            Method::Base => TrainingData::AllDemos,
+            Method::AutoIl => TrainingData::DemosAndSuccessfulRollouts,
+            Method::Rcp => TrainingData::DemosAndRolloutsConditioned,
+            Method::LossWeight => TrainingData::LossWeightedDemos,
+            Method::DemoScore | Method::DemoScoreTraj | Method::DemoScoreNoCv => {
+                TrainingData::KeptDemosAndRollouts
+            }
+            Method::DemoScoreDemos => TrainingData::KeptDemos,
+            Method::DemoScoreChunk => TrainingData::KeptWindows,
+        }
+    }
+
+    /// The curation it needs, if any.
+    pub fn curation(self) -> Option<Curation> {
+        match self {
+            Method::DemoScore | Method::DemoScoreDemos => Some(Curation::Standard),
+            Method::DemoScoreChunk => Some(Curation::Chunk),
+            Method::DemoScoreTraj => Some(Curation::Trajectory),
+            Method::DemoScoreNoCv => Some(Curation::NoCrossVal),
+            Method::Base | Method::AutoIl | Method::Rcp | Method::LossWeight => None,
+        }
+    }
+
+    /// Whether its policy reads the success flag (it cannot be fine-tuned
+    /// from the base network, which has no such input).
+    pub fn success_conditioned(self) -> bool {
+        self == Method::Rcp
+    }
+
+    /// Whether its keep counts are demos kept by a curation (not all demos).
+    pub fn curates(self) -> bool {
+        self.curation().is_some()
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// How a retrained method's policy starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Retrain {
+    /// From scratch (the paper).
+    #[default]
+    Scratch,
+    /// From the base policy's last checkpoint.
+    Finetune,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_through_serde_clap_and_parse() {
+        use clap::ValueEnum;
+        for m in Method::ALL {
+            let json = serde_json::to_string(&m).unwrap();
+            assert_eq!(json, format!("\"{}\"", m.name()));
+            assert_eq!(Method::parse(m.name()), Some(m));
+            assert_eq!(Method::from_str(m.name(), false), Ok(m));
+        }
+        assert_eq!(Method::parse("demo-score-xyz"), None);
+    }
+
+    #[test]
+    fn variants_share_curations_where_the_paper_does() {
+        assert_eq!(
+            Method::DemoScore.curation(),
+            Method::DemoScoreDemos.curation()
+        );
+        let base = CurateConfig::default();
+        assert_eq!(Curation::Chunk.config(&base).level, Level::Chunk);
+        assert!(!Curation::NoCrossVal.config(&base).cross_val);
+        assert_eq!(Curation::Standard.config(&base), base);
+        assert!(Method::ALL.iter().all(|m| m.curates()
+            == matches!(
+                m.training_data(),
+                TrainingData::KeptDemos
+                    | TrainingData::KeptDemosAndRollouts
+                    | TrainingData::KeptWindows
+            )));
+    }
+}

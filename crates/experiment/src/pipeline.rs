@@ -1,0 +1,863 @@
+//! Algorithm 1 of the paper end to end, with the baselines: the local
+//! executor of a run's [`StageGraph`].
+//!
+//! Every node writes its outputs under the run folder atomically and is
+//! skipped when they exist, so a killed run resumes where it stopped;
+//! `force` redoes the named stages and everything downstream of them.
+//! Nodes read their inputs from disk, not from each other's memory, which is
+//! what lets another executor run the same graph elsewhere.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use demo_score_curate::output::{write_outputs, OutputOptions};
+use demo_score_curate::{curate, RolloutSet, ScoresFile};
+use demo_score_data::{self as data, atomic, Dataset, Format, ReadOptions};
+use demo_score_policy::train::{
+    checkpoint_path, episode_losses, saved_checkpoints, train, TrainRequest,
+};
+use demo_score_sim::collect;
+use serde::{Deserialize, Serialize};
+
+use crate::config::PipelineConfig;
+use crate::error::{Error, Result};
+use crate::method::{Method, Retrain, TrainingData};
+use crate::results::{
+    markdown_table, read_json, write_json, write_text, MethodResult, Row, RunResults,
+};
+use crate::rollout::{rollouts, wilson90, SuccessRate};
+use crate::stage::{Job, Stage, StageGraph, StageNode};
+
+/// What the training node records beside a method's run, so results can be
+/// rebuilt without retraining.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainRecord {
+    /// Training episodes the policy saw.
+    pub train_episodes: usize,
+    /// (kept, total) per strategy.
+    pub demos_kept_per_strategy: BTreeMap<String, (usize, usize)>,
+    /// Rollouts in the training set.
+    pub rollouts_used: usize,
+    /// Training wall time.
+    pub seconds: f64,
+}
+
+/// What the evaluation node writes (`eval/<method>.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    /// The method.
+    pub method: Method,
+    /// Its success over the evaluation episodes.
+    pub success: SuccessRate,
+    /// Evaluation wall time.
+    pub seconds: f64,
+    /// Always "90% Wilson score".
+    pub interval: String,
+}
+
+/// Rollout success of one base checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointRollouts {
+    /// The checkpoint's step.
+    pub step: usize,
+    /// Successful rollouts.
+    pub successes: usize,
+    /// Rollouts.
+    pub episodes: usize,
+}
+
+/// One pipeline run: a validated config, its run folder, what to redo.
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    /// The configuration.
+    pub config: PipelineConfig,
+    /// The run folder.
+    pub out: PathBuf,
+    /// Stages to redo, with everything downstream of them.
+    pub force: Vec<Stage>,
+    /// Files the caller read the config from (`--config`, `--policy-config`),
+    /// which the run folder must not overlap: `(flag, path)`.
+    pub config_files: Vec<(String, PathBuf)>,
+}
+
+const TRAIN_RECORD: &str = "pipeline_train.json";
+/// Written by earlier versions: the training time alone.
+const TRAIN_SECONDS_OLD: &str = "pipeline_train_seconds.json";
+
+/// Shared state of one invocation: what was read, what was timed.
+struct Ctx<'a> {
+    p: &'a Pipeline,
+    graph: StageGraph,
+    forced: BTreeSet<String>,
+    log: &'a dyn Fn(&str),
+    timings: BTreeMap<String, f64>,
+    demos: Option<Dataset>,
+    rollouts: BTreeMap<usize, Dataset>,
+}
+
+impl Pipeline {
+    /// The stage graph this run executes.
+    pub fn plan(&self) -> StageGraph {
+        StageGraph::plan(&self.config, &self.out)
+    }
+
+    /// Run every node not already done; returns each method's result.
+    /// `log` receives one line per event (the CLI prints it).
+    pub fn run(&self, log: &dyn Fn(&str)) -> Result<Vec<MethodResult>> {
+        self.config.validate()?;
+        let out = self.out.as_path();
+        let mut inputs: Vec<(&str, &Path)> = self
+            .config_files
+            .iter()
+            .map(|(f, p)| (f.as_str(), p.as_path()))
+            .collect();
+        if let Some(d) = &self.config.demos {
+            inputs.push(("--demos", d));
+        }
+        atomic::refuse_overlap("--out", out, &inputs)?;
+        let _lock = atomic::OutputLock::acquire(out)?;
+        std::fs::create_dir_all(out)
+            .map_err(|e| Error::runtime(format!("creating {}: {e}", out.display())))?;
+        for stale in atomic::clean_stale(out) {
+            log(&format!(
+                "removed {}, left by a killed run",
+                stale.display()
+            ));
+        }
+        let graph = self.plan();
+        let forced = graph.forced(&self.force);
+        let mut ctx = Ctx {
+            p: self,
+            graph,
+            forced,
+            log,
+            timings: BTreeMap::new(),
+            demos: None,
+            rollouts: BTreeMap::new(),
+        };
+        let started = Instant::now();
+        let nodes = ctx.graph.nodes.clone();
+        let mut results = Vec::new();
+        for node in &nodes {
+            if ctx.forced.contains(&node.id) {
+                clear(node)?;
+            }
+            if node.stage != Stage::Report && is_done(&ctx, node) {
+                log(&format!("{}: done, skipped", node.id));
+                continue;
+            }
+            let t = Instant::now();
+            match &node.job {
+                Job::CollectDemos {
+                    task,
+                    mixture,
+                    seed,
+                } => ctx.collect_demos(task, mixture, *seed, &node.outputs[0])?,
+                Job::UseDemos { .. } => {}
+                Job::TrainBase { checkpoints } => ctx.train_base(checkpoints)?,
+                Job::RollOut {
+                    step,
+                    episodes,
+                    seed,
+                } => ctx.roll_out(*step, *episodes, *seed, &node.outputs[0])?,
+                Job::Curate { curation } => ctx.curate(*curation, &node.outputs[0])?,
+                Job::Train { method } => ctx.train_method(*method)?,
+                Job::Evaluate {
+                    method,
+                    episodes,
+                    seed,
+                } => ctx.evaluate(*method, *episodes, *seed)?,
+                Job::Report => {
+                    results = ctx.report(started)?;
+                    continue;
+                }
+            }
+            ctx.timings
+                .insert(node.id.clone(), t.elapsed().as_secs_f64());
+        }
+        Ok(results)
+    }
+}
+
+fn remove(p: &Path) -> Result<()> {
+    let r = if p.is_dir() {
+        std::fs::remove_dir_all(p)
+    } else if p.exists() {
+        std::fs::remove_file(p)
+    } else {
+        Ok(())
+    };
+    r.map_err(|e| Error::runtime(format!("removing {}: {e}", p.display())))
+}
+
+/// Remove a forced node's outputs (never a user's input: `UseDemos` has none).
+fn clear(node: &StageNode) -> Result<()> {
+    if node.stage == Stage::Report {
+        return Ok(());
+    }
+    node.outputs.iter().try_for_each(|p| remove(p))
+}
+
+fn is_done(ctx: &Ctx, node: &StageNode) -> bool {
+    let cfg = &ctx.p.config;
+    match &node.job {
+        Job::UseDemos { .. } => true,
+        Job::CollectDemos { .. } | Job::RollOut { .. } => node.outputs[0].exists(),
+        Job::TrainBase { .. } | Job::Train { .. } => {
+            let run = &node.outputs[0];
+            saved_checkpoints(run).last() == Some(&cfg.steps) && run.join(TRAIN_RECORD).is_file()
+        }
+        Job::Curate { .. } => node.outputs[0].join("scores.json").is_file(),
+        Job::Evaluate { .. } => node.outputs[0].is_file(),
+        Job::Report => false,
+    }
+}
+
+fn has_both_outcomes(d: &Dataset) -> bool {
+    let ok = d.episodes.iter().filter(|e| e.success == Some(1.0)).count();
+    ok > 0 && ok < d.episodes.len()
+}
+
+impl Ctx<'_> {
+    fn cfg(&self) -> &PipelineConfig {
+        &self.p.config
+    }
+
+    fn path(&self, id: &str) -> PathBuf {
+        self.p.out.join(id)
+    }
+
+    fn demos_path(&self) -> PathBuf {
+        self.cfg()
+            .demos
+            .clone()
+            .unwrap_or_else(|| self.path("demos"))
+    }
+
+    fn demos(&mut self) -> Result<&Dataset> {
+        if self.demos.is_none() {
+            self.demos = Some(data::open(&self.demos_path(), &ReadOptions::default())?);
+        }
+        Ok(self.demos.as_ref().expect("read above"))
+    }
+
+    /// The rollout sets of every base checkpoint, in step order.
+    fn rollout_sets(&mut self) -> Result<Vec<(usize, PathBuf, Dataset)>> {
+        let steps: Vec<usize> = self
+            .graph
+            .nodes
+            .iter()
+            .filter_map(|n| match n.job {
+                Job::RollOut { step, .. } => Some(step),
+                _ => None,
+            })
+            .collect();
+        let mut out = Vec::new();
+        for step in steps {
+            let p = self.path(&crate::stage::rollouts_id(step));
+            if let std::collections::btree_map::Entry::Vacant(e) = self.rollouts.entry(step) {
+                e.insert(data::open(&p, &ReadOptions::default())?);
+            }
+            out.push((step, p, self.rollouts[&step].clone()));
+        }
+        Ok(out)
+    }
+
+    fn collect_demos(&mut self, task: &str, mixture: &str, seed: u64, out: &Path) -> Result<()> {
+        let items = collect::parse_strategies(mixture).map_err(Error::bad)?;
+        let counts = collect::resolve_counts(&items, None).map_err(Error::bad)?;
+        (self.log)(&format!("demos: collecting {mixture} on {task}"));
+        let ds = collect::collect(task, &counts, seed, &|_, _| {}).map_err(Error::bad)?;
+        data::write_new(&ds, Format::LeRobot, out)?;
+        Ok(())
+    }
+
+    fn request(
+        &self,
+        checkpoints: Vec<usize>,
+        success_flag: bool,
+        init_from: Option<PathBuf>,
+    ) -> Result<TrainRequest> {
+        Ok(TrainRequest {
+            config: self.cfg().policy()?,
+            steps: self.cfg().steps,
+            checkpoints,
+            obs_keys: self.cfg().obs_keys(),
+            action_key: demo_score_data::keys::ACTION.into(),
+            seed: self.cfg().seed,
+            success_flag,
+            init_from,
+        })
+    }
+
+    /// Train (or resume) into `run`; returns the seconds of training, summed
+    /// with what earlier invocations recorded for a run that was already
+    /// complete.
+    fn train_run(
+        &mut self,
+        ds: &Dataset,
+        req: &TrainRequest,
+        run: &Path,
+        weights: Option<&[Vec<f32>]>,
+        what: &str,
+    ) -> Result<f64> {
+        if saved_checkpoints(run).last() == Some(&req.steps) {
+            (self.log)(&format!("{what}: trained already"));
+            let earlier = read_json::<TrainRecord>(&run.join(TRAIN_RECORD))
+                .map(|r| r.seconds)
+                .or_else(|_| {
+                    read_json::<serde_json::Value>(&run.join(TRAIN_SECONDS_OLD))
+                        .map(|v| v["seconds"].as_f64().unwrap_or(0.0))
+                })
+                .unwrap_or(0.0);
+            return Ok(earlier);
+        }
+        tch::set_num_threads(self.cfg().training_threads() as i32);
+        (self.log)(&format!(
+            "{what}: training {} ({}) on {} episodes for {} steps",
+            self.cfg().policy,
+            self.cfg().preset,
+            ds.episodes.len(),
+            req.steps
+        ));
+        let t = Instant::now();
+        let log = self.log;
+        train(
+            ds,
+            req,
+            run,
+            weights,
+            tch::Device::cuda_if_available(),
+            &mut |p| {
+                if p.step % 1000 == 0 || p.step == p.steps {
+                    log(&format!(
+                        "  {what} step {}/{}  loss {:.4}  {:.0} steps/s  ETA {:.0} s",
+                        p.step,
+                        p.steps,
+                        p.loss,
+                        p.steps_per_s,
+                        (p.steps - p.step) as f64 / p.steps_per_s.max(1e-9)
+                    ));
+                }
+            },
+        )?;
+        Ok(t.elapsed().as_secs_f64())
+    }
+
+    fn train_base(&mut self, checkpoints: &[usize]) -> Result<()> {
+        let run = self.path("base");
+        let req = self.request(checkpoints.to_vec(), false, None)?;
+        let demos = self.demos()?.clone();
+        let seconds = self.train_run(&demos, &req, &run, None, "base")?;
+        write_json(
+            &run.join(TRAIN_RECORD),
+            &TrainRecord {
+                train_episodes: demos.episodes.len(),
+                demos_kept_per_strategy: crate::training_sets::kept_per_strategy(&demos, None),
+                rollouts_used: 0,
+                seconds,
+            },
+        )
+    }
+
+    fn roll_out(&mut self, step: usize, episodes: usize, seed: u64, out: &Path) -> Result<()> {
+        let dir = checkpoint_path(&self.path("base"), Some(step)).map_err(Error::runtime)?;
+        let ds = rollouts(
+            &dir,
+            &self.cfg().task,
+            episodes,
+            seed,
+            &format!("step_{step}"),
+            &|_, _| {},
+        )
+        .map_err(Error::runtime)?;
+        let ok = ds
+            .episodes
+            .iter()
+            .filter(|e| e.success == Some(1.0))
+            .count();
+        (self.log)(&format!(
+            "rollouts of step {step}: {ok}/{} succeeded",
+            ds.episodes.len()
+        ));
+        data::write_new(&ds, Format::LeRobot, out)?;
+        self.rollouts.insert(step, ds);
+        Ok(())
+    }
+
+    /// A checkpoint whose rollouts all failed (or all succeeded) cannot train
+    /// or validate a success classifier: it is left out.
+    fn curate(&mut self, curation: crate::method::Curation, out: &Path) -> Result<()> {
+        let sets = self.rollout_sets()?;
+        let usable: Vec<&(usize, PathBuf, Dataset)> = sets
+            .iter()
+            .filter(|(_, _, d)| has_both_outcomes(d))
+            .collect();
+        if usable.len() < 2 {
+            return Err(Error::runtime(format!(
+                "only {} checkpoint(s) have both successful and failed rollouts; Demo-SCORE needs 2 \
+                 (train longer, or roll out more episodes per checkpoint)",
+                usable.len()
+            )));
+        }
+        let used = if curation.last_checkpoint_only() {
+            &usable[usable.len() - 1..]
+        } else {
+            &usable[..]
+        };
+        let cfg = curation.config(&self.cfg().curate_config());
+        let demos = self.demos()?.clone();
+        let named: Vec<RolloutSet> = used
+            .iter()
+            .map(|(_, p, d)| RolloutSet {
+                name: p.display().to_string(),
+                data: d,
+            })
+            .collect();
+        let (train_sets, val) = if cfg.cross_val && named.len() >= 2 {
+            (&named[..named.len() - 1], named.last())
+        } else {
+            (&named[..], None)
+        };
+        (self.log)(&format!(
+            "curate {}: {} rollout sets",
+            curation.dir_name(),
+            named.len()
+        ));
+        let r = curate(&demos, train_sets, val, &cfg, &|_| {})?;
+        let w = write_outputs(
+            out,
+            &demos,
+            &named,
+            false,
+            &r,
+            &cfg,
+            &OutputOptions { dry_run: false },
+        )?;
+        let s = &w.summary;
+        (self.log)(&format!(
+            "curate {}: γ = {:.3}, kept {} / {} demos, {} / {} successful rollouts",
+            curation.dir_name(),
+            s.gamma,
+            s.demos_kept,
+            s.demos_total,
+            s.successful_rollouts_kept,
+            s.successful_rollouts
+        ));
+        if let Some(w) = &s.warning {
+            (self.log)(&format!("warning: {w}"));
+        }
+        Ok(())
+    }
+
+    fn train_method(&mut self, m: Method) -> Result<()> {
+        let run = self.path(&StageGraph::run_id(m));
+        let base_last = checkpoint_path(&self.path("base"), None).map_err(Error::runtime)?;
+        let init = (self.cfg().retrain == Retrain::Finetune && !m.success_conditioned())
+            .then(|| base_last.clone());
+        let ckpts = vec![self.cfg().steps];
+        let demos = self.demos()?.clone();
+        let curate_dir = m
+            .curation()
+            .map(|c| self.path(&format!("curate/{}", c.dir_name())));
+        let scores = match &curate_dir {
+            Some(d) => Some(ScoresFile::read(&d.join("scores.json"))?),
+            None => None,
+        };
+        use crate::training_sets as ts;
+        let (ds, weights, kept, rollouts_used, flag) = match m.training_data() {
+            TrainingData::AllDemos => (
+                demos.clone(),
+                None,
+                ts::kept_per_strategy(&demos, None),
+                0,
+                false,
+            ),
+            TrainingData::DemosAndSuccessfulRollouts => {
+                let succ: Vec<Dataset> = self
+                    .rollout_sets()?
+                    .iter()
+                    .map(|(_, _, d)| ts::successes(d))
+                    .collect();
+                let mut parts = vec![&demos];
+                parts.extend(succ.iter());
+                let ds = ts::combine(&parts)?;
+                let n = ds.episodes.len() - demos.episodes.len();
+                (ds, None, ts::kept_per_strategy(&demos, None), n, false)
+            }
+            TrainingData::DemosAndRolloutsConditioned => {
+                let mut d = demos.clone();
+                for e in &mut d.episodes {
+                    e.success = Some(1.0);
+                }
+                let sets: Vec<Dataset> = self
+                    .rollout_sets()?
+                    .into_iter()
+                    .map(|(_, _, d)| d)
+                    .collect();
+                let mut parts = vec![&d];
+                parts.extend(sets.iter());
+                let ds = ts::combine(&parts)?;
+                let n = ds.episodes.len() - demos.episodes.len();
+                (ds, None, ts::kept_per_strategy(&demos, None), n, true)
+            }
+            TrainingData::LossWeightedDemos => {
+                let losses_path = self.path("train").join("loss-weight.losses.json");
+                if self.forced.contains(&format!("train/{m}")) {
+                    remove(&losses_path)?;
+                }
+                let losses: Vec<f64> = if losses_path.exists() {
+                    read_json(&losses_path)?
+                } else {
+                    let l = episode_losses(
+                        &demos,
+                        &base_last,
+                        8,
+                        self.cfg().seed,
+                        tch::Device::cuda_if_available(),
+                    )?;
+                    write_json(&losses_path, &l)?;
+                    l
+                };
+                let w = ts::loss_weights(&losses);
+                let frames: Vec<Vec<f32>> = demos
+                    .episodes
+                    .iter()
+                    .zip(&w)
+                    .map(|(e, &w)| vec![w; e.len])
+                    .collect();
+                let kept = ts::kept_per_strategy(&demos, Some(&w));
+                (demos.clone(), Some(frames), kept, 0, false)
+            }
+            TrainingData::KeptWindows => {
+                let s = scores
+                    .as_ref()
+                    .ok_or_else(|| Error::runtime("chunk curation missing"))?;
+                let frames = ts::window_weights(&demos, s.kept_windows.as_deref().unwrap_or(&[]));
+                let kept = ts::kept_windows_per_strategy(&demos, &frames);
+                (demos.clone(), Some(frames), kept, 0, false)
+            }
+            TrainingData::KeptDemos | TrainingData::KeptDemosAndRollouts => {
+                let dir = curate_dir
+                    .as_ref()
+                    .ok_or_else(|| Error::runtime("curation missing"))?;
+                let s = scores
+                    .as_ref()
+                    .ok_or_else(|| Error::runtime("curation missing"))?;
+                // Algorithm 1 retrains on kept demos + kept successful rollouts;
+                // `demo-score-demos` is the ablation without the rollouts.
+                let train_path = if m.training_data() == TrainingData::KeptDemos {
+                    dir.join("demos")
+                } else {
+                    dir.join("demos_plus_rollouts")
+                };
+                if !train_path.exists() {
+                    return Err(Error::runtime(format!(
+                        "{m}: Demo-SCORE kept no demos; see {}",
+                        dir.join("scores.json").display()
+                    )));
+                }
+                let ds = data::open(&train_path, &ReadOptions::default())?;
+                let kept = s.summary.kept_per_strategy();
+                let kept_demos: usize = kept.values().map(|v| v.0).sum();
+                let n = ds.episodes.len().saturating_sub(kept_demos);
+                (ds, None, kept, n, false)
+            }
+        };
+        let req = self.request(ckpts, flag, if flag { None } else { init })?;
+        let seconds = self.train_run(&ds, &req, &run, weights.as_deref(), m.name())?;
+        write_json(
+            &run.join(TRAIN_RECORD),
+            &TrainRecord {
+                train_episodes: ds.episodes.len(),
+                demos_kept_per_strategy: kept,
+                rollouts_used,
+                seconds,
+            },
+        )
+    }
+
+    fn evaluate(&mut self, m: Method, episodes: usize, seed: u64) -> Result<()> {
+        let t = Instant::now();
+        let run = self.path(&StageGraph::run_id(m));
+        let dir = checkpoint_path(&run, None).map_err(Error::runtime)?;
+        let ds = rollouts(&dir, &self.cfg().task, episodes, seed, "eval", &|_, _| {})
+            .map_err(Error::runtime)?;
+        let ok = ds
+            .episodes
+            .iter()
+            .filter(|e| e.success == Some(1.0))
+            .count();
+        let r = wilson90(ok, ds.episodes.len());
+        // Kept for the report's view of the final policy's states.
+        data::write_new(&ds, Format::LeRobot, &self.path(&format!("eval/{m}")))?;
+        (self.log)(&format!(
+            "{m}: success {:.1}% [{:.1}, {:.1}]",
+            100.0 * r.rate,
+            100.0 * r.ci90_low,
+            100.0 * r.ci90_high
+        ));
+        write_json(
+            &self.path(&format!("eval/{m}.json")),
+            &EvalRecord {
+                method: m,
+                success: r,
+                seconds: t.elapsed().as_secs_f64(),
+                interval: "90% Wilson score".into(),
+            },
+        )
+    }
+
+    /// This invocation's methods' results, read back from their records.
+    fn method_results(&self) -> Result<Vec<MethodResult>> {
+        let mut out = Vec::new();
+        for &m in &self.cfg().methods {
+            let train: TrainRecord =
+                read_json(&self.path(&StageGraph::run_id(m)).join(TRAIN_RECORD))?;
+            let eval: EvalRecord = read_json(&self.path(&format!("eval/{m}.json")))?;
+            out.push(MethodResult {
+                method: m,
+                success: eval.success,
+                train_episodes: train.train_episodes,
+                demos_kept_per_strategy: train.demos_kept_per_strategy,
+                rollouts_used: train.rollouts_used,
+                train_seconds: train.seconds,
+                eval_seconds: eval.seconds,
+            });
+        }
+        Ok(out)
+    }
+
+    fn report(&mut self, started: Instant) -> Result<Vec<MethodResult>> {
+        let out = self.p.out.clone();
+        let sets = self.rollout_sets()?;
+        let rates: Vec<CheckpointRollouts> = sets
+            .iter()
+            .map(|(step, _, d)| CheckpointRollouts {
+                step: *step,
+                successes: d.episodes.iter().filter(|e| e.success == Some(1.0)).count(),
+                episodes: d.episodes.len(),
+            })
+            .collect();
+        let mut warnings = Vec::new();
+        let total_ok: usize = rates.iter().map(|r| r.successes).sum();
+        let total: usize = rates.iter().map(|r| r.episodes).sum();
+        if total > 0 && (total_ok as f64) < 0.05 * total as f64 {
+            warnings.push(format!("only {total_ok}/{total} rollouts succeeded: the base policy is undertrained, and a classifier of success learned from so few successes can invert (keep the unreliable demos); train longer before trusting the scores"));
+        }
+        if total > 0 && (total_ok as f64) > 0.95 * total as f64 {
+            warnings.push(format!("{total_ok}/{total} rollouts succeeded: with almost no failures there is little for Demo-SCORE to learn from"));
+        }
+        for (_, p, d) in &sets {
+            if !has_both_outcomes(d) {
+                let ok = d.episodes.iter().filter(|e| e.success == Some(1.0)).count();
+                warnings.push(format!(
+                    "{}: {ok}/{} successes, left out of curation (a classifier needs both outcomes)",
+                    p.display(),
+                    d.episodes.len()
+                ));
+            }
+        }
+        for w in &warnings {
+            (self.log)(&format!("warning: {w}"));
+        }
+        let results = with_earlier_results(&out, self.method_results()?, self.p.force.is_empty())?;
+        let cfg = self.cfg().clone();
+        write_json(
+            &out.join("results.json"),
+            &RunResults {
+                task: cfg.task.clone(),
+                mixture: mixture_label(&cfg),
+                interval: "90% Wilson score".into(),
+                results: results.clone(),
+            },
+        )?;
+        let rows: Vec<Row> = results
+            .iter()
+            .map(|r| Row {
+                keys: vec![],
+                result: r,
+            })
+            .collect();
+        write_text(&out.join("results.csv"), &crate::results::csv_table(&rows)?)?;
+        let heading = format!(
+            "# {} — {}\n\n{} policy ({}), {} steps, {} checkpoints × {} rollouts (successes: {}), {} evaluation episodes, seed {}.",
+            cfg.task,
+            mixture_label(&cfg),
+            cfg.policy,
+            cfg.preset,
+            cfg.steps,
+            cfg.checkpoints,
+            cfg.rollouts,
+            rates.iter().map(|r| r.successes.to_string()).collect::<Vec<_>>().join(", "),
+            cfg.eval_episodes,
+            cfg.seed
+        );
+        write_text(
+            &out.join("results.md"),
+            &markdown_table(&heading, &rows, &warnings),
+        )?;
+        write_json(
+            &out.join("run.json"),
+            &RunRecord {
+                config: cfg.clone(),
+                versions: Versions {
+                    demo_score: env!("CARGO_PKG_VERSION").into(),
+                    libtorch: "2.13.0 (PyPI torch wheel)".into(),
+                },
+                seeds: Seeds {
+                    demos: cfg.seed,
+                    training: cfg.seed,
+                    rollouts: "1e6·(step+1) + seed".into(),
+                    evaluation: crate::stage::eval_seed(cfg.seed),
+                },
+                rollouts_per_checkpoint: rates,
+                timings_seconds_this_invocation: self.timings.clone(),
+                wall_seconds_this_invocation: started.elapsed().as_secs_f64(),
+                warnings,
+                results: results.clone(),
+            },
+        )?;
+        let curated: BTreeMap<Method, PathBuf> = cfg
+            .methods
+            .iter()
+            .filter_map(|m| {
+                m.curation()
+                    .map(|c| (*m, out.join("curate").join(c.dir_name())))
+            })
+            .collect();
+        let demos = self.demos()?.clone();
+        let set_data: Vec<(PathBuf, Dataset)> = sets.into_iter().map(|(_, p, d)| (p, d)).collect();
+        crate::report::write(&out, &demos, &set_data, &curated, &results, &cfg)?;
+        Ok(results)
+    }
+}
+
+/// The demos' description in tables: the mixture, or the user's path.
+fn mixture_label(cfg: &PipelineConfig) -> String {
+    match &cfg.demos {
+        Some(p) => p.display().to_string(),
+        None => cfg.mixture.clone(),
+    }
+}
+
+/// `run.json`: everything needed to know what this run was.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The whole config.
+    pub config: PipelineConfig,
+    /// Tool and LibTorch versions.
+    pub versions: Versions,
+    /// How each stage was seeded.
+    pub seeds: Seeds,
+    /// Rollout success per base checkpoint.
+    pub rollouts_per_checkpoint: Vec<CheckpointRollouts>,
+    /// Seconds per node this invocation ran (skipped nodes are absent).
+    pub timings_seconds_this_invocation: BTreeMap<String, f64>,
+    /// This invocation's wall time.
+    pub wall_seconds_this_invocation: f64,
+    /// Warnings about the rollouts.
+    pub warnings: Vec<String>,
+    /// The results table.
+    pub results: Vec<MethodResult>,
+}
+
+/// Versions recorded in run.json.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Versions {
+    /// This tool.
+    #[serde(rename = "demo-score")]
+    pub demo_score: String,
+    /// The LibTorch it links.
+    pub libtorch: String,
+}
+
+/// Seeds recorded in run.json.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Seeds {
+    /// Demos are collected with seeds `demos..`.
+    pub demos: u64,
+    /// Every training run's seed.
+    pub training: u64,
+    /// How rollout seeds are derived.
+    pub rollouts: String,
+    /// First evaluation seed.
+    pub evaluation: u64,
+}
+
+/// This invocation's results plus those of methods an earlier invocation
+/// evaluated in the same run folder (so `--methods rcp` after a full run adds
+/// a row instead of replacing the table), in report order. Earlier results
+/// are kept only when nothing was forced (a forced stage may have made them
+/// stale) and their evaluation is still on disk.
+fn with_earlier_results(
+    out: &Path,
+    mut results: Vec<MethodResult>,
+    keep_earlier: bool,
+) -> Result<Vec<MethodResult>> {
+    let path = out.join("results.json");
+    if keep_earlier && path.is_file() {
+        for r in RunResults::read(&path)?.results {
+            let evaluated = out
+                .join("eval")
+                .join(format!("{}.json", r.method))
+                .is_file();
+            if evaluated && !results.iter().any(|x| x.method == r.method) {
+                results.push(r);
+            }
+        }
+    }
+    results.sort_by_key(|r| r.method);
+    Ok(results)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(m: Method, successes: usize) -> MethodResult {
+        MethodResult {
+            method: m,
+            success: wilson90(successes, 10),
+            train_episodes: 1,
+            demos_kept_per_strategy: BTreeMap::new(),
+            rollouts_used: 0,
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+        }
+    }
+
+    #[test]
+    fn earlier_results_are_kept_only_while_their_evaluation_is_on_disk() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path();
+        std::fs::create_dir_all(out.join("eval")).unwrap();
+        std::fs::write(out.join("eval/rcp.json"), "{}").unwrap();
+        write_json(
+            &out.join("results.json"),
+            &RunResults {
+                task: "t".into(),
+                mixture: "m".into(),
+                interval: "90% Wilson score".into(),
+                results: vec![
+                    result(Method::Rcp, 2),
+                    result(Method::AutoIl, 3),
+                    result(Method::Base, 9),
+                ],
+            },
+        )
+        .unwrap();
+        let now = vec![result(Method::DemoScore, 5), result(Method::Base, 4)];
+        let merged = with_earlier_results(out, now.clone(), true).unwrap();
+        let got: Vec<(Method, usize)> = merged
+            .iter()
+            .map(|r| (r.method, r.success.successes))
+            .collect();
+        assert_eq!(
+            got,
+            [(Method::Base, 4), (Method::Rcp, 2), (Method::DemoScore, 5)]
+        );
+        assert_eq!(with_earlier_results(out, now, false).unwrap().len(), 2);
+    }
+}
