@@ -15,7 +15,6 @@ use std::time::Instant;
 
 use demo_score_data::{Dataset, Episode, FeatureSpec, Format};
 use demo_score_policy::config::{ActConfig, DiffusionConfig, PolicyConfig};
-use demo_score_policy::rng::Rng;
 use demo_score_policy::train::{TrainRequest, Trainer};
 use demo_score_policy::Loaded;
 use serde::{Deserialize, Serialize};
@@ -71,7 +70,7 @@ fn synthetic(frames_per_episode: usize, episodes: usize) -> Dataset {
             FeatureSpec::new("action", DIMS),
         ],
     );
-    let mut rng = Rng::new(0);
+    let mut rng = demo_score_policy::rng::seeded(0);
     for e in 0..episodes {
         let n = frames_per_episode * DIMS;
         ds.episodes.push(Episode {
@@ -132,7 +131,7 @@ pub fn measure(
     trainer.save(&ckpt).map_err(|e| e.to_string())?;
     let policy = Loaded::load(&ckpt)?;
     let history = vec![0.1f32; policy.meta.config.obs_horizon() * DIMS];
-    let mut rng = Rng::new(1);
+    let mut rng = demo_score_policy::rng::seeded(1);
     policy.sample(&history, &mut rng);
     let t = Instant::now();
     for _ in 0..infer {

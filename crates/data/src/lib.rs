@@ -13,6 +13,7 @@ pub mod error;
 pub mod keys;
 pub mod lerobot;
 mod model;
+pub mod rng;
 
 pub use error::{DataError, Location, Result};
 pub use model::{Dataset, Episode, FeatureSpec, Format};

@@ -18,7 +18,7 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use crate::config::ActConfig;
-use crate::rng::Rng;
+use crate::rng::{NormalTensor, Rng};
 
 /// PyTorch's `nn.MultiheadAttention` parameters (packed in-projection).
 #[derive(Debug)]
@@ -398,9 +398,12 @@ mod tests {
         let mut pad = vec![false; 4 * 16];
         pad[63] = true;
         let is_pad = Tensor::from_slice(&pad).view([b, 16]);
-        let l = m.per_sample_loss(&acts, &obs, &is_pad, &mut Rng::new(0), true);
+        let l = m.per_sample_loss(&acts, &obs, &is_pad, &mut crate::rng::seeded(0), true);
         assert_eq!(l.size(), vec![b]);
-        assert_eq!(m.sample(&obs, &mut Rng::new(0)).size(), vec![b, 48]);
+        assert_eq!(
+            m.sample(&obs, &mut crate::rng::seeded(0)).size(),
+            vec![b, 48]
+        );
         let names = vs.variables();
         for n in [
             "model.vae_encoder.layers.0.self_attn.in_proj_weight",

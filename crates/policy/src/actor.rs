@@ -33,7 +33,7 @@ impl Actor {
             last_chunk: None,
             chunks: VecDeque::new(),
             step: 0,
-            rng: Rng::new(seed_salt),
+            rng: crate::rng::seeded(seed_salt),
             seed_salt,
         }
     }
@@ -45,7 +45,7 @@ impl Actor {
         self.last_chunk = None;
         self.chunks.clear();
         self.step = 0;
-        self.rng = Rng::new(seed ^ self.seed_salt.rotate_left(17));
+        self.rng = crate::rng::seeded(seed ^ self.seed_salt.rotate_left(17));
     }
 
     fn ensemble_coeff(&self) -> Option<f64> {

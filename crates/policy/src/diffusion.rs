@@ -5,7 +5,7 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use crate::config::{Denoiser, DiffusionConfig, Prediction};
-use crate::rng::Rng;
+use crate::rng::{NormalTensor, Rng};
 use crate::schedule::{alphas_cumprod, ddim_timesteps};
 use crate::unet::ConditionalUnet1d;
 

@@ -370,7 +370,7 @@ impl Trainer {
             ema,
             ema_pairs,
             opt,
-            rng: Rng::new(req.seed),
+            rng: crate::rng::seeded(req.seed),
             device,
             step: 0,
         })
@@ -388,7 +388,7 @@ impl Trainer {
                 .map_err(tch_err("resuming EMA weights"))?;
         }
         self.step = step;
-        self.rng = Rng::new(self.req.seed.wrapping_add(step as u64 * 7919));
+        self.rng = crate::rng::seeded(self.req.seed.wrapping_add(step as u64 * 7919));
         let opt_path = dir.join(OPTIMIZER_FILE);
         if opt_path.exists() {
             self.opt
@@ -421,7 +421,7 @@ impl Trainer {
         // hold it through the forward pass.
         let dropout_seeded = matches!(self.model, Model::Act(_)).then(|| {
             let global = TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner());
-            let mut mix = Rng::new(self.req.seed ^ (self.step as u64).rotate_left(32));
+            let mut mix = crate::rng::seeded(self.req.seed ^ (self.step as u64).rotate_left(32));
             tch::manual_seed((mix.next_u64() >> 1) as i64);
             global
         });
@@ -595,7 +595,7 @@ pub fn episode_losses(
     vs.load(dir.join("model.safetensors"))
         .map_err(|e| DataError::runtime(format!("loading {}", dir.display()), e))?;
     let w = windows(ds, &meta, None)?;
-    let mut rng = Rng::new(seed);
+    let mut rng = crate::rng::seeded(seed);
     let mut sums = vec![0f64; ds.episodes.len()];
     let mut counts = vec![0usize; ds.episodes.len()];
     let all: Vec<usize> = (0..w.index.len()).collect();

@@ -8,7 +8,6 @@ use common::bimodal;
 use demo_score_policy::config::{
     ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, Prediction, UnetConfig,
 };
-use demo_score_policy::rng::Rng;
 use demo_score_policy::train::{checkpoint_path, train, TrainRequest};
 use demo_score_policy::Loaded;
 
@@ -36,7 +35,7 @@ fn modes(config: PolicyConfig, steps: usize) -> (f32, f32, f32) {
     let (mut up, mut down, mut between) = (0, 0, 0);
     let n = 200;
     for s in 0..n {
-        let chunk = policy.sample(&history, &mut Rng::new(1000 + s));
+        let chunk = policy.sample(&history, &mut demo_score_policy::rng::seeded(1000 + s));
         let a = (chunk[0] + chunk[1]) / 2.0;
         match a {
             a if a > 0.5 => up += 1,

@@ -5,7 +5,6 @@ mod common;
 
 use common::bimodal;
 use demo_score_policy::config::{DiffusionConfig, OptimConfig, PolicyConfig};
-use demo_score_policy::rng::Rng;
 use demo_score_policy::train::{checkpoint_path, episode_losses, train, TrainRequest};
 use demo_score_policy::Loaded;
 use tch::Device;
@@ -53,7 +52,7 @@ fn success_flag_selects_the_successful_mode() {
         let history: Vec<f32> = frame.iter().chain(frame.iter()).copied().collect();
         let n = 50;
         (0..n)
-            .filter(|&s| policy.sample(&history, &mut Rng::new(s))[0] > 0.4)
+            .filter(|&s| policy.sample(&history, &mut demo_score_policy::rng::seeded(s))[0] > 0.4)
             .count() as f32
             / n as f32
     };

@@ -283,7 +283,7 @@ impl AlohaScript {
             joint_noise,
             traj: Vec::new(),
             t: 0,
-            rng: Rng::new(0),
+            rng: Rng::salted(0, crate::rng::SIM_STREAM),
             error: None,
         })
     }
@@ -292,7 +292,7 @@ impl AlohaScript {
 impl Policy for AlohaScript {
     fn reset(&mut self, seed: u64) {
         self.t = 0;
-        self.rng = Rng::new(seed ^ 0xA10A);
+        self.rng = Rng::salted(seed ^ 0xA10A, crate::rng::SIM_STREAM);
         match joint_trajectory(&self.variant, seed) {
             Ok(t) => self.traj = t,
             Err(e) => {

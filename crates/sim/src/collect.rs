@@ -238,7 +238,7 @@ pub fn stand_in_rollouts(
     if total == 0 {
         return Err("empty strategy mixture".into());
     }
-    let mut rng = crate::rng::Rng::new(seed);
+    let mut rng = crate::rng::Rng::salted(seed, crate::rng::SIM_STREAM);
     let plans: Vec<EpisodePlan> = (0..episodes)
         .map(|i| {
             let mut pick = (rng.next_u64() % total as u64) as usize;

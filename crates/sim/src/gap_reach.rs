@@ -103,7 +103,7 @@ impl Env for GapReach {
     }
 
     fn reset(&mut self, seed: u64) -> Observation {
-        let mut rng = Rng::new(seed);
+        let mut rng = Rng::salted(seed, crate::rng::SIM_STREAM);
         self.p = [
             0.1 + rng.uniform(-0.04, 0.04),
             0.5 + rng.uniform(-0.08, 0.08),
@@ -177,7 +177,7 @@ impl Script {
             waypoints,
             next: 0,
             noise: action_noise,
-            rng: Rng::new(0),
+            rng: Rng::salted(0, crate::rng::SIM_STREAM),
         })
     }
 }
@@ -185,7 +185,7 @@ impl Script {
 impl Policy for Script {
     fn reset(&mut self, seed: u64) {
         self.next = 0;
-        self.rng = Rng::new(seed ^ 0xA5A5_5A5A);
+        self.rng = Rng::salted(seed ^ 0xA5A5_5A5A, crate::rng::SIM_STREAM);
     }
 
     fn act(&mut self, obs: &Observation, action: &mut [f32]) {

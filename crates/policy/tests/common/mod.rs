@@ -3,7 +3,6 @@
 use std::collections::BTreeMap;
 
 use demo_score_data::{Dataset, Episode, FeatureSpec, Format};
-use demo_score_policy::rng::Rng;
 
 /// Episodes with the same observations (a phase and its complement) whose
 /// actions hold one value per episode, `mode(e)` (± small noise), in both dims.
@@ -16,7 +15,7 @@ pub fn bimodal(episodes: usize, len: usize, mode: impl Fn(usize) -> f32) -> Data
             FeatureSpec::new("action", 2),
         ],
     );
-    let mut rng = Rng::new(11);
+    let mut rng = demo_score_policy::rng::seeded(11);
     for e in 0..episodes {
         let m = mode(e);
         let mut obs = Vec::new();
