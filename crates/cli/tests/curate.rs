@@ -263,10 +263,24 @@ fn bad_inputs_exit_2_and_write_nothing() {
         }),
     )
     .unwrap();
-    let none = dir.path().join("none.csv");
-    std::fs::write(&none, "episode_index,success\n").unwrap();
+    // The other sets keep their own labels: a labels CSV must label every episode.
+    let own = |set: &Path, name: &str| {
+        let ds = data::open(set, &ReadOptions::default()).unwrap();
+        let p = dir.path().join(name);
+        let text = ds.episodes.iter().fold(String::from("episode_index,success\n"), |s, e| {
+            s + &format!("{},{}\n", e.source_index, e.success.unwrap())
+        });
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let labels = [
+        own(&rollouts[0], "own0.csv"),
+        csv.clone(),
+        own(&rollouts[2], "own2.csv"),
+        own(&rollouts[3], "own3.csv"),
+    ];
     let mut args = curate_args(&demos, &rollouts, &out, &[]);
-    for c in [&none, &csv, &none, &none] {
+    for c in &labels {
         args.extend(["--labels".to_string(), c.display().to_string()]);
     }
     let o = run(&args);

@@ -89,30 +89,40 @@ fn apply_reward_threshold(ds: &mut Dataset, threshold: f32) -> Result<()> {
     Ok(())
 }
 
-fn apply_labels_csv(ds: &mut Dataset, csv: &Path) -> Result<()> {
-    let text = std::fs::read_to_string(csv)
-        .map_err(|e| DataError::bad(Location::file(csv), format!("cannot read labels: {e}")))?;
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let Some((_, header)) = lines.next() else {
-        return bad_file(
-            csv,
-            "empty labels file (expected a header `episode_index,success`)",
-        );
+/// Apply `episode_index,success` labels from a CSV (any column order, other
+/// columns ignored). Every episode needs exactly one label: a missing episode
+/// would silently keep whatever label the dataset had, and two different
+/// labels for one episode would silently keep the last.
+fn apply_labels_csv(ds: &mut Dataset, csv_path: &Path) -> Result<()> {
+    let file = std::fs::File::open(csv_path).map_err(|e| {
+        DataError::bad(Location::file(csv_path), format!("cannot read labels: {e}"))
+    })?;
+    let mut rd = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_reader(file);
+    let header: Vec<String> = match rd.headers() {
+        Ok(h) if !h.is_empty() && !(h.len() == 1 && h[0].is_empty()) => {
+            h.iter().map(|c| c.to_ascii_lowercase()).collect()
+        }
+        Ok(_) => {
+            return bad_file(
+                csv_path,
+                "empty labels file (expected a header `episode_index,success`)",
+            )
+        }
+        Err(e) => return bad_file(csv_path, format!("not a CSV file: {e}")),
     };
-    let cols: Vec<String> = header
-        .split(',')
-        .map(|c| c.trim().to_ascii_lowercase())
-        .collect();
     let (Some(ei), Some(si)) = (
-        cols.iter().position(|c| c == "episode_index"),
-        cols.iter().position(|c| c == "success"),
+        header.iter().position(|c| c == "episode_index"),
+        header.iter().position(|c| c == "success"),
     ) else {
         return bad_file(
-            csv,
-            format!("header must name `episode_index` and `success`, found `{header}`"),
+            csv_path,
+            format!(
+                "header must name `episode_index` and `success`, found `{}`",
+                header.join(",")
+            ),
         );
     };
     let by_id: BTreeMap<i64, usize> = ds
@@ -121,14 +131,25 @@ fn apply_labels_csv(ds: &mut Dataset, csv: &Path) -> Result<()> {
         .enumerate()
         .map(|(i, e)| (e.source_index, i))
         .collect();
-    for (n, line) in lines {
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let at = |field: &str| Location::file(csv).field(format!("{field} (line {})", n + 1));
-        let id: i64 = fields
+    let mut labels: BTreeMap<i64, (f32, u64)> = BTreeMap::new();
+    for rec in rd.records() {
+        let rec = rec.map_err(|e| {
+            let line = e.position().map(|p| p.line()).unwrap_or(0);
+            DataError::bad(
+                Location::file(csv_path).field(format!("line {line}")),
+                format!("not valid CSV: {e}"),
+            )
+        })?;
+        let line = rec.position().map(|p| p.line()).unwrap_or(0);
+        if rec.iter().all(|f| f.is_empty()) {
+            continue;
+        }
+        let at = |field: &str| Location::file(csv_path).field(format!("{field} (line {line})"));
+        let id: i64 = rec
             .get(ei)
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| DataError::bad(at("episode_index"), "not an integer"))?;
-        let raw = fields.get(si).copied().unwrap_or("");
+        let raw = rec.get(si).unwrap_or("");
         let value = match raw.to_ascii_lowercase().as_str() {
             "true" => 1.0,
             "false" => 0.0,
@@ -143,13 +164,39 @@ fn apply_labels_csv(ds: &mut Dataset, csv: &Path) -> Result<()> {
                     )
                 })?,
         };
-        let &pos = by_id.get(&id).ok_or_else(|| {
-            DataError::bad(
+        if !by_id.contains_key(&id) {
+            return Err(DataError::bad(
                 at("episode_index").episode(id),
                 "no such episode in the dataset",
-            )
-        })?;
-        ds.episodes[pos].success = Some(value);
+            ));
+        }
+        if let Some(&(earlier, first_line)) = labels.get(&id) {
+            if earlier != value {
+                return Err(DataError::bad(
+                    at("success").episode(id),
+                    format!("{value} conflicts with {earlier} on line {first_line}: give each episode one label"),
+                ));
+            }
+            continue;
+        }
+        labels.insert(id, (value, line));
+    }
+    let missing: Vec<i64> = by_id.keys().filter(|id| !labels.contains_key(id)).copied().collect();
+    if !missing.is_empty() {
+        let shown: Vec<String> = missing.iter().take(10).map(|m| m.to_string()).collect();
+        return bad_file(
+            csv_path,
+            format!(
+                "no label for {} of the dataset's {} episodes (episode_index {}{}): give every episode a row",
+                missing.len(),
+                by_id.len(),
+                shown.join(", "),
+                if missing.len() > 10 { ", …" } else { "" }
+            ),
+        );
+    }
+    for (id, (value, _)) in labels {
+        ds.episodes[by_id[&id]].success = Some(value);
     }
     Ok(())
 }

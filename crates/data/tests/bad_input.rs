@@ -223,6 +223,25 @@ fn label_csv_errors_name_the_line() {
     )
     .unwrap_err();
     assert_mentions(&e.to_string(), &["'success (line 2)'", "\"1.5\""]);
+    let open_with = |text: &str| {
+        std::fs::write(d.path().join("labels.csv"), text).unwrap();
+        data::open(
+            &fixture("aloha"),
+            &ReadOptions {
+                labels_csv: Some(d.path().join("labels.csv")),
+                ..Default::default()
+            },
+        )
+    };
+    // An episode without a label is refused, naming it.
+    let e = open_with("episode_index,success\n0,1\n2,0\n").unwrap_err();
+    assert_mentions(&e.to_string(), &["labels.csv", "no label for 1 of", "episode_index 1"]);
+    // Two different labels for one episode are refused; the same one twice is fine.
+    let e = open_with("episode_index,success\n0,1\n1,0\n2,0\n0,0\n").unwrap_err();
+    assert_mentions(&e.to_string(), &["episode 0", "line 5", "conflicts with 1 on line 2"]);
+    assert!(open_with("episode_index,success\n0,1\n1,0\n2,0\n0,1\n").is_ok());
+    let e = open_with("").unwrap_err();
+    assert_mentions(&e.to_string(), &["empty labels file"]);
 }
 
 #[test]

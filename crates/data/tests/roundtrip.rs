@@ -256,7 +256,12 @@ fn labels_from_rewards_and_csv() {
     );
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("labels.csv");
-    std::fs::write(&csv, "episode_index,success\n0,0.5\n2,false\n").unwrap();
+    // Any column order, quoted fields, extra columns ignored.
+    std::fs::write(
+        &csv,
+        "note,success,episode_index\n\"a, b\",0.5,0\nx,true,1\n,false,2\n",
+    )
+    .unwrap();
     let ds = data::open(
         &fixture("aloha"),
         &ReadOptions {
@@ -267,7 +272,7 @@ fn labels_from_rewards_and_csv() {
     .unwrap();
     assert_eq!(
         ds.episodes.iter().map(|e| e.success).collect::<Vec<_>>(),
-        vec![Some(0.5), None, Some(0.0)]
+        vec![Some(0.5), Some(1.0), Some(0.0)]
     );
 }
 
