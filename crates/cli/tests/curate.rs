@@ -267,9 +267,12 @@ fn bad_inputs_exit_2_and_write_nothing() {
     let own = |set: &Path, name: &str| {
         let ds = data::open(set, &ReadOptions::default()).unwrap();
         let p = dir.path().join(name);
-        let text = ds.episodes.iter().fold(String::from("episode_index,success\n"), |s, e| {
-            s + &format!("{},{}\n", e.source_index, e.success.unwrap())
-        });
+        let text = ds
+            .episodes
+            .iter()
+            .fold(String::from("episode_index,success\n"), |s, e| {
+                s + &format!("{},{}\n", e.source_index, e.success.unwrap())
+            });
         std::fs::write(&p, text).unwrap();
         p
     };

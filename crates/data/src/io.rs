@@ -21,13 +21,35 @@ pub struct ReadOptions {
     pub labels_csv: Option<PathBuf>,
 }
 
+/// The real reason a path cannot be read, when it is not "absent":
+/// permission denied, a broken link, an I/O error.
+fn unreadable(path: &Path) -> Option<DataError> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_dir() => std::fs::read_dir(path).err(),
+        Ok(_) => std::fs::File::open(path).err(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => Some(e),
+    }
+    .map(|e| DataError::bad(Location::file(path), format!("cannot read: {e}")))
+}
+
+/// The signature every HDF5 file starts with.
+const HDF5_SIGNATURE: &[u8; 8] = b"\x89HDF\r\n\x1a\n";
+
 /// Which format `path` holds.
 pub fn detect(path: &Path) -> Result<Format> {
+    if let Some(e) = unreadable(path) {
+        return Err(e);
+    }
     if !path.exists() {
         return bad_file(path, "no such file or directory");
     }
     if path.is_dir() {
-        if path.join("meta").join("info.json").is_file() {
+        let info = path.join("meta").join("info.json");
+        if let Some(e) = unreadable(&path.join("meta")).or_else(|| unreadable(&info)) {
+            return Err(e);
+        }
+        if info.is_file() {
             return Ok(Format::LeRobot);
         }
         if path.join("meta_data").join("info.json").is_file() {
@@ -46,6 +68,21 @@ pub fn detect(path: &Path) -> Result<Format> {
     }
     if robomimic::is_robomimic(path) {
         return Ok(Format::Robomimic);
+    }
+    // An HDF5 file the library cannot open is truncated or corrupt, not "unrecognised".
+    let mut head = [0u8; 8];
+    let is_hdf5 = std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok()
+        && &head == HDF5_SIGNATURE;
+    if is_hdf5 {
+        if let Err(e) = crate::h5::open_ro(path) {
+            let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+            return bad_file(
+                path,
+                format!("an HDF5 file that cannot be opened ({size} bytes): truncated or corrupt? ({e})"),
+            );
+        }
     }
     bad_file(path, "not a recognised dataset: expected a LeRobot folder, an ALOHA folder of episode_{i}.hdf5, or a robomimic .hdf5 with a 'data' group")
 }
@@ -181,7 +218,11 @@ fn apply_labels_csv(ds: &mut Dataset, csv_path: &Path) -> Result<()> {
         }
         labels.insert(id, (value, line));
     }
-    let missing: Vec<i64> = by_id.keys().filter(|id| !labels.contains_key(id)).copied().collect();
+    let missing: Vec<i64> = by_id
+        .keys()
+        .filter(|id| !labels.contains_key(id))
+        .copied()
+        .collect();
     if !missing.is_empty() {
         let shown: Vec<String> = missing.iter().take(10).map(|m| m.to_string()).collect();
         return bad_file(

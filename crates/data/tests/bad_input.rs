@@ -235,10 +235,16 @@ fn label_csv_errors_name_the_line() {
     };
     // An episode without a label is refused, naming it.
     let e = open_with("episode_index,success\n0,1\n2,0\n").unwrap_err();
-    assert_mentions(&e.to_string(), &["labels.csv", "no label for 1 of", "episode_index 1"]);
+    assert_mentions(
+        &e.to_string(),
+        &["labels.csv", "no label for 1 of", "episode_index 1"],
+    );
     // Two different labels for one episode are refused; the same one twice is fine.
     let e = open_with("episode_index,success\n0,1\n1,0\n2,0\n0,0\n").unwrap_err();
-    assert_mentions(&e.to_string(), &["episode 0", "line 5", "conflicts with 1 on line 2"]);
+    assert_mentions(
+        &e.to_string(),
+        &["episode 0", "line 5", "conflicts with 1 on line 2"],
+    );
     assert!(open_with("episode_index,success\n0,1\n1,0\n2,0\n0,1\n").is_ok());
     let e = open_with("").unwrap_err();
     assert_mentions(&e.to_string(), &["empty labels file"]);
@@ -257,4 +263,30 @@ fn failed_writes_leave_nothing_behind() {
         0,
         "temporary files were left behind"
     );
+}
+
+/// The message gives the real cause: a truncated HDF5 file is called that,
+/// not "not a recognised dataset"; an unreadable folder is "permission
+/// denied", not "no meta/info.json".
+#[test]
+fn messages_give_the_real_cause() {
+    let d = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(fixture("robomimic.hdf5")).unwrap();
+    let cut = d.path().join("cut.hdf5");
+    std::fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();
+    assert_mentions(&read_err(&cut), &["cut.hdf5", "truncated or corrupt"]);
+
+    use std::os::unix::fs::PermissionsExt;
+    let locked = d.path().join("locked");
+    std::fs::create_dir_all(locked.join("meta")).unwrap();
+    std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o000)).unwrap();
+    if std::fs::read_dir(&locked).is_ok() {
+        // Root reads anything: nothing to test here.
+        std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o755)).unwrap();
+        eprintln!("running as root: the permission case is skipped");
+        return;
+    }
+    let msg = read_err(&locked);
+    std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o755)).unwrap();
+    assert_mentions(&msg, &["locked", "ermission denied"]);
 }
