@@ -85,7 +85,8 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
             out.to_str().unwrap(),
         ]);
     };
-    // Kill the first run once the base policy is trained.
+    // Kill the first run while the base policy trains, past its first
+    // checkpoint (step 1500 of 3000).
     let mut first = bin();
     args(&mut first);
     let mut child = first
@@ -95,7 +96,7 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
         .unwrap();
     let stderr = child.stderr.take().unwrap();
     for line in BufReader::new(stderr).lines() {
-        if line.unwrap().contains("rollouts of step") {
+        if line.unwrap().contains("base step 2000/3000") {
             break;
         }
     }
@@ -108,7 +109,7 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     let o = second.output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("base: done, skipped"), "{err}");
+    assert!(err.contains("resuming at step 1500"), "{err}");
     let r = read(&out.join("results.json"));
     let methods: Vec<&str> = r["results"]
         .as_array()
@@ -132,7 +133,6 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     );
     for x in r["results"].as_array().unwrap() {
         assert_eq!(x["success"]["episodes"], 16, "{x}");
-        // Base was trained by the killed invocation: its time is still reported.
         assert!(x["train_seconds"].as_f64().is_some_and(|s| s > 0.0), "{x}");
     }
     // The config's [curate] table reaches every Demo-SCORE variant's curation.
@@ -146,9 +146,14 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     for k in ["train/auto-il", "eval/base", "eval/demo-score-no-cv"] {
         assert!(t[k].as_f64().is_some_and(|s| s > 0.0), "{k}: {t}");
     }
+    // Base's training time counts the killed invocation's first half too.
+    let base_seconds = read(&out.join("base/pipeline_train.json"))["seconds"]
+        .as_f64()
+        .unwrap();
+    let resumed_part = t["base"].as_f64().unwrap();
     assert!(
-        t.get("base").is_none(),
-        "base was trained before the kill: {t}"
+        base_seconds > 1.3 * resumed_part,
+        "base trained {base_seconds} s in all, {resumed_part} s after the resume"
     );
     for f in [
         "results.md",

@@ -82,6 +82,16 @@ pub struct Pipeline {
 }
 
 const TRAIN_RECORD: &str = "pipeline_train.json";
+/// Training time so far, while a run trains: a resumed run adds the time
+/// earlier invocations spent reaching the checkpoint it resumes from.
+const TRAIN_PARTIAL: &str = "pipeline_train_partial.json";
+
+/// Seconds of training up to `step`, across invocations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct PartialTime {
+    step: usize,
+    seconds: f64,
+}
 /// Written by earlier versions: the training time alone.
 const TRAIN_SECONDS_OLD: &str = "pipeline_train_seconds.json";
 
@@ -314,12 +324,27 @@ impl Ctx<'_> {
             return Ok(earlier);
         }
         tch::set_num_threads(self.cfg().training_threads() as i32);
+        // What earlier (killed) invocations spent reaching the checkpoint this
+        // one resumes from, scaled from the last time they recorded.
+        let partial_path = run.join(TRAIN_PARTIAL);
+        let resumed_from = saved_checkpoints(run).last().copied().unwrap_or(0);
+        let earlier = match read_json::<PartialTime>(&partial_path) {
+            Ok(p) if resumed_from > 0 && p.step > 0 => {
+                p.seconds * resumed_from.min(p.step) as f64 / p.step as f64
+            }
+            _ => 0.0,
+        };
         (self.log)(&format!(
-            "{what}: training {} ({}) on {} episodes for {} steps",
+            "{what}: training {} ({}) on {} episodes for {} steps{}",
             self.cfg().policy,
             self.cfg().preset,
             ds.episodes.len(),
-            req.steps
+            req.steps,
+            if resumed_from > 0 {
+                format!(", resuming at step {resumed_from}")
+            } else {
+                String::new()
+            }
         ));
         let t = Instant::now();
         let log = self.log;
@@ -330,6 +355,17 @@ impl Ctx<'_> {
             weights,
             tch::Device::cuda_if_available(),
             &mut |p| {
+                if p.step % 500 == 0 || p.step == p.steps {
+                    let seconds = earlier + t.elapsed().as_secs_f64();
+                    // Best effort: a failed write only loses a time figure.
+                    let _ = write_json(
+                        &partial_path,
+                        &PartialTime {
+                            step: p.step,
+                            seconds,
+                        },
+                    );
+                }
                 if p.step % 1000 == 0 || p.step == p.steps {
                     log(&format!(
                         "  {what} step {}/{}  loss {:.4}  {:.0} steps/s  ETA {:.0} s",
@@ -342,7 +378,7 @@ impl Ctx<'_> {
                 }
             },
         )?;
-        Ok(t.elapsed().as_secs_f64())
+        Ok(earlier + t.elapsed().as_secs_f64())
     }
 
     fn train_base(&mut self, checkpoints: &[usize]) -> Result<()> {
