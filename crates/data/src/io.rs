@@ -139,7 +139,7 @@ fn apply_labels_csv(ds: &mut Dataset, csv_path: &Path) -> Result<()> {
         .flexible(true)
         .from_reader(file);
     let header: Vec<String> = match rd.headers() {
-        Ok(h) if !h.is_empty() && !(h.len() == 1 && h[0].is_empty()) => {
+        Ok(h) if !(h.is_empty() || h.len() == 1 && h[0].is_empty()) => {
             h.iter().map(|c| c.to_ascii_lowercase()).collect()
         }
         Ok(_) => {
