@@ -106,11 +106,13 @@ struct PolicyBenchArgs {
     /// Alternate ours and the reference this many times; report each one's best run.
     #[arg(long, default_value_t = 2)]
     repeats: usize,
+    /// LibTorch threads for ours and the reference.
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Skip the PyTorch reference.
     #[arg(long)]
     no_reference: bool,
+    /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
     /// Internal: measure one network in this process and print JSON.
@@ -156,12 +158,16 @@ fn bench_policy(a: PolicyBenchArgs) -> Result<(), CliError> {
 
 #[derive(Args)]
 struct IoBenchArgs {
+    /// Episodes of the synthetic dataset.
     #[arg(long, default_value_t = 1000)]
     episodes: usize,
+    /// Frames per episode.
     #[arg(long, default_value_t = 400)]
     frames: usize,
+    /// Width of observation.state.
     #[arg(long, default_value_t = 14)]
     state_dims: usize,
+    /// Width of action.
     #[arg(long, default_value_t = 14)]
     action_dims: usize,
     /// Skip the pyarrow reference.
@@ -170,34 +176,42 @@ struct IoBenchArgs {
     /// Keep the generated datasets here instead of a temporary folder.
     #[arg(long)]
     work_dir: Option<PathBuf>,
+    /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
 }
 
 #[derive(Args)]
 struct CurateBenchArgs {
+    /// Rollouts per checkpoint (4 checkpoints).
     #[arg(long, default_value_t = 100)]
     rollouts_per_checkpoint: usize,
+    /// States per rollout.
     #[arg(long, default_value_t = 400)]
     steps: usize,
+    /// State width.
     #[arg(long, default_value_t = 14)]
     dims: usize,
+    /// Classifier training epochs.
     #[arg(long, default_value_t = 3000)]
     epochs: usize,
     /// Epochs the PyTorch reference runs; its time is scaled to --epochs.
     #[arg(long, default_value_t = 300)]
     reference_epochs: usize,
+    /// Worker threads for ours and the reference.
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Skip the PyTorch reference.
     #[arg(long)]
     no_reference: bool,
+    /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
 }
 
 #[derive(Args)]
 struct SimBenchArgs {
+    /// Simulated task.
     #[arg(long, default_value = "gap-reach")]
     task: String,
     /// Episodes per (strategy, noise) cell.
@@ -206,6 +220,7 @@ struct SimBenchArgs {
     /// Action noise levels σ.
     #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.2,0.3")]
     noise: Vec<f32>,
+    /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
 }
@@ -314,4 +329,35 @@ fn bench_io(a: IoBenchArgs) -> Result<(), CliError> {
     let report = io::run(&cfg, &work, &mut |line| eprintln!("[bench io] {line}"))
         .map_err(|e| CliError::runtime(e.to_string()))?;
     print_report(a.json, &report, io::format_report)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every flag of every command says what it does in `--help`.
+    #[test]
+    fn every_flag_has_a_help_line() {
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if arg.is_hide_set() || id == "help" || id == "version" {
+                    continue;
+                }
+                if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                    missing.push(format!("{path} --{}", arg.get_long().unwrap_or(id)));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                walk(sub, &format!("{path} {}", sub.get_name()), missing);
+            }
+        }
+        let mut missing = Vec::new();
+        walk(&super::Cli::command(), "demo-score", &mut missing);
+        assert!(
+            missing.is_empty(),
+            "flags without help:\n{}",
+            missing.join("\n")
+        );
+    }
 }

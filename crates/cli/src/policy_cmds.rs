@@ -30,22 +30,28 @@ pub struct TrainArgs {
     /// tune it). --batch, --lr and --temporal-ensemble still override it.
     #[arg(long, conflicts_with_all = ["policy", "preset"])]
     pub policy_config: Option<PathBuf>,
+    /// Training steps.
     #[arg(long, default_value_t = 20000)]
     pub steps: usize,
     /// Number of evenly spaced checkpoints (the last at --steps).
     #[arg(long, default_value_t = 4)]
     pub checkpoints: usize,
+    /// Run folder: checkpoints/step_XXXXXXX/ and run.json; a rerun resumes it.
     #[arg(long)]
     pub out: PathBuf,
+    /// Seeds initialisation, batches and noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Observation feature keys (default: the format's state key).
     #[arg(long, value_delimiter = ',')]
     pub obs: Vec<String>,
+    /// Action feature key (robomimic datasets use `actions`).
     #[arg(long, default_value = "action")]
     pub action: String,
+    /// Override the preset's batch size.
     #[arg(long)]
     pub batch: Option<usize>,
+    /// Override the preset's learning rate.
     #[arg(long)]
     pub lr: Option<f64>,
     /// Condition on each episode's success label (return-conditioned policy; set to 1 when acting).
@@ -170,11 +176,13 @@ pub struct LossesArgs {
     /// Draws of the training noise per frame (8, as DESIGN §5 sets for diffusion).
     #[arg(long, default_value_t = 8)]
     pub draws: usize,
+    /// Seeds the noise draws.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Write `episode_index,mean_loss` here (stdout when absent).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// cpu | cuda | auto (CUDA when LibTorch sees a GPU).
     #[arg(long, default_value = "auto")]
     pub device: String,
 }
@@ -227,17 +235,22 @@ fn resolve(run: &Path, checkpoint: &str) -> Result<PathBuf, CliError> {
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 pub struct RolloutArgs {
+    /// A training run folder.
     #[arg(long)]
     pub run: PathBuf,
     /// A checkpoint step, or `last`.
     #[arg(long, default_value = "last")]
     pub checkpoint: String,
+    /// Simulated task to roll out in.
     #[arg(long)]
     pub task: String,
+    /// Rollouts.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
+    /// First episode seed (disjoint from the demos' and the evaluation's by default).
     #[arg(long, default_value_t = 1_000_000)]
     pub seed: u64,
+    /// Output: a labelled LeRobot dataset (next.success per frame).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -304,16 +317,22 @@ pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 pub struct EvalArgs {
+    /// A training run folder.
     #[arg(long)]
     pub run: PathBuf,
+    /// A checkpoint step, or `last`.
     #[arg(long, default_value = "last")]
     pub checkpoint: String,
+    /// Simulated task to evaluate in.
     #[arg(long)]
     pub task: String,
+    /// Evaluation episodes.
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
+    /// First episode seed (the pipeline evaluates every method on the same seeds).
     #[arg(long, default_value_t = 2_000_000)]
     pub seed: u64,
+    /// Print JSON instead of a sentence.
     #[arg(long)]
     pub json: bool,
 }

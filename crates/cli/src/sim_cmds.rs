@@ -12,6 +12,7 @@ use crate::exit::CliError;
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 pub struct TasksArgs {
+    /// Print JSON (name, strategies, observation features, ...) instead of a table.
     #[arg(long)]
     pub json: bool,
 }
@@ -54,6 +55,7 @@ pub fn tasks(a: TasksArgs) -> Result<(), CliError> {
 #[derive(Args)]
 #[command(allow_negative_numbers = true)]
 pub struct CollectArgs {
+    /// Simulated task: gap-reach or aloha-insertion (`demo-score tasks` lists them).
     #[arg(long)]
     pub task: String,
     /// Strategies with optional demo counts: NAME[=COUNT][,...]
@@ -62,10 +64,13 @@ pub struct CollectArgs {
     /// Total demos; strategies without a count share what the counts leave.
     #[arg(long)]
     pub episodes: Option<usize>,
+    /// First episode seed (episodes use seed, seed+1, ...).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Output dataset: a folder (LeRobot, ALOHA) or a .hdf5 file (robomimic).
     #[arg(long)]
     pub out: PathBuf,
+    /// Dataset format to write.
     #[arg(long, default_value = "lerobot")]
     pub format: String,
 }
