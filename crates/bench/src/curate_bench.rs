@@ -14,16 +14,24 @@ use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
 use demo_score_curate::{curate, CurateConfig, RolloutSet};
 use serde::Serialize;
 
+/// The curation benchmark's size (the paper's scale by default).
 #[derive(Debug, Clone)]
 pub struct CurateBenchConfig {
+    /// Synthetic rollouts per checkpoint.
     pub rollouts_per_checkpoint: usize,
+    /// Checkpoints (the last cross-validates).
     pub checkpoints: usize,
+    /// States per rollout.
     pub steps: usize,
+    /// State width.
     pub dims: usize,
+    /// Classifier training epochs.
     pub epochs: usize,
     /// Epochs the PyTorch reference runs (its time is scaled to `epochs`).
     pub reference_epochs: usize,
+    /// Worker threads for ours and the reference.
     pub threads: usize,
+    /// Also run the PyTorch CPU reference.
     pub with_reference: bool,
 }
 
@@ -42,21 +50,34 @@ impl Default for CurateBenchConfig {
     }
 }
 
+/// What the curation benchmark measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct CurateBenchReport {
+    /// Rollouts in all.
     pub rollouts: usize,
+    /// States in all.
     pub states: usize,
+    /// Epochs trained.
     pub epochs: usize,
+    /// Our whole curation's wall time.
     pub curate_seconds: f64,
+    /// Classifier training throughput (states × epochs / s).
     pub states_trained_per_s: f64,
+    /// Scoring throughput.
     pub scoring_states_per_s: f64,
+    /// The reference's measured time (for `reference_epochs`).
     pub reference_seconds_measured: Option<f64>,
+    /// Epochs the reference ran.
     pub reference_epochs: Option<usize>,
     /// Reference time scaled to `epochs` (per-epoch cost is constant).
     pub reference_seconds_at_full_epochs: Option<f64>,
+    /// The reference's time scaled to our epochs, over ours.
     pub speedup: Option<f64>,
+    /// Worker threads.
     pub threads: usize,
+    /// Demos kept (a sanity figure).
     pub demos_kept: usize,
+    /// Demos scored.
     pub demos_total: usize,
 }
 
@@ -65,6 +86,7 @@ fn write_f32(path: &Path, v: &[f32]) -> std::io::Result<()> {
     std::fs::write(path, bytes)
 }
 
+/// Generate the synthetic data under `work`, curate it, run the reference; `log` gets progress lines.
 pub fn run(
     cfg: &CurateBenchConfig,
     work: &Path,
@@ -233,6 +255,7 @@ pub fn run(
     })
 }
 
+/// The report as a table.
 pub fn format_report(r: &CurateBenchReport) -> String {
     let mut s = format!(
         "Demo-SCORE curation: {} rollouts ({} states), {} epochs, {} threads\n",

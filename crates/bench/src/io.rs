@@ -8,12 +8,18 @@ use std::time::Instant;
 use demo_score_data::{self as data, Dataset, Episode, FeatureSpec, Format, ReadOptions};
 use serde::Serialize;
 
+/// The I/O benchmark's synthetic LeRobot v3.0 dataset.
 #[derive(Debug, Clone)]
 pub struct IoBenchConfig {
+    /// Episodes.
     pub episodes: usize,
+    /// Frames per episode.
     pub frames: usize,
+    /// Width of observation.state.
     pub state_dims: usize,
+    /// Width of action.
     pub action_dims: usize,
+    /// Seeds the values.
     pub seed: u64,
     /// Run the pyarrow reference too.
     pub with_pyarrow: bool,
@@ -32,23 +38,35 @@ impl Default for IoBenchConfig {
     }
 }
 
+/// One timed operation.
 #[derive(Debug, Clone, Serialize)]
 pub struct Timing {
+    /// Wall time.
     pub seconds: f64,
+    /// Frames processed per second.
     pub frames_per_s: f64,
 }
 
+/// What the I/O benchmark measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct IoBenchReport {
+    /// Episodes.
     pub episodes: usize,
+    /// Frames in all.
     pub frames: usize,
+    /// Writing the dataset.
     pub write_new: Timing,
+    /// Reading it (ours).
     pub read: Timing,
+    /// Filtering half the episodes into a new dataset (ours).
     pub filter_write: Timing,
+    /// Reading with pyarrow + numpy.
     pub pyarrow_read: Option<Timing>,
+    /// Filter-and-write with pyarrow.
     pub pyarrow_filter_write: Option<Timing>,
     /// demo-score read speed / pyarrow read speed
     pub read_ratio: Option<f64>,
+    /// pyarrow's filter-and-write time over ours.
     pub filter_write_ratio: Option<f64>,
 }
 
@@ -96,6 +114,7 @@ fn timing(seconds: f64, frames: usize) -> Timing {
     }
 }
 
+/// Write the dataset under `work`, time ours and pyarrow's; `log` gets progress lines.
 pub fn run(
     cfg: &IoBenchConfig,
     work: &Path,
@@ -173,6 +192,7 @@ pub fn run(
     })
 }
 
+/// The report as a table.
 pub fn format_report(r: &IoBenchReport) -> String {
     let mut s = format!(
         "LeRobot v3.0 I/O, {} episodes, {} frames\n",

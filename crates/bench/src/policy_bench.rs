@@ -19,6 +19,7 @@ use demo_score_policy::train::{TrainRequest, Trainer};
 use demo_score_policy::Loaded;
 use serde::{Deserialize, Serialize};
 
+/// The networks measured: the `cpu` and `paper` presets of both policies.
 pub const NETWORKS: [&str; 4] = [
     "diffusion-mlp-cpu",
     "diffusion-unet-paper",
@@ -53,12 +54,18 @@ pub fn default_steps(name: &str) -> usize {
     }
 }
 
+/// One network's figures in one process.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Measurement {
+    /// The network's name.
     pub network: String,
+    /// Trainable parameters.
     pub parameters: i64,
+    /// Training steps per second.
     pub steps_per_s: f64,
+    /// Inference: milliseconds per action chunk.
     pub infer_ms_per_chunk: f64,
+    /// Peak resident memory of the process (MB).
     pub peak_rss_mb: f64,
 }
 
@@ -86,6 +93,7 @@ fn synthetic(frames_per_episode: usize, episodes: usize) -> Dataset {
     ds
 }
 
+/// This process's peak resident memory (VmHWM), in MB.
 pub fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
@@ -146,11 +154,16 @@ pub fn measure(
     })
 }
 
+/// One network: ours beside the PyTorch reference.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
+    /// The network's name.
     pub network: String,
+    /// Timed training steps.
     pub steps: usize,
+    /// Our figures.
     pub ours: Measurement,
+    /// The reference's figures, when run.
     pub reference: Option<Measurement>,
     /// ours / reference steps per second.
     pub train_speedup: Option<f64>,
@@ -261,6 +274,7 @@ pub fn run(
     Ok(rows)
 }
 
+/// The rows as a table.
 pub fn format_report(rows: &[Row], threads: usize) -> String {
     let mut s = format!(
         "policy training and inference, {threads} threads, CPU (14-d observations and actions; batch 256 diffusion, 64 ACT)\n\n\

@@ -7,10 +7,14 @@ use demo_score_sim::runner::rollout;
 use rayon::prelude::*;
 use serde::Serialize;
 
+/// What the simulator benchmark measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct SimBenchReport {
+    /// The task.
     pub task: String,
+    /// Environment steps per second on one thread.
     pub steps_per_s_1_thread: f64,
+    /// Environment steps per second on two threads.
     pub steps_per_s_2_threads: f64,
     /// ALOHA only: gym-aloha's task code on Python mujoco, one core, same actions.
     pub python_steps_per_s: Option<f64>,
@@ -139,6 +143,7 @@ fn steps_per_s(task: &str, strategy: &str, episodes: usize, threads: usize) -> R
     })
 }
 
+/// Step `task` with each strategy's script, `episodes` per (strategy, noise σ) cell.
 pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport, String> {
     let info = demo_score_sim::tasks()
         .into_iter()
@@ -193,6 +198,7 @@ pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport
     })
 }
 
+/// The report as a table.
 pub fn format_report(r: &SimBenchReport) -> String {
     let mut s = if r.steps_per_s_1_thread < 1e5 {
         let mut py = r

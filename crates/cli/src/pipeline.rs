@@ -68,7 +68,7 @@ pub struct PipelineArgs {
     #[arg(long, value_enum)]
     pub retrain: Option<Retrain>,
     /// One `curate` flag for every Demo-SCORE variant (repeat), e.g.
-    /// --curate-arg=--select=auc; replaces a [curate] table.
+    /// --curate-arg=--select=auc; replaces a `[curate]` table.
     #[arg(long = "curate-arg", allow_hyphen_values = true)]
     pub curate: Option<Vec<String>>,
     /// LibTorch threads for training (capped at the core count).

@@ -58,7 +58,7 @@ pub struct CollectArgs {
     /// Simulated task: gap-reach or aloha-insertion (`demo-score tasks` lists them).
     #[arg(long)]
     pub task: String,
-    /// Strategies with optional demo counts: NAME[=COUNT][,...]
+    /// Strategies with optional demo counts: `NAME[=COUNT][,...]`
     #[arg(long)]
     pub strategy: String,
     /// Total demos; strategies without a count share what the counts leave.

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Which classifier scores the states.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ClassifierKind {
@@ -12,6 +13,7 @@ pub enum ClassifierKind {
     Trajectory,
 }
 
+/// What is kept or dropped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Level {
@@ -106,11 +108,17 @@ pub struct CurateConfig {
     pub features: Vec<String>,
     /// Standardise each input dim with mean/std fitted on the training rollouts.
     pub normalize: bool,
+    /// Step or trajectory classifier.
     pub classifier: ClassifierKind,
+    /// Hidden layer sizes of the step classifier (the authors' [8, 8]).
     pub hidden: Vec<usize>,
+    /// Dropout between hidden layers, in [0, 1).
     pub dropout: f32,
+    /// AdamW learning rate.
     pub lr: f32,
+    /// AdamW decoupled weight decay.
     pub weight_decay: f32,
+    /// States per training batch.
     pub batch: usize,
     /// Training epochs; `None` = 3000 (step) or 300 (trajectory).
     pub epochs: Option<usize>,
@@ -123,14 +131,19 @@ pub struct CurateConfig {
     /// (checkpoint, epoch); absent in configs written before it existed.
     #[serde(default)]
     pub select: Selection,
+    /// Keep whole demos or training windows.
     pub level: Level,
+    /// Chunk level: the policy's training window length.
     pub chunk_len: usize,
+    /// How γ is set.
     pub threshold: Threshold,
     /// Keep the top fraction of demos by score instead of thresholding.
     pub keep_fraction: Option<f32>,
     /// Trajectory classifier: number of leading steps it sees.
     pub traj_steps: usize,
+    /// Trajectory classifier: rollouts per batch.
     pub traj_batch: usize,
+    /// Seeds initialisation, batches and the no-cross-validation split.
     pub seed: u64,
     /// Worker threads for training candidates concurrently (0 = all cores).
     pub threads: usize,
@@ -170,6 +183,7 @@ impl Default for CurateConfig {
 pub struct ConfigError {
     /// The option, e.g. `--lr` (the TOML key is the same without dashes).
     pub field: &'static str,
+    /// What is wrong with it.
     pub message: String,
 }
 
@@ -245,6 +259,7 @@ impl CurateConfig {
         Ok(())
     }
 
+    /// Training epochs, defaults filled in.
     pub fn epochs(&self) -> usize {
         self.epochs.unwrap_or(match self.classifier {
             ClassifierKind::Step => 3000,

@@ -29,6 +29,7 @@ pub const EXTRAPOLATED_FRACTION: f32 = 0.5;
 /// radius.
 pub const QUANTILE: f32 = 0.99;
 
+/// How far each demo lies from the chosen classifier's training rollouts.
 #[derive(Debug, Clone, Serialize)]
 pub struct Coverage {
     /// Distance (standardised units) within which 99% of rollout frames have
@@ -46,6 +47,7 @@ pub struct Coverage {
 }
 
 impl Coverage {
+    /// Per demo: whether over half its frames lie outside the rollouts (scored by extrapolation).
     pub fn extrapolated(&self) -> Vec<bool> {
         self.outside
             .iter()

@@ -10,6 +10,8 @@ use crate::coverage::{coverage, Coverage};
 use crate::features::{check_same_dims, Normalizer, StateMatrix};
 use crate::mlp::{AdamW, Mlp, Trainer};
 use crate::rng::Rng;
+use crate::selection::held_out_criterion;
+pub use crate::selection::{auroc, CandidateReport, Progress};
 use crate::traj;
 
 /// (rollout set, episodes in it).
@@ -19,74 +21,63 @@ type EpisodeList = (usize, Vec<usize>);
 pub struct RolloutSet<'a> {
     /// How the set is named in reports (its path or checkpoint id).
     pub name: String,
+    /// The rollouts, labelled.
     pub data: &'a Dataset,
 }
 
-/// A progress report from a training candidate (called from worker threads).
-#[derive(Debug, Clone, Copy)]
-pub struct Progress {
-    pub candidate: usize,
-    pub epoch: usize,
-    pub epochs: usize,
-    pub val_loss: f64,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct CandidateReport {
-    /// Index of the training rollout set (checkpoint order).
-    pub checkpoint: usize,
-    pub name: String,
-    pub train_rollouts: usize,
-    pub train_states: usize,
-    pub train_successes: usize,
-    /// 1-based epoch chosen by the held-out rollouts (lowest loss, or
-    /// highest AUROC with `select = auc`).
-    pub best_epoch: usize,
-    /// Held-out BCE at `best_epoch`.
-    pub best_loss: f64,
-    /// Held-out AUROC at `best_epoch` (of state probabilities; of rollout
-    /// probabilities for the trajectory classifier), computed only with
-    /// `select = auc`.
-    pub best_auc: Option<f64>,
-    /// Held-out loss after every epoch.
-    pub curve: Vec<f64>,
-}
-
+/// A successful rollout's score, and whether it clears γ.
 #[derive(Debug, Clone, Serialize)]
 pub struct RolloutScore {
     /// Index into the rollout sets as given (validation set last).
     pub set: usize,
+    /// Position of the episode in its set.
     pub episode: usize,
+    /// Its score (mean state probability).
     pub score: f32,
+    /// Whether it is kept (score above γ).
     pub keep: bool,
 }
 
 /// A kept policy-training window of a demo (`level = chunk`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Window {
+    /// The demo (position in the demos).
     pub episode: usize,
+    /// First frame.
     pub start: usize,
+    /// One past the last frame.
     pub end: usize,
 }
 
+/// A whole curation: the chosen classifier, γ, every demo's score and keep flag.
 #[derive(Debug, Clone)]
 pub struct CurateResult {
+    /// The threshold γ.
     pub gamma: f32,
+    /// Index of the chosen candidate in `candidates`.
     pub chosen: usize,
+    /// Every candidate classifier, in checkpoint order.
     pub candidates: Vec<CandidateReport>,
+    /// Per demo: its score.
     pub demo_scores: Vec<f32>,
+    /// Per demo: kept (score above γ)?
     pub demo_keep: Vec<bool>,
     /// Per demo, per frame: classifier probability.
     pub step_scores: Vec<Vec<f32>>,
     /// Per demo, per frame: training weight (keep flag of the episode, or of the
     /// window starting at that frame at chunk level).
     pub weights: Vec<Vec<f32>>,
+    /// Chunk level: the kept training windows.
     pub kept_windows: Vec<Window>,
+    /// Chunk level: training windows in all.
     pub windows_total: usize,
+    /// Every successful rollout's score and keep flag.
     pub rollout_scores: Vec<RolloutScore>,
+    /// The input standardisation, with `normalize`.
     pub normalizer: Option<Normalizer>,
     /// The feature keys used (after defaulting) and their total width.
     pub features: Vec<String>,
+    /// Total width of `features`.
     pub input_dims: usize,
     /// How much of each demo lies outside the chosen classifier's training
     /// rollouts (where its score is extrapolation).
@@ -265,38 +256,6 @@ impl CandidateReport {
     pub fn criterion(&self) -> f64 {
         held_out_criterion(self.best_loss, self.best_auc)
     }
-}
-
-/// What selection minimises for one epoch: 1 − AUROC when it was computed
-/// (`select = auc`), else the held-out BCE.
-pub(crate) fn held_out_criterion(loss: f64, auc: Option<f64>) -> f64 {
-    auc.map_or(loss, |a| 1.0 - a)
-}
-
-/// Area under the ROC curve of `scores` for `labels` ≥ 0.5 against the rest
-/// (Mann–Whitney, ties counted half); 0.5 when either class is missing.
-pub fn auroc(scores: &[f32], labels: &[f32]) -> f64 {
-    let mut order: Vec<usize> = (0..scores.len()).collect();
-    order.sort_unstable_by(|&a, &b| scores[a].total_cmp(&scores[b]));
-    let positives = labels.iter().filter(|&&y| y >= 0.5).count() as f64;
-    let negatives = labels.len() as f64 - positives;
-    if positives == 0.0 || negatives == 0.0 {
-        return 0.5;
-    }
-    // Sum of the positives' ranks, tied scores sharing their mean rank.
-    let mut rank_sum = 0f64;
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i + 1;
-        while j < order.len() && scores[order[j]] == scores[order[i]] {
-            j += 1;
-        }
-        let mean_rank = (i + j + 1) as f64 / 2.0;
-        let tied_positives = order[i..j].iter().filter(|&&k| labels[k] >= 0.5).count();
-        rank_sum += mean_rank * tied_positives as f64;
-        i = j;
-    }
-    (rank_sum - positives * (positives + 1.0) / 2.0) / (positives * negatives)
 }
 
 /// Mean of per-episode means (`Gamma`) or of all states (`GammaStates`).

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 /// All frames of a dataset as one matrix, with episode boundaries.
 #[derive(Debug, Clone)]
 pub struct StateMatrix {
+    /// Width of one frame.
     pub dims: usize,
     /// frames × dims, episodes back to back
     pub values: Vec<f32>,
@@ -16,6 +17,7 @@ pub struct StateMatrix {
 }
 
 impl StateMatrix {
+    /// The frames of `ds`, the features `keys` concatenated.
     pub fn from_dataset(ds: &Dataset, keys: &[String]) -> Result<StateMatrix, DataError> {
         let dims = ds.feature_dims(keys)?;
         let mut values = Vec::with_capacity(ds.num_frames() * dims);
@@ -32,18 +34,22 @@ impl StateMatrix {
         })
     }
 
+    /// Number of episodes.
     pub fn episodes(&self) -> usize {
         self.offsets.len() - 1
     }
 
+    /// Number of frames.
     pub fn frames(&self) -> usize {
         *self.offsets.last().unwrap_or(&0)
     }
 
+    /// Episode `e`'s frames, row-major.
     pub fn episode(&self, e: usize) -> &[f32] {
         &self.values[self.offsets[e] * self.dims..self.offsets[e + 1] * self.dims]
     }
 
+    /// Episode `e`'s frame count.
     pub fn episode_len(&self, e: usize) -> usize {
         self.offsets[e + 1] - self.offsets[e]
     }
@@ -80,11 +86,14 @@ pub fn check_same_dims(
 /// Per-dim standardisation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalizer {
+    /// Per-dimension mean.
     pub mean: Vec<f32>,
+    /// Per-dimension standard deviation (floored, never 0).
     pub std: Vec<f32>,
 }
 
 impl Normalizer {
+    /// Fit on every frame of `sets`.
     pub fn fit<'a>(dims: usize, sets: impl IntoIterator<Item = &'a StateMatrix>) -> Normalizer {
         let mut sum = vec![0f64; dims];
         let mut sq = vec![0f64; dims];
@@ -118,6 +127,7 @@ impl Normalizer {
         }
     }
 
+    /// Standardise `s` in place.
     pub fn apply(&self, s: &mut StateMatrix) {
         self.apply_rows(&mut s.values);
     }

@@ -11,12 +11,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::rng::Rng;
 
+/// The step classifier: a small ReLU MLP with a sigmoid output.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Mlp {
     /// Layer widths including input and the single output: `[in, h1, .., 1]`.
     pub sizes: Vec<usize>,
     /// Per layer, `sizes[l] × sizes[l+1]` values (transposed weight).
     pub weights: Vec<Vec<f32>>,
+    /// Per layer, `sizes[l+1]` biases.
     pub biases: Vec<Vec<f32>>,
 }
 
@@ -48,10 +50,12 @@ impl Mlp {
         }
     }
 
+    /// Layers with weights.
     pub fn num_layers(&self) -> usize {
         self.weights.len()
     }
 
+    /// Input width.
     pub fn input_dims(&self) -> usize {
         self.sizes[0]
     }
@@ -157,6 +161,7 @@ impl Mlp {
 /// Width of the hidden layers the fused kernels are specialised for.
 const H: usize = 8;
 
+/// The logistic function.
 #[inline]
 pub fn sigmoid(z: f32) -> f32 {
     1.0 / (1.0 + (-z).exp())
@@ -171,10 +176,15 @@ pub fn bce_with_logit(z: f32, y: f32) -> f32 {
 /// AdamW with PyTorch's semantics (decoupled weight decay, bias correction).
 #[derive(Debug, Clone)]
 pub struct AdamW {
+    /// Learning rate.
     pub lr: f32,
+    /// Decoupled weight decay.
     pub weight_decay: f32,
+    /// First-moment decay.
     pub beta1: f32,
+    /// Second-moment decay.
     pub beta2: f32,
+    /// Added to the second moment's root.
     pub eps: f32,
     step: i32,
     m: Vec<Vec<f32>>,
@@ -182,6 +192,7 @@ pub struct AdamW {
 }
 
 impl AdamW {
+    /// AdamW for `model`'s parameters (PyTorch's default betas and eps).
     pub fn new(model: &Mlp, lr: f32, weight_decay: f32) -> AdamW {
         let shapes: Vec<usize> = model
             .weights
@@ -201,6 +212,7 @@ impl AdamW {
         }
     }
 
+    /// One update of `model` from `grads`.
     pub fn update(&mut self, model: &mut Mlp, grads: &Grads) {
         self.step += 1;
         let bc1 = 1.0 - self.beta1.powi(self.step);
@@ -224,20 +236,25 @@ impl AdamW {
 /// Gradients, shaped like the model's parameters.
 #[derive(Debug, Clone)]
 pub struct Grads {
+    /// Per layer, like [`Mlp::weights`].
     pub weights: Vec<Vec<f32>>,
+    /// Per layer, like [`Mlp::biases`].
     pub biases: Vec<Vec<f32>>,
 }
 
 /// Reusable buffers for one training step (so the hot loop never allocates).
 pub struct Trainer {
+    /// Dropout between hidden layers.
     pub dropout: f32,
     acts: Vec<Vec<f32>>,
     masks: Vec<Vec<f32>>,
     deltas: Vec<Vec<f32>>,
+    /// The last step's gradients.
     pub grads: Grads,
 }
 
 impl Trainer {
+    /// Buffers for batches of up to `batch` states.
     pub fn new(model: &Mlp, batch: usize, dropout: f32) -> Trainer {
         let s = &model.sizes;
         Trainer {

@@ -11,6 +11,7 @@ use demo_score_data::table::{write_parquet, Column};
 use demo_score_data::{self as data, atomic, DataError, Dataset, Format};
 use demo_score_plot::{write_histogram, write_line_chart, Histogram, LineChart};
 
+/// How much of the output folder to write.
 pub struct OutputOptions {
     /// Write only the scores (scores.json, scores.csv, step_scores.parquet).
     pub dry_run: bool,
@@ -18,6 +19,7 @@ pub struct OutputOptions {
 
 /// What was written, for the caller to print.
 pub struct Written {
+    /// The run summary recorded in scores.json.
     pub summary: ScoresSummary,
 }
 

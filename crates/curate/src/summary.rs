@@ -22,7 +22,9 @@ fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 /// Kept and dropped demos of one strategy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StrategyKeep {
+    /// Demos kept.
     pub kept: usize,
+    /// Demos dropped.
     pub dropped: usize,
     /// kept / (kept + dropped).
     pub keep_rate: f64,
@@ -31,15 +33,20 @@ pub struct StrategyKeep {
 /// Kept and dropped successful rollouts of one strategy label.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RolloutKeep {
+    /// Rollouts kept.
     pub kept: usize,
+    /// Rollouts dropped.
     pub dropped: usize,
 }
 
 /// One rollout set as given to `curate`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RolloutSetInfo {
+    /// Its name (the path given).
     pub name: String,
+    /// Where it was read from.
     pub path: String,
+    /// Its episodes.
     pub episodes: usize,
 }
 
@@ -48,31 +55,45 @@ pub struct RolloutSetInfo {
 pub struct Chosen {
     /// Index of the training rollout set (checkpoint order).
     pub checkpoint: usize,
+    /// The training set's name.
     pub name: String,
+    /// The chosen epoch (1-based).
     pub epoch: usize,
+    /// Held-out BCE at that epoch.
     #[serde(deserialize_with = "f64_or_nan")]
     pub held_out_loss: f64,
+    /// Held-out AUROC at that epoch (with `select = auc`).
     pub held_out_auc: Option<f64>,
 }
 
 /// One candidate classifier's training set and held-out result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CandidateSummary {
+    /// Index of the training set (checkpoint order).
     pub checkpoint: usize,
+    /// The training set's name.
     pub name: String,
+    /// Rollouts it trained on.
     pub train_rollouts: usize,
+    /// Successful rollouts among them.
     pub train_successes: usize,
+    /// States it trained on.
     pub train_states: usize,
+    /// Its chosen epoch.
     pub best_epoch: usize,
+    /// Held-out BCE at that epoch.
     #[serde(deserialize_with = "f64_or_nan")]
     pub best_held_out_loss: f64,
+    /// Held-out AUROC at that epoch (with `select = auc`).
     pub best_held_out_auc: Option<f64>,
 }
 
 /// Demos scored by extrapolation, of how many, for one strategy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExtrapolatedCount {
+    /// Demos scored by extrapolation.
     pub extrapolated: usize,
+    /// Demos of the strategy.
     pub of: usize,
 }
 
@@ -81,12 +102,17 @@ pub struct ExtrapolatedCount {
 pub struct CoverageSummary {
     /// The definition, for a reader of the file.
     pub what: String,
+    /// Distance within which 99% of rollout frames have another rollout's frame.
     pub radius: f32,
+    /// The quantile `radius` is taken at.
     pub quantile: f32,
+    /// Median distance of a rollout frame to another rollout.
     pub typical_distance: f32,
     /// Per strategy: the median of its demos' `rollout_distance`.
     pub rollout_distance_per_strategy: BTreeMap<String, f32>,
+    /// Demos scored by extrapolation.
     pub demos_extrapolated: usize,
+    /// Per strategy: demos scored by extrapolation.
     pub demos_extrapolated_per_strategy: BTreeMap<String, ExtrapolatedCount>,
 }
 
@@ -97,29 +123,49 @@ pub struct ScoresSummary {
     pub tool: String,
     /// The demos' path.
     pub demos: String,
+    /// The rollout sets, in the order given.
     pub rollouts: Vec<RolloutSetInfo>,
     /// The held-out set's name, or how the no-cross-validation split was made.
     pub validation: Option<String>,
+    /// Whether the held-out set was named with `--val`.
     pub validation_given_by_flag: bool,
     /// Every option, defaults filled in.
     pub options: CurateConfig,
+    /// Training epochs.
     pub epochs: usize,
+    /// The seed.
     pub seed: u64,
+    /// Feature keys of the classifier's input.
     pub features: Vec<String>,
+    /// Total input width.
     pub input_dims: usize,
+    /// The input standardisation, with `normalize`.
     pub normalizer: Option<Normalizer>,
+    /// The threshold γ.
     pub gamma: f32,
+    /// The chosen candidate and epoch.
     pub chosen: Chosen,
+    /// Every candidate.
     pub candidates: Vec<CandidateSummary>,
+    /// Demos scored.
     pub demos_total: usize,
+    /// Demos kept.
     pub demos_kept: usize,
+    /// Demos dropped.
     pub demos_dropped: usize,
+    /// Per strategy: kept and dropped demos.
     pub demos_per_strategy: BTreeMap<String, StrategyKeep>,
+    /// Successful rollouts scored.
     pub successful_rollouts: usize,
+    /// Successful rollouts kept.
     pub successful_rollouts_kept: usize,
+    /// Per strategy label: kept and dropped successful rollouts.
     pub successful_rollouts_per_strategy: BTreeMap<String, RolloutKeep>,
+    /// Chunk level: training windows in all.
     pub windows_total: usize,
+    /// Chunk level: windows kept.
     pub windows_kept: usize,
+    /// How far the demos lie from the rollouts.
     pub coverage: CoverageSummary,
     /// How `demos_plus_rollouts/` was written: `copy`, `common-features` or `new`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -132,13 +178,21 @@ pub struct ScoresSummary {
 /// One demo's row of `scores.json` (the same columns as `scores.csv`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DemoRow {
+    /// The demo's source episode index.
     pub episode_index: i64,
+    /// Frames.
     pub length: usize,
+    /// Its score (mean state probability).
     pub score: f32,
+    /// Kept (score above γ)?
     pub keep: bool,
+    /// Fraction of its frames outside the rollouts.
     pub outside_rollouts: f32,
+    /// Median nearest-rollout distance, in units of `typical_distance`.
     pub rollout_distance: f32,
+    /// Over half its frames outside: the score is extrapolation.
     pub extrapolated: bool,
+    /// The scripted strategy, where known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub strategy: Option<String>,
 }
@@ -150,7 +204,9 @@ pub struct RolloutRow {
     pub set: usize,
     /// Position of the episode in its set.
     pub episode: usize,
+    /// Its score.
     pub score: f32,
+    /// Kept (score above γ)?
     pub keep: bool,
 }
 
@@ -160,8 +216,11 @@ pub type KeptWindow = (i64, usize, usize);
 /// The whole `scores.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScoresFile {
+    /// The run summary.
     pub summary: ScoresSummary,
+    /// One row per demo.
     pub demos: Vec<DemoRow>,
+    /// One row per successful rollout.
     pub successful_rollouts: Vec<RolloutRow>,
     /// Chunk level only.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -12,8 +12,10 @@ use demo_score_data::{Dataset, Episode, FeatureSpec, Format};
 
 use crate::rng::Rng;
 
+/// One synthetic strategy.
 #[derive(Debug, Clone)]
 pub struct Strategy {
+    /// Its label.
     pub name: String,
     /// Number of demos of this strategy.
     pub demos: usize,
@@ -21,13 +23,20 @@ pub struct Strategy {
     pub success_rate: f32,
 }
 
+/// Synthetic demos and rollouts whose ground truth is known: which strategy succeeds how often.
 #[derive(Debug, Clone)]
 pub struct SyntheticConfig {
+    /// The strategies.
     pub strategies: Vec<Strategy>,
+    /// State width.
     pub state_dims: usize,
+    /// Frames per episode.
     pub episode_len: usize,
+    /// Rollout sets (checkpoints).
     pub checkpoints: usize,
+    /// Rollouts per checkpoint.
     pub rollouts_per_checkpoint: usize,
+    /// The seed.
     pub seed: u64,
 }
 

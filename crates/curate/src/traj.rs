@@ -8,9 +8,9 @@ use tch::nn::{self, Module, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
 use crate::config::{CurateConfig, Selection, Threshold};
-use crate::engine::{auroc, held_out_criterion, CandidateReport, Progress};
 use crate::features::StateMatrix;
 use crate::rng::Rng;
+use crate::selection::{auroc, held_out_criterion, CandidateReport, Progress};
 
 const D_MODEL: i64 = 8;
 const HEADS: i64 = 2;

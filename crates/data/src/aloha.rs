@@ -36,6 +36,7 @@ pub fn episode_files(dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
     Ok(out)
 }
 
+/// Whether `path` is a folder of `episode_{i}.hdf5` files.
 pub fn is_aloha(path: &Path) -> bool {
     path.is_dir() && episode_files(path).map(|f| !f.is_empty()).unwrap_or(false)
 }
@@ -68,6 +69,7 @@ fn feature_datasets(file: &hdf5::File) -> Vec<(String, hdf5::Dataset)> {
     out
 }
 
+/// Read an ALOHA episode folder.
 pub fn read(dir: &Path) -> Result<Dataset> {
     let files = episode_files(dir)?;
     if files.is_empty() {

@@ -10,22 +10,28 @@ use std::path::{Path, PathBuf};
 /// Where in a dataset a problem was found.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Location {
+    /// The file (or folder).
     pub file: PathBuf,
+    /// The episode, where one is at fault.
     pub episode: Option<i64>,
+    /// The field (feature, column, attribute, option), where one is at fault.
     pub field: Option<String>,
 }
 
 impl Location {
+    /// A location in `file`.
     pub fn file(file: impl AsRef<Path>) -> Self {
         Location {
             file: file.as_ref().to_path_buf(),
             ..Default::default()
         }
     }
+    /// Narrowed to `episode`.
     pub fn episode(mut self, episode: i64) -> Self {
         self.episode = Some(episode);
         self
     }
+    /// Narrowed to `field`.
     pub fn field(mut self, field: impl Into<String>) -> Self {
         self.field = Some(field.into());
         self
@@ -45,36 +51,52 @@ impl fmt::Display for Location {
     }
 }
 
+/// What went wrong, and whose fault it is.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
     /// The input is malformed or unsupported: the user must fix it (exit code 2).
     #[error("{at}: {message}")]
-    BadInput { at: Location, message: String },
+    BadInput {
+        /// Where.
+        at: Location,
+        /// What is wrong.
+        message: String,
+    },
     /// Something failed while reading or writing that is not the data's fault (exit code 1).
     #[error("{context}: {source}")]
     Io {
+        /// What was being done, naming the file.
         context: String,
+        /// The operating system's error.
         #[source]
         source: std::io::Error,
     },
     /// A library error while writing output (exit code 1).
     #[error("{context}: {message}")]
-    Runtime { context: String, message: String },
+    Runtime {
+        /// What was being done.
+        context: String,
+        /// The library's message.
+        message: String,
+    },
 }
 
 impl DataError {
+    /// A bad-input error at `at`.
     pub fn bad(at: Location, message: impl Into<String>) -> Self {
         DataError::BadInput {
             at,
             message: message.into(),
         }
     }
+    /// An I/O error while doing `context` (name the file in it).
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
         DataError::Io {
             context: context.into(),
             source,
         }
     }
+    /// A library error while doing `context`.
     pub fn runtime(context: impl Into<String>, message: impl fmt::Display) -> Self {
         DataError::Runtime {
             context: context.into(),
@@ -87,6 +109,7 @@ impl DataError {
     }
 }
 
+/// The crate's result type.
 pub type Result<T, E = DataError> = std::result::Result<T, E>;
 
 /// Shorthand: a bad-input error at `file`.

@@ -287,43 +287,66 @@ pub fn write_robomimic_mask(ds: &Dataset, keep: &[usize], key: &str, out: &Path)
 /// What `demo-score inspect` prints.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
+    /// Where it was read from.
     pub path: String,
+    /// Its format.
     pub format: Format,
+    /// The format's version, where it has one.
     pub version: Option<String>,
+    /// Episodes.
     pub episodes: usize,
+    /// Frames in all.
     pub frames: usize,
+    /// Frames per second, where known.
     pub fps: Option<f64>,
+    /// Every feature, numeric or not.
     pub features: Vec<FeatureSummary>,
+    /// Episode lengths.
     pub length: LengthSummary,
+    /// Success labels.
     pub labels: LabelSummary,
+    /// Episodes per scripted strategy.
     pub strategies: BTreeMap<String, usize>,
 }
 
+/// One feature of `inspect`'s listing.
 #[derive(Debug, Clone, Serialize)]
 pub struct FeatureSummary {
+    /// The key.
     pub key: String,
+    /// Its dtype.
     pub dtype: String,
+    /// Its per-frame shape.
     pub shape: Vec<usize>,
     /// false for features that are carried but not loaded (images, videos, ...)
     pub numeric: bool,
 }
 
+/// Episode lengths in frames.
 #[derive(Debug, Clone, Serialize)]
 pub struct LengthSummary {
+    /// Shortest.
     pub min: usize,
+    /// Median.
     pub median: f64,
+    /// Longest.
     pub max: usize,
 }
 
+/// Counts of success labels.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct LabelSummary {
+    /// Episodes labelled successful.
     pub success: usize,
+    /// Episodes labelled failed.
     pub failure: usize,
     /// labels strictly between 0 and 1
     pub soft: usize,
+    /// Episodes without a label.
     pub unlabelled: usize,
 }
 
+/// What `inspect` prints about `ds`.
 pub fn summarize(ds: &Dataset) -> Summary {
     let mut lens: Vec<usize> = ds.episodes.iter().map(|e| e.len).collect();
     lens.sort_unstable();

@@ -27,6 +27,7 @@ pub enum Format {
 }
 
 impl Format {
+    /// Its name in flags and messages.
     pub fn name(self) -> &'static str {
         match self {
             Format::LeRobot => "lerobot",
@@ -44,6 +45,7 @@ impl Format {
         }
     }
 
+    /// Parse a name (`lerobot`, `robomimic`, `aloha`).
     pub fn parse(s: &str) -> Option<Format> {
         match s.to_ascii_lowercase().as_str() {
             "lerobot" => Some(Format::LeRobot),
@@ -64,7 +66,9 @@ impl std::fmt::Display for Format {
 /// (so writers can store it back the same way).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FeatureSpec {
+    /// The key.
     pub key: String,
+    /// Values per frame.
     pub dims: usize,
     /// On-disk element type: `float32`, `float64`, `int64`, `bool`, ...
     pub dtype: String,
@@ -74,6 +78,7 @@ pub struct FeatureSpec {
 }
 
 impl FeatureSpec {
+    /// A float32 feature of `dims` values per frame.
     pub fn new(key: impl Into<String>, dims: usize) -> Self {
         FeatureSpec {
             key: key.into(),
@@ -88,8 +93,11 @@ impl FeatureSpec {
 /// 2-D+ arrays): not loaded, but listed by `inspect` and carried by writes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OtherFeature {
+    /// The key.
     pub key: String,
+    /// Its dtype.
     pub dtype: String,
+    /// Its per-frame shape.
     pub shape: Vec<usize>,
 }
 
@@ -124,6 +132,7 @@ impl Episode {
 /// A whole dataset, plus what is needed to write the same format back.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dataset {
+    /// The format it was read from (and is written back in).
     pub format: Format,
     /// Format version (`v3.0`, `v2.1`) where the format has one.
     pub version: Option<String>,
@@ -135,6 +144,7 @@ pub struct Dataset {
     pub features: Vec<FeatureSpec>,
     /// Features present in the source but not loaded (see [`OtherFeature`]).
     pub other_features: Vec<OtherFeature>,
+    /// The episodes, in source order.
     pub episodes: Vec<Episode>,
     /// Format-specific dataset attributes carried through writes
     /// (robomimic `env_args`, LeRobot `robot_type`, ...).
@@ -142,6 +152,7 @@ pub struct Dataset {
 }
 
 impl Dataset {
+    /// An empty dataset of `format` with `features`.
     pub fn new(format: Format, features: Vec<FeatureSpec>) -> Self {
         Dataset {
             format,
@@ -155,10 +166,12 @@ impl Dataset {
         }
     }
 
+    /// Frames in all episodes.
     pub fn num_frames(&self) -> usize {
         self.episodes.iter().map(|e| e.len).sum()
     }
 
+    /// The spec of feature `key`.
     pub fn feature_spec(&self, key: &str) -> Option<&FeatureSpec> {
         self.features.iter().find(|f| f.key == key)
     }

@@ -14,6 +14,7 @@ use crate::error::{bad_file, DataError, Location, Result};
 use crate::h5::{self, h5err};
 use crate::model::{Dataset, Episode, FeatureSpec, Format};
 
+/// The filter key demo-score adds under `mask/`.
 pub const MASK_KEY: &str = "demo_score";
 
 fn demo_number(name: &str) -> Option<i64> {
@@ -52,6 +53,7 @@ fn feature_datasets(demo: &Group) -> Vec<(String, hdf5::Dataset)> {
     out
 }
 
+/// Whether `path` is an HDF5 file with a `data` group.
 pub fn is_robomimic(path: &Path) -> bool {
     path.is_file()
         && h5::open_ro(path)
@@ -59,6 +61,7 @@ pub fn is_robomimic(path: &Path) -> bool {
             .unwrap_or(false)
 }
 
+/// Read a robomimic HDF5 file.
 pub fn read(path: &Path) -> Result<Dataset> {
     let file = h5::open_read(path)?;
     let data = file.group("data").map_err(|_| {

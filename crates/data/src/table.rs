@@ -15,8 +15,11 @@ use crate::error::{DataError, Result};
 
 /// One column of a flat table.
 pub enum Column {
+    /// 64-bit integers.
     Int64(Vec<i64>),
+    /// 32-bit floats.
     Float32(Vec<f32>),
+    /// Strings.
     Utf8(Vec<String>),
 }
 

@@ -11,7 +11,7 @@
 //! - [`stage::StageGraph`]: the run as an explicit graph of stages (inputs,
 //!   outputs, resources), and [`pipeline::Pipeline`], its local executor:
 //!   resumable, each node atomic.
-//! - [`bench`]: named mixtures and scales, the pipeline over mixtures × seeds.
+//! - [`bench`](mod@bench): named mixtures and scales, the pipeline over mixtures × seeds.
 //! - [`results`] and [`report`]: the tables and the self-contained HTML report.
 //! - [`rollout`]: rolling out a checkpoint in simulation, Wilson intervals.
 //!

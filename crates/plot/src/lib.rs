@@ -1,9 +1,33 @@
 //! # demo-score-plot
 //!
 //! The few charts demo-score draws (histograms with a threshold line, line
-//! charts), each written as PNG and SVG. The font (DejaVu Sans, see
-//! `assets/DejaVuSans-LICENSE.txt`) is compiled in, so plots render the same on
-//! any machine with no system font packages.
+//! charts with marked points, bar charts with intervals, trajectories over
+//! time), each written as PNG and SVG beside each other. The font (DejaVu
+//! Sans, see `assets/DejaVuSans-LICENSE.txt`) is compiled in, so plots render
+//! the same on any machine with no system font packages.
+//!
+//! ```
+//! use demo_score_plot::{write_histogram, Histogram};
+//!
+//! let dir = std::env::temp_dir().join(format!("plot-doc-{}", std::process::id()));
+//! std::fs::create_dir_all(&dir).unwrap();
+//! write_histogram(
+//!     &dir.join("scores"),
+//!     &Histogram {
+//!         title: "Demo scores",
+//!         x_label: "score",
+//!         groups: vec![("wide".into(), vec![0.7, 0.8, 0.75]), ("narrow".into(), vec![0.2, 0.3])],
+//!         bins: 10,
+//!         range: (0.0, 1.0),
+//!         vline: Some(("γ = 0.5".into(), 0.5)),
+//!     },
+//! )
+//! .unwrap();
+//! assert!(dir.join("scores.png").exists() && dir.join("scores.svg").exists());
+//! # std::fs::remove_dir_all(&dir).unwrap();
+//! ```
+
+#![warn(missing_docs)]
 
 use std::path::Path;
 use std::sync::Once;
@@ -34,34 +58,49 @@ pub const PALETTE: [RGBColor; 8] = [
     RGBColor(0, 0, 0),
 ];
 
+/// What a chart writer returns: the drawing error as text.
 pub type PlotResult = Result<(), String>;
 
 /// A histogram of several groups of values (bars side by side per bin), with an
 /// optional labelled vertical line (the threshold γ).
 pub struct Histogram<'a> {
+    /// Chart title.
     pub title: &'a str,
+    /// Label of the x axis.
     pub x_label: &'a str,
+    /// One histogram per group (name, values), overlaid.
     pub groups: Vec<(String, Vec<f32>)>,
+    /// Bins over `range`.
     pub bins: usize,
+    /// The x range binned.
     pub range: (f32, f32),
+    /// A labelled vertical line (e.g. γ), if any.
     pub vline: Option<(String, f32)>,
 }
 
 /// A line chart of named series, with an optional marked point per series.
 pub struct LineChart<'a> {
+    /// Chart title.
     pub title: &'a str,
+    /// Label of the x axis.
     pub x_label: &'a str,
+    /// Label of the y axis.
     pub y_label: &'a str,
+    /// Named series of (x, y) points.
     pub series: Vec<(String, Vec<(f64, f64)>)>,
+    /// One marked point per series (e.g. its best epoch).
     pub marks: Vec<(f64, f64)>,
 }
 
 /// Bars with an error interval each (success rates with confidence intervals).
 pub struct BarChart<'a> {
+    /// Chart title.
     pub title: &'a str,
+    /// Label of the y axis.
     pub y_label: &'a str,
     /// (label, value, interval low, interval high).
     pub bars: Vec<(String, f64, f64, f64)>,
+    /// The y range shown.
     pub y_range: (f64, f64),
 }
 
@@ -71,13 +110,17 @@ pub type Trajectory = Vec<(f64, f64)>;
 /// Many trajectories per class, one colour per class (e.g. successful vs
 /// failed rollouts), one legend entry per class.
 pub struct Trajectories<'a> {
+    /// Chart title.
     pub title: &'a str,
+    /// Label of the x axis.
     pub x_label: &'a str,
+    /// Label of the y axis.
     pub y_label: &'a str,
     /// (class name, trajectories of (x, y) points).
     pub classes: Vec<(String, Vec<Trajectory>)>,
 }
 
+/// Write `stem.png` and `stem.svg`: bars with their intervals.
 pub fn write_bar_chart(stem: &Path, c: &BarChart) -> PlotResult {
     register_font();
     let png = stem.with_extension("png");
@@ -86,6 +129,7 @@ pub fn write_bar_chart(stem: &Path, c: &BarChart) -> PlotResult {
     draw_bars(SVGBackend::new(&svg, (900, 520)).into_drawing_area(), c)
 }
 
+/// Write `stem.png` and `stem.svg`: trajectories coloured by class.
 pub fn write_trajectories(stem: &Path, c: &Trajectories) -> PlotResult {
     register_font();
     let png = stem.with_extension("png");
@@ -221,6 +265,7 @@ pub fn write_histogram(stem: &Path, h: &Histogram) -> PlotResult {
     draw_histogram(SVGBackend::new(&svg, (900, 520)).into_drawing_area(), h)
 }
 
+/// Write `stem.png` and `stem.svg`: the series as lines, marks as points.
 pub fn write_line_chart(stem: &Path, c: &LineChart) -> PlotResult {
     register_font();
     let png = stem.with_extension("png");

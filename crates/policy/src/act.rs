@@ -209,6 +209,7 @@ fn sinusoidal_table(n: i64, d: i64) -> Vec<f32> {
     t
 }
 
+/// ACT's network: CVAE encoder, transformer encoder, decoder of action queries.
 #[derive(Debug)]
 pub struct ActModel {
     cfg: ActConfig,
@@ -230,6 +231,7 @@ pub struct ActModel {
 }
 
 impl ActModel {
+    /// The network under `p` with `cfg`, for observations of width `obs_dims` and actions of width `action_dims`.
     pub fn new(
         p: &nn::Path,
         cfg: &ActConfig,

@@ -25,6 +25,7 @@ pub struct Actor {
 }
 
 impl Actor {
+    /// Act with `policy`; `seed_salt` separates this actor's sampling noise from others'.
     pub fn new(policy: Loaded, seed_salt: u64) -> Actor {
         Actor {
             policy,
@@ -128,6 +129,7 @@ impl Actor {
         self.step += 1;
     }
 
+    /// The checkpoint's metadata.
     pub fn meta(&self) -> &CheckpointMeta {
         &self.policy.meta
     }

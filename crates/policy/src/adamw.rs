@@ -21,9 +21,13 @@ use tch::{Device, Kind, Tensor};
 /// Hyper-parameters of one update.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AdamWConfig {
+    /// First-moment decay.
     pub beta1: f64,
+    /// Second-moment decay.
     pub beta2: f64,
+    /// Added to the second moment's root.
     pub eps: f64,
+    /// Decoupled weight decay.
     pub weight_decay: f64,
 }
 
@@ -60,6 +64,7 @@ impl AdamW {
         }
     }
 
+    /// The parameters it updates, in order.
     pub fn parameters(&self) -> &[Tensor] {
         &self.params
     }

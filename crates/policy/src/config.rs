@@ -9,17 +9,24 @@ use serde::{Deserialize, Serialize};
 /// AdamW with linear warm-up, then cosine decay to 0 (or a constant rate).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OptimConfig {
+    /// Peak learning rate.
     pub lr: f64,
+    /// Decoupled weight decay.
     pub weight_decay: f64,
+    /// First-moment decay.
     pub beta1: f64,
+    /// Second-moment decay.
     pub beta2: f64,
+    /// Linear warm-up steps.
     pub warmup_steps: usize,
     /// Cosine decay after warm-up (Diffusion Policy); false keeps `lr` (ACT).
     pub cosine: bool,
+    /// Samples per batch.
     pub batch: usize,
 }
 
 impl OptimConfig {
+    /// The learning rate at `step` of `total`.
     pub fn lr_at(&self, step: usize, total: usize) -> f64 {
         if step < self.warmup_steps {
             return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
@@ -40,7 +47,9 @@ pub enum Denoiser {
     /// An MLP over [noisy chunk, observation history, timestep embedding]
     /// with Mish activations (the `cpu` preset).
     Mlp {
+        /// Hidden layer widths.
         hidden: Vec<i64>,
+        /// Width of the sinusoidal timestep embedding.
         timestep_embedding: i64,
     },
     /// Diffusion Policy's conditional 1-D temporal U-Net with FiLM
@@ -51,19 +60,27 @@ pub enum Denoiser {
     /// IDQL's diffusion actor uses for low-dim control; the residual paths
     /// and normalisation let it go deeper and wider than the plain MLP.
     ResMlp {
+        /// Width of the residual stream.
         width: i64,
+        /// Residual blocks.
         blocks: usize,
+        /// Hidden width of each block, as a multiple of `width`.
         expansion: i64,
+        /// Width of the sinusoidal timestep embedding.
         timestep_embedding: i64,
     },
 }
 
+/// The U-Net's sizes (Diffusion Policy's `ConditionalUnet1D`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct UnetConfig {
     /// Channel widths per level; the horizon halves after each but the last.
     pub down_dims: Vec<i64>,
+    /// Temporal convolution kernel.
     pub kernel_size: i64,
+    /// GroupNorm groups.
     pub n_groups: i64,
+    /// Width of the diffusion-step embedding.
     pub diffusion_step_embed_dim: i64,
     /// FiLM with a per-channel scale as well as a bias (LeRobot's default).
     pub film_scale: bool,
@@ -83,18 +100,29 @@ pub enum Prediction {
     Sample,
 }
 
+/// Diffusion Policy (Chi et al.), low-dim: its horizons, schedule, denoiser and optimiser.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DiffusionConfig {
+    /// Observations it conditions on (the latest To).
     pub obs_horizon: usize,
+    /// Actions each sample predicts (H).
     pub pred_horizon: usize,
+    /// Actions executed from each chunk.
     pub action_horizon: usize,
+    /// DDPM training timesteps.
     pub train_timesteps: usize,
+    /// DDIM sampling steps.
     pub inference_steps: usize,
+    /// What the denoiser outputs.
     #[serde(default)]
     pub prediction: Prediction,
+    /// The denoiser network.
     pub denoiser: Denoiser,
+    /// The optimiser.
     pub optim: OptimConfig,
+    /// EMA warm-up power (decay = 1 − (1 + step)^−power).
     pub ema_power: f64,
+    /// EMA decay ceiling.
     pub ema_max: f64,
     /// Coherent sampling (the backward-coherence half of Bidirectional
     /// Decoding, Liu et al. 2024): draw this many chunks at each replanning
@@ -188,17 +216,27 @@ impl DiffusionConfig {
 /// ACT (Zhao et al.): a CVAE whose decoder predicts a chunk of actions.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActConfig {
+    /// Actions each chunk predicts.
     pub chunk_size: usize,
     /// Actions executed from each chunk (ignored with temporal ensembling).
     pub n_action_steps: usize,
+    /// Transformer width.
     pub dim_model: i64,
+    /// Attention heads.
     pub n_heads: i64,
+    /// Feed-forward width.
     pub dim_feedforward: i64,
+    /// Layers of the CVAE's posterior encoder.
     pub n_vae_encoder_layers: usize,
+    /// Encoder layers.
     pub n_encoder_layers: usize,
+    /// Decoder layers.
     pub n_decoder_layers: usize,
+    /// Width of the CVAE latent.
     pub latent_dim: i64,
+    /// Dropout in the transformer.
     pub dropout: f64,
+    /// Weight of the KL term (ACT's 10).
     pub kl_weight: f64,
     /// ACT's temporal ensembling: query every step, average the overlapping
     /// chunks' predictions with weights exp(−coeff·i), oldest first.
@@ -206,6 +244,7 @@ pub struct ActConfig {
     /// Draw the latent from the prior at inference instead of using its
     /// mean (0, ACT's default): lets the policy pick among modes.
     pub sample_latent: bool,
+    /// The optimiser.
     pub optim: OptimConfig,
 }
 
@@ -276,7 +315,9 @@ impl ActConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "policy", rename_all = "snake_case")]
 pub enum PolicyConfig {
+    /// Diffusion Policy.
     Diffusion(DiffusionConfig),
+    /// ACT.
     Act(ActConfig),
 }
 
@@ -296,6 +337,7 @@ impl PolicyConfig {
         }
     }
 
+    /// The policy class: `diffusion` or `act`.
     pub fn name(&self) -> &'static str {
         match self {
             PolicyConfig::Diffusion(_) => "diffusion",
@@ -303,6 +345,7 @@ impl PolicyConfig {
         }
     }
 
+    /// The optimiser settings.
     pub fn optim(&self) -> &OptimConfig {
         match self {
             PolicyConfig::Diffusion(c) => &c.optim,
@@ -310,6 +353,7 @@ impl PolicyConfig {
         }
     }
 
+    /// The optimiser settings, to override.
     pub fn optim_mut(&mut self) -> &mut OptimConfig {
         match self {
             PolicyConfig::Diffusion(c) => &mut c.optim,

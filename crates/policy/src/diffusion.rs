@@ -5,18 +5,10 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use crate::config::{Denoiser, DiffusionConfig, Prediction};
+use crate::embedding::timestep_embedding;
 use crate::rng::{NormalTensor, Rng};
 use crate::schedule::{alphas_cumprod, ddim_timesteps};
 use crate::unet::ConditionalUnet1d;
-
-pub fn timestep_embedding(t: &Tensor, dims: i64) -> Tensor {
-    let half = dims / 2;
-    let freqs = (Tensor::arange(half, (Kind::Float, t.device()))
-        * (-(10000f64.ln()) / (half - 1).max(1) as f64))
-        .exp();
-    let args = t.to_kind(Kind::Float).unsqueeze(-1) * freqs.unsqueeze(0);
-    Tensor::cat(&[args.sin(), args.cos()], -1)
-}
 
 /// The MLP denoiser (`cpu` preset): [noisy chunk, observation history,
 /// sinusoidal timestep embedding] → ε, Mish between layers.
@@ -27,6 +19,7 @@ pub struct MlpDenoiser {
 }
 
 impl MlpDenoiser {
+    /// The denoiser under `p` for chunks of width `chunk` and conditioning of width `cond`.
     pub fn new(p: &nn::Path, chunk: i64, cond: i64, hidden: &[i64], temb: i64) -> Self {
         let mut sizes = vec![chunk + cond + temb];
         sizes.extend(hidden);
@@ -39,6 +32,7 @@ impl MlpDenoiser {
         MlpDenoiser { layers, temb }
     }
 
+    /// The prediction for noisy chunk `x` at timesteps `t` given `cond`.
     pub fn forward(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
         let mut h = Tensor::cat(
             &[
@@ -71,6 +65,7 @@ pub struct ResMlpDenoiser {
 }
 
 impl ResMlpDenoiser {
+    /// The denoiser under `p` for chunks of width `chunk` and conditioning of width `cond`.
     pub fn new(
         p: &nn::Path,
         chunk: i64,
@@ -103,6 +98,7 @@ impl ResMlpDenoiser {
         }
     }
 
+    /// The prediction for noisy chunk `x` at timesteps `t` given `cond`.
     pub fn forward(&self, x: &Tensor, t: &Tensor, cond: &Tensor) -> Tensor {
         let h = Tensor::cat(
             &[

@@ -14,7 +14,9 @@ use crate::rng::Rng;
 /// Sizes fixed by the data: observation and action widths.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Shapes {
+    /// Observation width (the concatenated `obs_keys`).
     pub obs_dims: usize,
+    /// Action width.
     pub action_dims: usize,
 }
 
@@ -22,14 +24,20 @@ pub struct Shapes {
 /// the success flag); `actions`: (B, H·A); `is_pad`: (B, H), true for actions
 /// past the episode's end (repeated last action).
 pub struct Batch {
+    /// Observation history, (B, To·C).
     pub obs: Tensor,
+    /// Action chunk, (B, H·A).
     pub actions: Tensor,
+    /// Padding mask of the chunk, (B, H).
     pub is_pad: Tensor,
 }
 
+/// A policy network of either class.
 #[derive(Debug)]
 pub enum Model {
+    /// Diffusion Policy.
     Diffusion(Box<DiffusionModel>),
+    /// ACT.
     Act(Box<ActModel>),
 }
 
@@ -76,20 +84,28 @@ impl Model {
 /// What a checkpoint folder holds besides the weights (`config.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
+    /// The policy's config.
     pub config: PolicyConfig,
+    /// Observation and action widths.
     pub shapes: Shapes,
+    /// Observation feature keys, in input order.
     pub obs_keys: Vec<String>,
+    /// The action feature key.
     pub action_key: String,
+    /// Observation normalisation.
     pub obs_norm: MinMax,
+    /// Action normalisation.
     pub action_norm: MinMax,
     /// The network reads one more input, the episode's success flag (the
     /// return-conditioned baseline); acting sets it to 1.
     #[serde(default)]
     pub success_flag: bool,
+    /// The training step this checkpoint was saved at.
     pub step: usize,
 }
 
 impl CheckpointMeta {
+    /// Width of the network's conditioning input (observations + the success flag).
     pub fn cond_dims(&self) -> usize {
         self.shapes.obs_dims + self.success_flag as usize
     }
@@ -113,6 +129,7 @@ pub fn parse_device(s: &str) -> Result<Device, String> {
 
 /// A checkpoint ready for inference.
 pub struct Loaded {
+    /// Its config.json.
     pub meta: CheckpointMeta,
     _vs: nn::VarStore,
     model: Model,
@@ -120,10 +137,12 @@ pub struct Loaded {
 }
 
 impl Loaded {
+    /// Load the checkpoint in `dir` on the CPU.
     pub fn load(dir: &Path) -> Result<Loaded, String> {
         Loaded::load_on(dir, Device::Cpu)
     }
 
+    /// Load the checkpoint in `dir` on `device`.
     pub fn load_on(dir: &Path, device: Device) -> Result<Loaded, String> {
         let cfg_path = dir.join("config.json");
         let text = std::fs::read_to_string(&cfg_path)

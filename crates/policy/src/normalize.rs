@@ -3,9 +3,12 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Min–max normalisation of each dimension to [−1, 1].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MinMax {
+    /// Per-dimension minimum.
     pub min: Vec<f32>,
+    /// Per-dimension maximum.
     pub max: Vec<f32>,
 }
 
@@ -33,6 +36,7 @@ impl MinMax {
         }
     }
 
+    /// Map `x` (rows of this width) into [−1, 1], in place.
     pub fn normalize(&self, x: &mut [f32]) {
         let dims = self.min.len();
         for row in x.chunks_exact_mut(dims) {
@@ -42,6 +46,7 @@ impl MinMax {
         }
     }
 
+    /// Map normalised `x` back, in place.
     pub fn unnormalize(&self, x: &mut [f32]) {
         let dims = self.min.len();
         for row in x.chunks_exact_mut(dims) {

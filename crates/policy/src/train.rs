@@ -25,14 +25,20 @@ use crate::model::{Batch, CheckpointMeta, Model, Shapes};
 use crate::normalize::MinMax;
 use crate::rng::Rng;
 
+/// What to train: config, budget, checkpoints, features, seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainRequest {
+    /// The policy config.
     pub config: PolicyConfig,
+    /// Training steps.
     pub steps: usize,
     /// Steps after which a checkpoint is saved (the last step always is).
     pub checkpoints: Vec<usize>,
+    /// Observation feature keys, in input order.
     pub obs_keys: Vec<String>,
+    /// The action feature key.
     pub action_key: String,
+    /// Seeds initialisation, batches and noise.
     pub seed: u64,
     /// Feed each episode's success label as an extra input (return-conditioned
     /// policy); actors set it to 1.
@@ -50,11 +56,16 @@ pub fn even_checkpoints(steps: usize, c: usize) -> Vec<usize> {
     (1..=c).map(|i| (steps * i).div_ceil(c)).collect()
 }
 
+/// A progress report (every 50 steps and at the end).
 #[derive(Debug, Clone, Copy)]
 pub struct TrainProgress {
+    /// Steps done.
     pub step: usize,
+    /// Steps in all.
     pub steps: usize,
+    /// Smoothed batch loss.
     pub loss: f64,
+    /// Steps per second this invocation.
     pub steps_per_s: f64,
 }
 
@@ -258,7 +269,7 @@ pub struct Trainer {
     opt: AdamW,
     rng: Rng,
     device: Device,
-    /// Steps taken so far (including those restored by [`Trainer::resume`]).
+    /// Steps taken so far (including those restored by resuming).
     pub step: usize,
 }
 
@@ -268,6 +279,7 @@ fn tch_err(ctx: &str) -> impl Fn(tch::TchError) -> DataError {
 }
 
 impl Trainer {
+    /// A trainer of `req` on `ds`, weights per frame optional, on `device`.
     pub fn new(
         ds: &Dataset,
         req: &TrainRequest,

@@ -11,7 +11,7 @@ use tch::nn::{self, Module};
 use tch::Tensor;
 
 use crate::config::UnetConfig;
-use crate::diffusion::timestep_embedding;
+use crate::embedding::timestep_embedding;
 
 /// Conv1d → GroupNorm → Mish (`block.0`, `block.1`).
 #[derive(Debug)]
@@ -110,6 +110,7 @@ struct Level {
     resample: Option<Box<dyn Module>>,
 }
 
+/// Diffusion Policy's conditional 1-D temporal U-Net with FiLM conditioning.
 #[derive(Debug)]
 pub struct ConditionalUnet1d {
     step_l1: nn::Linear,

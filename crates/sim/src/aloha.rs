@@ -22,14 +22,20 @@ use mujoco_rs::wrappers::mj_model::MjtObj;
 
 use crate::{Env, EnvSpec, Observation, Step};
 
+/// The task's name.
 pub const NAME: &str = "aloha-insertion";
+/// Episode length in control steps.
 pub const MAX_STEPS: usize = 400;
+/// Physics steps (2 ms) per control step.
 pub const SUBSTEPS: usize = 10;
+/// Control rate.
 pub const FPS: f64 = 50.0;
 
 /// PUPPET_GRIPPER_POSITION_CLOSE / OPEN (gym-aloha constants).
 pub const GRIPPER_CLOSE: f64 = 0.01844;
+/// Open gripper finger position (m).
 pub const GRIPPER_OPEN: f64 = 0.05800;
+/// Both arms' start pose (gym-aloha's START_ARM_POSE): 6 joints and 2 fingers per arm.
 pub const START_ARM_POSE: [f64; 16] = [
     0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239, -0.02239, 0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239,
     -0.02239,
@@ -72,6 +78,7 @@ pub struct NumpyRandomState {
 }
 
 impl NumpyRandomState {
+    /// Seeded as NumPy's `RandomState(seed)`.
     pub fn new(seed: u32) -> Self {
         let mut mt = [0u32; 624];
         mt[0] = seed;
@@ -103,12 +110,14 @@ impl NumpyRandomState {
         y ^ (y >> 18)
     }
 
+    /// Uniform in [0, 1) with 53 bits, as `random_sample()`.
     pub fn random_sample(&mut self) -> f64 {
         let a = (self.next_u32() >> 5) as f64;
         let b = (self.next_u32() >> 6) as f64;
         (a * 67_108_864.0 + b) / 9_007_199_254_740_992.0
     }
 
+    /// Uniform in [low, high), as `uniform(low, high)`.
     pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
         low + (high - low) * self.random_sample()
     }
@@ -195,6 +204,7 @@ pub(crate) fn reward_of(data: &MjData<Arc<MjModel>>, g: &Geoms) -> f32 {
     reward
 }
 
+/// gym-aloha's bimanual peg insertion on MuJoCo: the [`Env`] of `aloha-insertion`.
 pub struct AlohaInsertion {
     data: MjData<Arc<MjModel>>,
     geoms: Geoms,
@@ -202,6 +212,7 @@ pub struct AlohaInsertion {
 }
 
 impl AlohaInsertion {
+    /// Load the scene (from the gym-aloha files `make setup` installs).
     pub fn new() -> Result<AlohaInsertion, String> {
         let model = model()?;
         let geoms = Geoms::find(&model)?;
@@ -232,10 +243,12 @@ impl AlohaInsertion {
         self.observation()
     }
 
+    /// The joint positions (MuJoCo's qpos).
     pub fn qpos(&self) -> &[f64] {
         self.data.qpos()
     }
 
+    /// The observation: joint state, velocities, peg and socket poses.
     pub fn observation(&self) -> Observation {
         let q = self.data.qpos();
         let v = self.data.qvel();
@@ -299,6 +312,7 @@ impl Env for AlohaInsertion {
     }
 }
 
+/// The task's spec (observation features, action width, horizon).
 pub fn spec() -> EnvSpec {
     EnvSpec {
         name: NAME,

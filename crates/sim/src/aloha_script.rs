@@ -34,6 +34,7 @@ pub struct Variant {
     pub meet_z: f64,
 }
 
+/// The strategies: (name, variant, description, reliable for a learned policy?).
 pub const STRATEGIES: [(&str, Variant, &str, bool); 5] = [
     (
         "peg-center",
@@ -87,6 +88,7 @@ pub const STRATEGIES: [(&str, Variant, &str, bool); 5] = [
     ),
 ];
 
+/// The strategies as `demo-score tasks` lists them.
 pub fn strategies() -> Vec<StrategyInfo> {
     STRATEGIES
         .iter()
@@ -98,6 +100,7 @@ pub fn strategies() -> Vec<StrategyInfo> {
         .collect()
 }
 
+/// The variant of a strategy name.
 pub fn variant(strategy: &str) -> Option<Variant> {
     STRATEGIES.iter().find(|s| s.0 == strategy).map(|s| s.1)
 }
@@ -273,10 +276,12 @@ pub struct AlohaScript {
     traj: Vec<[f32; 14]>,
     t: usize,
     rng: Rng,
+    /// Why the scripted trajectory could not be planned, if it could not.
     pub error: Option<String>,
 }
 
 impl AlohaScript {
+    /// The demonstrator of `strategy` with Gaussian noise `joint_noise` (rad) on its joint targets; `None` for an unknown strategy.
     pub fn new(strategy: &str, joint_noise: f32) -> Option<AlohaScript> {
         Some(AlohaScript {
             variant: variant(strategy)?,

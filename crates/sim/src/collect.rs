@@ -9,7 +9,9 @@ use crate::runner::{self, EpisodePlan};
 /// `name[=count]` items of `--strategy`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StrategyCount {
+    /// The strategy.
     pub name: String,
+    /// Its demo count, if given.
     pub count: Option<usize>,
 }
 

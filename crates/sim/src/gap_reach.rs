@@ -12,6 +12,7 @@
 use crate::rng::Rng;
 use crate::{Env, EnvSpec, Observation, Policy, Step, StrategyInfo, TaskInfo};
 
+/// The task's name.
 pub const NAME: &str = "gap-reach";
 const DT: f32 = 0.05;
 const FPS: f64 = 20.0;
@@ -26,6 +27,7 @@ const NARROW_GAP: (f32, f32) = (0.155, 0.185);
 const GOAL: (f32, f32) = (0.9, 0.5);
 const GOAL_RADIUS: f32 = 0.06;
 
+/// The task as `demo-score tasks` lists it.
 pub fn info() -> TaskInfo {
     TaskInfo {
         name: NAME,
@@ -55,6 +57,7 @@ pub fn info() -> TaskInfo {
     }
 }
 
+/// A point mass crossing a wall through a wide or a narrow gap: the [`Env`] of `gap-reach`.
 #[derive(Debug, Clone)]
 pub struct GapReach {
     p: [f32; 2],
@@ -70,6 +73,7 @@ impl Default for GapReach {
 }
 
 impl GapReach {
+    /// The task, before its first reset.
     pub fn new() -> Self {
         GapReach {
             p: [0.0; 2],
@@ -158,6 +162,7 @@ pub struct Script {
 }
 
 impl Script {
+    /// The demonstrator of `strategy` with Gaussian action noise σ = `action_noise`; `None` for an unknown strategy.
     pub fn new(strategy: &str, action_noise: f32) -> Option<Script> {
         let wide = (WIDE_GAP.0 + WIDE_GAP.1) / 2.0;
         let narrow = (NARROW_GAP.0 + NARROW_GAP.1) / 2.0;

@@ -3,13 +3,38 @@
 //! Where rollouts come from. An [`Env`] is reset with a seed and stepped with
 //! actions; its observations are named features matching the data model, so a
 //! rollout *is* an [`Episode`](demo_score_data::Episode). A [`Policy`] maps
-//! observations to actions: scripted demonstrators (one per strategy) here,
-//! learned policies in `demo-score-policy`. [`runner`] runs many episodes
-//! across cores, one environment per episode.
+//! observations to actions: the scripted demonstrators (one per strategy)
+//! live here; learned policies are `demo-score-policy`'s, joined to a task by
+//! `demo-score-experiment`'s rollout module. [`runner`] runs many episodes
+//! across cores, one environment per episode, and [`collect`] records
+//! labelled demos of a strategy mix.
 //!
 //! Tasks: [`gap_reach`], a fast pure-Rust task for tests and the quick demo,
-//! and [`aloha`], gym-aloha's bimanual peg insertion on MuJoCo (its scripted
-//! demonstrator and strategies are not written yet).
+//! and [`aloha`], gym-aloha's bimanual peg insertion on MuJoCo 3.3.7, with the
+//! scripted insertion demonstrator and its strategies in [`aloha_script`].
+//!
+//! ```
+//! use demo_score_sim::{make_env, make_script, Env, Policy};
+//!
+//! let mut env = make_env("gap-reach").unwrap();
+//! let mut script = make_script("gap-reach", "wide", 0.0).unwrap();
+//! let mut obs = env.reset(3);
+//! script.reset(3);
+//! let mut action = vec![0.0; env.spec().action_dims];
+//! let mut success = false;
+//! for _ in 0..env.spec().max_steps {
+//!     script.act(&obs, &mut action);
+//!     let step = env.step(&action);
+//!     obs = step.observation;
+//!     success |= step.success;
+//!     if step.done {
+//!         break;
+//!     }
+//! }
+//! assert!(success, "the scripted wide-gap strategy succeeds without noise");
+//! ```
+
+#![warn(missing_docs)]
 
 pub mod aloha;
 pub mod aloha_script;
@@ -24,10 +49,15 @@ use serde::Serialize;
 /// and episode horizon.
 #[derive(Debug, Clone, Serialize)]
 pub struct EnvSpec {
+    /// The task's name.
     pub name: &'static str,
+    /// Observation features: (key, width), in order.
     pub observation: Vec<(&'static str, usize)>,
+    /// Action width.
     pub action_dims: usize,
+    /// Episode horizon in steps.
     pub max_steps: usize,
+    /// Control rate (frames per second).
     pub fps: f64,
 }
 
@@ -35,19 +65,26 @@ pub struct EnvSpec {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation(pub Vec<Vec<f32>>);
 
+/// What one environment step returns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Step {
+    /// The observation after the step.
     pub observation: Observation,
+    /// The reward.
     pub reward: f32,
     /// The episode is over (success or an unrecoverable failure).
     pub done: bool,
+    /// Whether the task is solved.
     pub success: bool,
 }
 
 /// A simulated task. Deterministic given the reset seed and the actions.
 pub trait Env: Send {
+    /// The task's observation and action layout.
     fn spec(&self) -> EnvSpec;
+    /// Start an episode from `seed`; returns the first observation.
     fn reset(&mut self, seed: u64) -> Observation;
+    /// Apply one action.
     fn step(&mut self, action: &[f32]) -> Step;
 }
 
@@ -55,25 +92,35 @@ pub trait Env: Send {
 pub trait Policy: Send {
     /// Called at the start of each episode.
     fn reset(&mut self, seed: u64);
+    /// Write the action for `observation` into `action`.
     fn act(&mut self, observation: &Observation, action: &mut [f32]);
 }
 
 /// A task as listed by `demo-score tasks`.
 #[derive(Debug, Clone, Serialize)]
 pub struct TaskInfo {
+    /// The task's name.
     pub name: &'static str,
+    /// What it is.
     pub description: &'static str,
+    /// Its scripted strategies.
     pub strategies: Vec<StrategyInfo>,
+    /// Observation features: (key, width).
     pub observation: Vec<(&'static str, usize)>,
+    /// Action width.
     pub action_dims: usize,
+    /// Episode horizon in steps.
     pub max_steps: usize,
     /// Whether the task needs the MuJoCo library.
     pub mujoco: bool,
 }
 
+/// A scripted strategy as `demo-score tasks` lists it.
 #[derive(Debug, Clone, Serialize)]
 pub struct StrategyInfo {
+    /// The strategy's name.
     pub name: &'static str,
+    /// What it does.
     pub description: &'static str,
     /// Whether a policy imitating it is expected to be reliable.
     pub reliable: bool,
@@ -102,6 +149,7 @@ pub fn make_env(task: &str) -> Option<Box<dyn Env>> {
     try_make_env(task).ok()
 }
 
+/// A fresh environment for `task`, or why there is none.
 pub fn try_make_env(task: &str) -> Result<Box<dyn Env>, String> {
     match task {
         gap_reach::NAME => Ok(Box::new(gap_reach::GapReach::new())),

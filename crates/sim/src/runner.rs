@@ -12,7 +12,9 @@ pub type MakeEpisode<'a> = dyn Fn(&EpisodePlan) -> (Box<dyn Env>, Box<dyn Policy
 
 /// What to run: seeds and a label per episode.
 pub struct EpisodePlan {
+    /// The episode's reset seed.
     pub seed: u64,
+    /// The strategy label to record, if any.
     pub strategy: Option<String>,
 }
 

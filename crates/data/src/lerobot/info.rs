@@ -19,16 +19,22 @@ pub const DEFAULT_COLUMNS: [&str; 5] = [
 /// What one `features` entry declares.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FeatureDecl {
+    /// The feature's key.
     pub name: String,
+    /// Its dtype (`float32`, `video`, ...).
     pub dtype: String,
+    /// Its per-frame shape.
     pub shape: Vec<usize>,
+    /// Names of its dimensions, as given.
     pub names: Option<Value>,
 }
 
 impl FeatureDecl {
+    /// Whether it is a numeric array demo-score loads.
     pub fn is_numeric(&self) -> bool {
         is_numeric_dtype(&self.dtype)
     }
+    /// Whether it is an image or a video.
     pub fn is_visual(&self) -> bool {
         self.dtype == "video" || self.dtype == "image"
     }
@@ -42,6 +48,7 @@ impl FeatureDecl {
     }
 }
 
+/// Whether `dtype` is one demo-score loads as numbers.
 pub fn is_numeric_dtype(dtype: &str) -> bool {
     matches!(
         dtype,
@@ -65,18 +72,28 @@ const KNOWN_DTYPES: [&str; 4] = ["video", "image", "string", "language"];
 /// Parsed `meta/info.json`, keeping the raw JSON so writers change only what they must.
 #[derive(Debug, Clone)]
 pub struct Info {
+    /// The whole JSON, as read.
     pub raw: Map<String, Value>,
+    /// `codebase_version`.
     pub version: String,
+    /// Frames per second.
     pub fps: f64,
+    /// Declared features.
     pub features: Vec<FeatureDecl>,
+    /// The data file path template.
     pub data_path: String,
+    /// The video file path template, if any.
     pub video_path: Option<String>,
+    /// Declared episode count.
     pub total_episodes: usize,
+    /// Declared frame count.
     pub total_frames: usize,
+    /// Episodes (v2.1) or files (v3.0) per chunk folder.
     pub chunks_size: usize,
 }
 
 impl Info {
+    /// Read and check `root/meta/info.json`.
     pub fn read(root: &Path) -> Result<Info> {
         let path = root.join("meta").join("info.json");
         let text = std::fs::read_to_string(&path).map_err(|e| {
@@ -93,6 +110,7 @@ impl Info {
         Info::from_json(raw, &path)
     }
 
+    /// Check parsed info JSON (`path` names it in errors).
     pub fn from_json(raw: Map<String, Value>, path: &Path) -> Result<Info> {
         let at = |field: &str| Location::file(path).field(field);
         let version = raw
@@ -184,10 +202,12 @@ impl Info {
         })
     }
 
+    /// Whether this is a v2.x layout.
     pub fn is_v2(&self) -> bool {
         self.version.starts_with("v2")
     }
 
+    /// The declared feature `name`.
     pub fn feature(&self, name: &str) -> Option<&FeatureDecl> {
         self.features.iter().find(|f| f.name == name)
     }
@@ -195,7 +215,9 @@ impl Info {
 
 /// A template variable's value.
 pub enum TemplateVar<'a> {
+    /// An integer (`{episode_index:06d}`).
     Int(i64),
+    /// A string (`{video_key}`).
     Str(&'a str),
 }
 

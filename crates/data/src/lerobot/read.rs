@@ -18,7 +18,9 @@ use crate::model::{Dataset, Episode, FeatureSpec, Format, OtherFeature};
 
 /// One data file, fully loaded, with the row range of each episode in it.
 pub struct DataFile {
+    /// The file.
     pub path: PathBuf,
+    /// All its rows.
     pub batch: RecordBatch,
     /// source episode_index → (first row, row count)
     pub episodes: BTreeMap<i64, (usize, usize)>,
@@ -26,30 +28,44 @@ pub struct DataFile {
 
 /// A LeRobot tree as tables: what both the reader and the subset writer start from.
 pub struct Tables {
+    /// The dataset folder.
     pub root: PathBuf,
+    /// Its `meta/info.json`.
     pub info: Info,
+    /// The data files' schema.
     pub schema: SchemaRef,
+    /// The data files, loaded.
     pub files: Vec<DataFile>,
     /// Episode metadata in episode order (v3: the `meta/episodes` rows; v2.1: built
     /// from `episodes.jsonl`).
     pub episodes: Vec<EpisodeMeta>,
     /// v3 `meta/episodes` rows, concatenated, for carrying video/stats columns.
     pub episodes_batch: Option<RecordBatch>,
+    /// Task strings by task_index.
     pub tasks: Vec<String>,
 }
 
+/// One episode's metadata.
 pub struct EpisodeMeta {
+    /// Its episode_index.
     pub episode_index: i64,
+    /// Its frames.
     pub length: usize,
+    /// Its task strings.
     pub tasks: Vec<String>,
     /// index into `Tables::files`
     pub file: usize,
+    /// v3: its first global frame index.
     pub from_index: Option<i64>,
+    /// The scripted strategy, where demo-score recorded one.
     pub strategy: Option<String>,
+    /// The checkpoint of a rollout, where recorded.
     pub checkpoint: Option<String>,
+    /// Its success label, where recorded.
     pub success: Option<f32>,
 }
 
+/// Read a whole parquet file into one batch.
 pub fn read_parquet(path: &Path) -> Result<RecordBatch> {
     let file = File::open(path)
         .map_err(|e| DataError::bad(Location::file(path), format!("cannot open: {e}")))?;
@@ -183,6 +199,7 @@ fn string_list_column(batch: &RecordBatch, name: &str, path: &Path) -> Result<Ve
 }
 
 impl Tables {
+    /// Read the tables of the LeRobot tree at `root`.
     pub fn read(root: &Path) -> Result<Tables> {
         let info = Info::read(root)?;
         if info.is_v2() {
