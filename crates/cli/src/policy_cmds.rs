@@ -207,7 +207,8 @@ pub fn losses_cmd(a: LossesArgs) -> Result<(), CliError> {
     match &a.out {
         Some(p) => {
             data::atomic::write_file(p, |tmp| {
-                std::fs::write(tmp, &csv).map_err(|e| data::DataError::io("writing losses", e))
+                std::fs::write(tmp, &csv)
+                    .map_err(|e| data::DataError::io(format!("writing {}", p.display()), e))
             })?;
             println!(
                 "{} episodes' mean training loss in {}",

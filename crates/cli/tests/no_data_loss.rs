@@ -278,3 +278,122 @@ fn a_second_writer_of_the_same_output_is_refused_naming_the_first() {
     assert!(out.join("scores.json").exists());
     assert!(!stale.exists() && !lock.exists());
 }
+
+/// A tiny tmpfs, unmounted on drop; `None` where mounting is not allowed
+/// (not root, or no mount permission in the sandbox).
+struct TinyDisk(PathBuf);
+
+impl TinyDisk {
+    fn mount(at: &Path, size: &str) -> Option<TinyDisk> {
+        std::fs::create_dir_all(at).ok()?;
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(at)
+            .output()
+            .map(|o| o.status.success())
+            .unwrap_or(false);
+        ok.then(|| TinyDisk(at.to_path_buf()))
+    }
+}
+
+impl Drop for TinyDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).output();
+    }
+}
+
+/// On a full disk every writer fails with exit 1, names the file it was
+/// writing, and leaves nothing behind (no partial output, no temporary, no lock).
+#[test]
+fn a_full_disk_fails_whole_and_names_the_file() {
+    let f = fixture();
+    let disk_dir = f.dir.path().join("disk");
+    let Some(disk) = TinyDisk::mount(&disk_dir, "96k") else {
+        eprintln!("cannot mount a tmpfs here: the full-disk case is skipped");
+        return;
+    };
+    let demos = f.dir.path().join("gap-demos");
+    let o = demo_score(&s(&[
+        "collect",
+        "--task",
+        "gap-reach",
+        "--strategy",
+        "wide=4",
+        "--out",
+        &p(&demos),
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cases = [
+        curate(&f, &disk.0.join("curated"), &[]),
+        s(&[
+            "train",
+            "--data",
+            &p(&demos),
+            "--steps",
+            "20",
+            "--checkpoints",
+            "1",
+            "--out",
+            &p(&disk.0.join("run")),
+        ]),
+        s(&[
+            "collect",
+            "--task",
+            "gap-reach",
+            "--strategy",
+            "wide=40",
+            "--out",
+            &p(&disk.0.join("demos")),
+        ]),
+        s(&[
+            "collect",
+            "--task",
+            "gap-reach",
+            "--strategy",
+            "wide=40",
+            "--format",
+            "robomimic",
+            "--out",
+            &p(&disk.0.join("demos.hdf5")),
+        ]),
+        s(&[
+            "collect",
+            "--task",
+            "gap-reach",
+            "--strategy",
+            "wide=40",
+            "--format",
+            "aloha",
+            "--out",
+            &p(&disk.0.join("aloha")),
+        ]),
+    ];
+    for args in cases {
+        let o = demo_score(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}\n{err}");
+        assert!(
+            err.contains(&p(&disk.0)),
+            "{args:?}: the message names no file under the full disk:\n{err}"
+        );
+        // The OS's ENOSPC, or the free-space check HDF5 writers make first
+        // (the HDF5 library crashes when the disk fills mid-write).
+        assert!(
+            err.contains("No space left") || err.contains("MB are free"),
+            "{args:?}: {err}"
+        );
+        let left: Vec<_> = std::fs::read_dir(&disk.0)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        // `train` keeps its run folder (run.json, for resuming) but no partial checkpoint.
+        let allowed = |n: &std::ffi::OsStr| n == "run";
+        assert!(left.iter().all(|n| allowed(n)), "{args:?} left {left:?}");
+        if disk.0.join("run").exists() {
+            let ckpts = disk.0.join("run/checkpoints");
+            let n = std::fs::read_dir(&ckpts).map(|r| r.count()).unwrap_or(0);
+            assert_eq!(n, 0, "a partial checkpoint was left in {}", ckpts.display());
+            std::fs::remove_dir_all(disk.0.join("run")).unwrap();
+        }
+    }
+}

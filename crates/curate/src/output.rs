@@ -133,7 +133,9 @@ pub fn write_outputs(
                 );
             } else {
                 let dir = tmp.join("demos");
-                std::fs::create_dir_all(&dir).map_err(|e| DataError::io("creating demos/", e))?;
+                std::fs::create_dir_all(&dir).map_err(|e| {
+                    DataError::io(format!("creating {}", out.join("demos").display()), e)
+                })?;
                 if demos.source.is_some() {
                     data::write_subset(&[(demos, &kept)], &dataset_target(&dir, demos))?;
                 } else {
@@ -143,8 +145,9 @@ pub fn write_outputs(
                 }
                 if demos.format == Format::Robomimic && demos.source.is_some() {
                     let masked = tmp.join("masked");
-                    std::fs::create_dir_all(&masked)
-                        .map_err(|e| DataError::io("creating masked/", e))?;
+                    std::fs::create_dir_all(&masked).map_err(|e| {
+                        DataError::io(format!("creating {}", out.join("masked").display()), e)
+                    })?;
                     data::write_robomimic_mask(
                         demos,
                         &kept,
@@ -165,8 +168,12 @@ pub fn write_outputs(
                     }
                 }
                 let dir = tmp.join("demos_plus_rollouts");
-                std::fs::create_dir_all(&dir)
-                    .map_err(|e| DataError::io("creating demos_plus_rollouts/", e))?;
+                std::fs::create_dir_all(&dir).map_err(|e| {
+                    DataError::io(
+                        format!("creating {}", out.join("demos_plus_rollouts").display()),
+                        e,
+                    )
+                })?;
                 let all_from_disk = parts.iter().all(|(d, _)| d.source.is_some());
                 let mode = if all_from_disk {
                     write_combined(demos, &parts, &dataset_target(&dir, demos))?

@@ -221,6 +221,10 @@ pub fn write_subset(dir: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
     }
     let text = serde_json::to_string_pretty(&mapping)
         .map_err(|e| DataError::runtime("serialising episode_ids.json", e))?;
-    std::fs::write(dir.join("episode_ids.json"), text + "\n")
-        .map_err(|e| DataError::io("writing episode_ids.json", e))
+    std::fs::write(dir.join("episode_ids.json"), text + "\n").map_err(|e| {
+        DataError::io(
+            format!("writing {}", dir.join("episode_ids.json").display()),
+            e,
+        )
+    })
 }

@@ -266,6 +266,40 @@ impl Drop for OutputLock {
     }
 }
 
+/// Free bytes for an unprivileged writer on the filesystem that holds `path`
+/// (or its nearest existing ancestor); `None` where that cannot be told.
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    let mut p = resolve(path).ok()?;
+    while !p.exists() {
+        if !p.pop() {
+            return None;
+        }
+    }
+    let c = std::ffi::CString::new(p.as_os_str().as_encoded_bytes()).ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path and `st` a valid out-parameter.
+    let rc = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
+    (rc == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// Refuse (a runtime error naming `out`) to start writing about `needed`
+/// bytes where less is free. The HDF5 library crashes instead of failing
+/// when the disk fills in the middle of a write, so HDF5 writers check first.
+pub fn ensure_space(out: &Path, needed: u64) -> Result<()> {
+    match free_bytes(out) {
+        Some(free) if free < needed => Err(DataError::io(
+            format!(
+                "writing {}: it needs about {:.1} MB and {:.1} MB are free",
+                out.display(),
+                needed as f64 / 1e6,
+                free as f64 / 1e6
+            ),
+            std::io::Error::from(std::io::ErrorKind::StorageFull),
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// `p` absolute, with symlinks resolved as far as the path exists and `.`/`..`
 /// folded lexically in the part that does not exist yet.
 pub fn resolve(p: &Path) -> std::io::Result<PathBuf> {

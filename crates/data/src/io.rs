@@ -249,6 +249,9 @@ pub fn write_new(ds: &Dataset, format: Format, out: &Path) -> Result<()> {
         return bad_file(out, "refusing to write a dataset with no episodes");
     }
     ds.validate()?;
+    if format != Format::LeRobot {
+        atomic::ensure_space(out, hdf5_estimate(&[ds]))?;
+    }
     match format {
         Format::LeRobot => atomic::write_dir(out, |tmp| lerobot::write_new(tmp, ds)),
         Format::Robomimic => atomic::write_file(out, |tmp| robomimic::write_new(tmp, ds)),
@@ -272,6 +275,19 @@ pub fn write_subset(parts: &[(&Dataset, &[usize])], out: &Path) -> Result<()> {
             ),
         ));
     }
+    if first.format != Format::LeRobot {
+        // The selected episodes' loaded values, or the sources' share of their
+        // files (which also hold what is not loaded, e.g. images), whichever is more.
+        let loaded = hdf5_estimate(&parts.iter().map(|(d, _)| *d).collect::<Vec<_>>());
+        let on_disk: u64 = parts
+            .iter()
+            .map(|(d, sel)| {
+                let size = d.source.as_deref().map(tree_bytes).unwrap_or(0);
+                size * sel.len() as u64 / d.episodes.len().max(1) as u64
+            })
+            .sum();
+        atomic::ensure_space(out, loaded.max(on_disk))?;
+    }
     match first.format {
         Format::LeRobot => atomic::write_dir(out, |tmp| lerobot::write_subset(tmp, parts)),
         Format::Robomimic => atomic::write_file(out, |tmp| robomimic::write_subset(tmp, parts)),
@@ -279,8 +295,33 @@ pub fn write_subset(parts: &[(&Dataset, &[usize])], out: &Path) -> Result<()> {
     }
 }
 
+/// Bytes an HDF5 copy of `datasets` needs, generously: 8 bytes a value
+/// (float64 at most), a quarter more, and 64 KiB per episode of metadata.
+fn hdf5_estimate(datasets: &[&Dataset]) -> u64 {
+    let values: u64 = datasets
+        .iter()
+        .flat_map(|d| &d.episodes)
+        .map(|e| e.features.values().map(|v| v.len() as u64).sum::<u64>())
+        .sum();
+    let episodes: u64 = datasets.iter().map(|d| d.episodes.len() as u64).sum();
+    values * 10 + episodes * 65_536
+}
+
+/// Bytes of a file, or of every file under a folder.
+fn tree_bytes(p: &Path) -> u64 {
+    match std::fs::metadata(p) {
+        Ok(m) if m.is_dir() => std::fs::read_dir(p)
+            .map(|r| r.flatten().map(|e| tree_bytes(&e.path())).sum())
+            .unwrap_or(0),
+        Ok(m) => m.len(),
+        Err(_) => 0,
+    }
+}
+
 /// For robomimic: a copy of the source with `mask/<key>` naming the kept demos.
 pub fn write_robomimic_mask(ds: &Dataset, keep: &[usize], key: &str, out: &Path) -> Result<()> {
+    let size = ds.source.as_deref().map(tree_bytes).unwrap_or(0);
+    atomic::ensure_space(out, size + size / 4 + 65_536)?;
     atomic::write_file(out, |tmp| robomimic::write_with_mask(tmp, ds, keep, key))
 }
 

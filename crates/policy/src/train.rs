@@ -468,13 +468,18 @@ impl Trainer {
                 .map(|e| &e.0)
                 .unwrap_or(&self.vs)
                 .save(tmp.join("model.safetensors"))
-                .map_err(|e| DataError::runtime("saving weights", e))?;
-            self.vs
-                .save(tmp.join("raw.safetensors"))
-                .map_err(|e| DataError::runtime("saving weights", e))?;
-            self.opt
-                .save(&tmp.join(OPTIMIZER_FILE))
-                .map_err(|e| DataError::runtime("saving the optimiser state", e))?;
+                .map_err(|e| {
+                    DataError::runtime(format!("saving weights in {}", dir.display()), e)
+                })?;
+            self.vs.save(tmp.join("raw.safetensors")).map_err(|e| {
+                DataError::runtime(format!("saving weights in {}", dir.display()), e)
+            })?;
+            self.opt.save(&tmp.join(OPTIMIZER_FILE)).map_err(|e| {
+                DataError::runtime(
+                    format!("saving the optimiser state in {}", dir.display()),
+                    e,
+                )
+            })?;
             let state = TrainState {
                 step: self.step,
                 sampler_state: self.rng.state(),
@@ -483,12 +488,12 @@ impl Trainer {
                 tmp.join(STATE_FILE),
                 serde_json::to_string_pretty(&state).unwrap_or_default(),
             )
-            .map_err(|e| DataError::io(format!("writing {STATE_FILE}"), e))?;
+            .map_err(|e| DataError::io(format!("writing {}", dir.join(STATE_FILE).display()), e))?;
             std::fs::write(
                 tmp.join("config.json"),
                 serde_json::to_string_pretty(&m).unwrap_or_default(),
             )
-            .map_err(|e| DataError::io("writing config.json", e))
+            .map_err(|e| DataError::io(format!("writing {}", dir.join("config.json").display()), e))
         })
     }
 
@@ -526,7 +531,7 @@ pub fn train(
     } else {
         atomic::write_file(&run_json, |tmp| {
             std::fs::write(tmp, serde_json::to_string_pretty(req).unwrap_or_default())
-                .map_err(|e| DataError::io("writing run.json", e))
+                .map_err(|e| DataError::io(format!("writing {}", run_json.display()), e))
         })?;
     }
     let mut trainer = Trainer::new(ds, req, frame_weights, device)?;

@@ -37,8 +37,10 @@ use crate::model::Dataset;
 const V3_DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 const V3_VIDEO_PATH: &str = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
 
-fn rt(context: &str) -> impl Fn(parquet::errors::ParquetError) -> DataError + '_ {
-    move |e| DataError::runtime(context.to_string(), e)
+/// A parquet error while doing `what` to the file at `path` (disk full names the file).
+fn prt(what: &str, path: &Path) -> impl Fn(parquet::errors::ParquetError) -> DataError {
+    let context = format!("{what} {}", path.display());
+    move |e| DataError::runtime(context.clone(), e)
 }
 fn art(context: &str) -> impl Fn(arrow_schema::ArrowError) -> DataError + '_ {
     move |e| DataError::runtime(context.to_string(), e)
@@ -149,6 +151,8 @@ struct V3Writer<'a> {
     file_limit_bytes: usize,
     chunks_size: i64,
     writer: Option<ArrowWriter<File>>,
+    /// The file `writer` writes.
+    current: std::path::PathBuf,
     chunk: i64,
     file: i64,
     bytes_in_file: usize,
@@ -172,6 +176,7 @@ impl<'a> V3Writer<'a> {
             file_limit_bytes: (file_limit_mb * 1024.0 * 1024.0) as usize,
             chunks_size: chunks_size.max(1),
             writer: None,
+            current: std::path::PathBuf::new(),
             chunk: 0,
             file: 0,
             bytes_in_file: 0,
@@ -205,15 +210,16 @@ impl<'a> V3Writer<'a> {
             .build();
         self.writer = Some(
             ArrowWriter::try_new(f, self.schema.clone(), Some(props))
-                .map_err(rt("opening parquet writer"))?,
+                .map_err(prt("opening a parquet writer for", &path))?,
         );
+        self.current = path;
         self.bytes_in_file = 0;
         Ok(())
     }
 
     fn roll_over(&mut self) -> Result<()> {
         if let Some(w) = self.writer.take() {
-            w.close().map_err(rt("closing parquet file"))?;
+            w.close().map_err(prt("closing", &self.current))?;
         }
         self.file += 1;
         if self.file >= self.chunks_size {
@@ -268,8 +274,10 @@ impl<'a> V3Writer<'a> {
             self.roll_over()?;
         }
         let w = self.writer.as_mut().expect("writer opened above");
-        w.write(&batch).map_err(rt("writing parquet rows"))?;
-        w.flush().map_err(rt("writing parquet row group"))?;
+        w.write(&batch)
+            .map_err(prt("writing rows to", &self.current))?;
+        w.flush()
+            .map_err(prt("writing a row group to", &self.current))?;
         self.bytes_in_file += size;
         self.next_index += n as i64;
 
@@ -304,7 +312,7 @@ impl<'a> V3Writer<'a> {
 
     fn close(&mut self) -> Result<()> {
         if let Some(w) = self.writer.take() {
-            w.close().map_err(rt("closing parquet file"))?;
+            w.close().map_err(prt("closing", &self.current))?;
         }
         Ok(())
     }
@@ -541,9 +549,9 @@ fn write_single_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
         .set_compression(Compression::SNAPPY)
         .build();
     let mut w = ArrowWriter::try_new(f, batch.schema(), Some(props))
-        .map_err(rt("opening parquet writer"))?;
-    w.write(batch).map_err(rt("writing parquet"))?;
-    w.close().map_err(rt("closing parquet"))?;
+        .map_err(prt("opening a parquet writer for", path))?;
+    w.write(batch).map_err(prt("writing", path))?;
+    w.close().map_err(prt("closing", path))?;
     Ok(())
 }
 
