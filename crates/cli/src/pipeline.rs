@@ -218,7 +218,12 @@ pub fn print_summary(out: &Path, results: &[MethodResult]) {
             100.0 * r.success.ci90_high
         );
     }
+    // One block per curation (demo-score and demo-score-demos share one).
+    let mut shown = std::collections::BTreeSet::new();
     for r in results.iter().filter(|r| r.method.curates()) {
+        if !shown.insert(r.method.curation()) {
+            continue;
+        }
         println!("keep rate per strategy ({}):", r.method);
         for (s, (k, n)) in &r.demos_kept_per_strategy {
             println!(
