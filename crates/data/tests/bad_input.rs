@@ -290,3 +290,14 @@ fn messages_give_the_real_cause() {
     std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o755)).unwrap();
     assert_mentions(&msg, &["locked", "ermission denied"]);
 }
+
+#[test]
+fn non_positive_fps_is_refused() {
+    for fps in [-30.0, 0.0] {
+        let (_d, ds) = common::scratch_copy("lerobot_v3");
+        edit_json(&ds.join("meta/info.json"), |v| {
+            v["fps"] = serde_json::json!(fps)
+        });
+        assert_mentions(&read_err(&ds), &["info.json", "'fps'", "must be positive"]);
+    }
+}

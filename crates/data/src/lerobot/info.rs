@@ -139,6 +139,12 @@ impl Info {
             .get("fps")
             .and_then(Value::as_f64)
             .ok_or_else(|| DataError::bad(at("fps"), "missing or not a number"))?;
+        if !(fps > 0.0 && fps.is_finite()) {
+            return Err(DataError::bad(
+                at("fps"),
+                format!("{fps}: frames per second must be positive"),
+            ));
+        }
         let get_usize = |key: &str| -> Result<usize> {
             raw.get(key)
                 .and_then(Value::as_u64)
