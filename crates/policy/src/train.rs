@@ -520,6 +520,8 @@ pub fn train(
 ) -> Result<Vec<usize>, DataError> {
     std::fs::create_dir_all(run)
         .map_err(|e| DataError::io(format!("creating {}", run.display()), e))?;
+    // Half-written checkpoints of a killed run: it resumes from the last whole one.
+    atomic::clean_stale(&run.join("checkpoints"));
     let run_json = run.join("run.json");
     if let Ok(text) = std::fs::read_to_string(&run_json) {
         let same = serde_json::from_str::<TrainRequest>(&text)
