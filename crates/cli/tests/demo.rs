@@ -128,8 +128,31 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
             "demo-score-demos",
             "demo-score-chunk",
             "demo-score-traj",
-            "demo-score-no-cv"
+            "demo-score-no-cv",
+            "random",
+            "length"
         ]
+    );
+    // The controls train on as many demos as Demo-SCORE kept.
+    let kept = |m: &str| -> u64 {
+        r["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["method"] == m)
+            .unwrap()["demos_kept_per_strategy"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v[0].as_u64().unwrap())
+            .sum()
+    };
+    assert_eq!(kept("random"), kept("demo-score-demos"));
+    assert_eq!(kept("length"), kept("demo-score-demos"));
+    let rho = &read(&out.join("run.json"))["score_length_correlation"]["demo-score"];
+    assert!(
+        rho.as_f64().is_some_and(|r| (-1.0..=1.0).contains(&r)),
+        "{rho}"
     );
     for x in r["results"].as_array().unwrap() {
         assert_eq!(x["success"]["episodes"], 16, "{x}");

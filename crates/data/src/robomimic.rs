@@ -81,9 +81,14 @@ pub fn read(path: &Path) -> Result<Dataset> {
         ds.attrs.insert("env_args".into(), env_args);
     }
     for (i, (n, name)) in demos.iter().enumerate() {
-        let demo = data
-            .group(name)
-            .map_err(h5err(format!("opening data/{name}")))?;
+        let demo = data.group(name).map_err(|e| {
+            DataError::bad(
+                Location::file(path)
+                    .episode(*n)
+                    .field(format!("data/{name}")),
+                format!("cannot open the demo group (truncated or corrupt file?): {e}"),
+            )
+        })?;
         let at = |field: &str| Location::file(path).episode(*n).field(field);
         let actions = demo.dataset("actions").map_err(|_| {
             DataError::bad(

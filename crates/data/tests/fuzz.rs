@@ -219,12 +219,16 @@ fn fuzz_labels_csv() {
     fuzz_file("labels csv", &ds, &csv, true, &opts, 4);
 }
 
-/// The HDF5 targets, each in a child process (see the module docs).
+/// The HDF5 targets, each in a child process (see the module docs). A case
+/// that makes no progress for 20 s is a hang: the child is killed and the
+/// case named (the HDF5 library can loop forever on a corrupt global heap).
 #[test]
 fn fuzz_hdf5_readers() {
+    use std::io::BufRead;
+    use std::sync::mpsc;
     for target in ["robomimic", "aloha"] {
         let exe = std::env::current_exe().unwrap();
-        let out = std::process::Command::new(exe)
+        let mut child = std::process::Command::new(exe)
             .args([
                 "--exact",
                 "fuzz_hdf5_child",
@@ -234,19 +238,50 @@ fn fuzz_hdf5_readers() {
                 "1",
             ])
             .env("DEMO_SCORE_FUZZ_HDF5", target)
-            .output()
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
             .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        let last_case = stdout
-            .lines()
-            .rev()
-            .find(|l| l.starts_with("case "))
-            .unwrap_or("none");
+        let stdout = child.stdout.take().unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let (tx, rx) = mpsc::channel::<String>();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(|l| l.ok())
+            {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let err_reader = std::thread::spawn(move || {
+            let mut text = String::new();
+            std::io::Read::read_to_string(&mut std::io::BufReader::new(stderr), &mut text).ok();
+            text
+        });
+        let mut last_case = String::from("none");
+        let hung = loop {
+            match rx.recv_timeout(std::time::Duration::from_secs(20)) {
+                Ok(line) if line.starts_with("case ") => last_case = line,
+                Ok(_) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => break false,
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    let _ = child.kill();
+                    break true;
+                }
+            }
+        };
+        let status = child.wait().unwrap();
+        let stderr = err_reader.join().unwrap_or_default();
         assert!(
-            out.status.success(),
-            "fuzz {target}: the child died ({:?}) at {last_case} (seed {}):\n{stderr}",
-            out.status,
+            !hung,
+            "fuzz {target}: the reader hung at {last_case} (seed {}): no progress for 20 s",
+            seed()
+        );
+        assert!(
+            status.success(),
+            "fuzz {target}: the child died ({status:?}) at {last_case} (seed {}):\n{stderr}",
             seed()
         );
         let summary = stderr

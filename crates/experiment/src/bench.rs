@@ -217,6 +217,9 @@ pub struct BenchResults {
     pub curation: String,
     /// Every mixture × seed × method run at this scale.
     pub rows: Vec<BenchRow>,
+    /// Per mixture × method, over its seeds.
+    #[serde(default)]
+    pub over_seeds: Vec<crate::aggregate::MethodAggregate>,
 }
 
 /// Run every mixture × seed (each a resumable pipeline run) and write the
@@ -257,7 +260,7 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
                 rollouts: sc.rollouts,
                 eval_episodes: sc.eval_episodes,
                 seed,
-                methods: b.methods.clone().unwrap_or_else(|| Method::ALL.to_vec()),
+                methods: b.methods.clone().unwrap_or_else(Method::defaults),
                 curate: b.curate.clone(),
                 ..Default::default()
             };
@@ -337,7 +340,9 @@ fn write(root: &Path, b: &BenchConfig, rows: &[BenchRow]) -> Result<String> {
             result: &r.result,
         })
         .collect();
-    let md = markdown_table(&heading, &table, &[]);
+    let over_seeds = crate::aggregate::aggregate(root, rows);
+    let md =
+        markdown_table(&heading, &table, &[]) + "\n" + &crate::aggregate::markdown(&over_seeds);
     std::fs::create_dir_all(root)
         .map_err(|e| Error::runtime(format!("creating {}: {e}", root.display())))?;
     write_text(&root.join("results.md"), &md)?;
@@ -350,6 +355,7 @@ fn write(root: &Path, b: &BenchConfig, rows: &[BenchRow]) -> Result<String> {
             interval: "90% Wilson score".into(),
             curation: b.curate_note.clone(),
             rows: rows.to_vec(),
+            over_seeds,
         },
     )?;
     Ok(md)

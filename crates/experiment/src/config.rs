@@ -72,7 +72,7 @@ impl Default for PipelineConfig {
             rollouts: 60,
             eval_episodes: 200,
             seed: 0,
-            methods: Method::ALL.to_vec(),
+            methods: Method::defaults(),
             retrain: Retrain::Scratch,
             curate: CurateConfig::default(),
             threads: 2,

@@ -11,7 +11,9 @@
 //! - [`stage::StageGraph`]: the run as an explicit graph of stages (inputs,
 //!   outputs, resources), and [`pipeline::Pipeline`], its local executor:
 //!   resumable, each node atomic.
-//! - [`bench`](mod@bench): named mixtures and scales, the pipeline over mixtures × seeds.
+//! - [`bench`](mod@bench): named mixtures and scales, the pipeline over mixtures × seeds;
+//!   [`aggregate`]: success over seeds with intervals that include seed
+//!   variation, and paired comparisons against base.
 //! - [`results`] and [`report`]: the tables and the self-contained HTML report.
 //! - [`rollout`]: rolling out a checkpoint in simulation, Wilson intervals.
 //!
@@ -34,6 +36,7 @@
 
 #![warn(missing_docs)]
 
+pub mod aggregate;
 pub mod bench;
 pub mod config;
 pub mod error;

@@ -40,6 +40,14 @@ pub enum Method {
     DemoScoreTraj,
     /// The paper's ablation: one checkpoint (the last), a random 50/50 split.
     DemoScoreNoCv,
+    /// Control: as many demos as Demo-SCORE keeps, drawn uniformly (seeded).
+    Random,
+    /// Control: as many demos as Demo-SCORE keeps, shortest first.
+    Length,
+    /// Upper bound on scripted data: exactly the demos of the strategies the
+    /// task marks reliable for a learned policy (from their single-strategy
+    /// success rates), from the strategy labels.
+    Oracle,
 }
 
 /// What a method's policy is trained on.
@@ -60,6 +68,12 @@ pub enum TrainingData {
     KeptDemos,
     /// Every demo, each training window weighted by the curation's keep flag.
     KeptWindows,
+    /// A uniform draw of as many demos as the curation keeps.
+    RandomDemos,
+    /// The shortest demos, as many as the curation keeps.
+    ShortestDemos,
+    /// The demos of the task's reliable strategies.
+    ReliableStrategyDemos,
 }
 
 /// A curation a method needs: one `curate/<name>/` folder each, shared by
@@ -108,7 +122,7 @@ impl Curation {
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 12] = [
         Method::Base,
         Method::AutoIl,
         Method::Rcp,
@@ -118,7 +132,19 @@ impl Method {
         Method::DemoScoreChunk,
         Method::DemoScoreTraj,
         Method::DemoScoreNoCv,
+        Method::Random,
+        Method::Length,
+        Method::Oracle,
     ];
+
+    /// What a pipeline compares by default: every method but `oracle`, which
+    /// needs strategy labels (scripted demos only).
+    pub fn defaults() -> Vec<Method> {
+        Method::ALL
+            .into_iter()
+            .filter(|m| *m != Method::Oracle)
+            .collect()
+    }
 
     /// The name used in flags, files and tables (`auto-il`, `demo-score-no-cv`).
     pub fn name(self) -> &'static str {
@@ -132,6 +158,9 @@ impl Method {
             Method::DemoScoreChunk => "demo-score-chunk",
             Method::DemoScoreTraj => "demo-score-traj",
             Method::DemoScoreNoCv => "demo-score-no-cv",
+            Method::Random => "random",
+            Method::Length => "length",
+            Method::Oracle => "oracle",
         }
     }
 
@@ -152,17 +181,25 @@ impl Method {
             }
             Method::DemoScoreDemos => TrainingData::KeptDemos,
             Method::DemoScoreChunk => TrainingData::KeptWindows,
+            Method::Random => TrainingData::RandomDemos,
+            Method::Length => TrainingData::ShortestDemos,
+            Method::Oracle => TrainingData::ReliableStrategyDemos,
         }
     }
 
     /// The curation it needs, if any.
     pub fn curation(self) -> Option<Curation> {
         match self {
-            Method::DemoScore | Method::DemoScoreDemos => Some(Curation::Standard),
+            // The controls take their demo count from Demo-SCORE's curation.
+            Method::DemoScore | Method::DemoScoreDemos | Method::Random | Method::Length => {
+                Some(Curation::Standard)
+            }
             Method::DemoScoreChunk => Some(Curation::Chunk),
             Method::DemoScoreTraj => Some(Curation::Trajectory),
             Method::DemoScoreNoCv => Some(Curation::NoCrossVal),
-            Method::Base | Method::AutoIl | Method::Rcp | Method::LossWeight => None,
+            Method::Base | Method::AutoIl | Method::Rcp | Method::LossWeight | Method::Oracle => {
+                None
+            }
         }
     }
 
@@ -172,9 +209,25 @@ impl Method {
         self == Method::Rcp
     }
 
-    /// Whether its keep counts are demos kept by a curation (not all demos).
+    /// Whether it is a Demo-SCORE variant (its keep counts are a curation's).
     pub fn curates(self) -> bool {
-        self.curation().is_some()
+        matches!(
+            self.training_data(),
+            TrainingData::KeptDemos
+                | TrainingData::KeptDemosAndRollouts
+                | TrainingData::KeptWindows
+        )
+    }
+
+    /// Whether it trains on a subset (or weighting) of the demos, so its
+    /// keep counts say something.
+    pub fn selects_demos(self) -> bool {
+        !matches!(
+            self.training_data(),
+            TrainingData::AllDemos
+                | TrainingData::DemosAndSuccessfulRollouts
+                | TrainingData::DemosAndRolloutsConditioned
+        )
     }
 }
 
@@ -221,12 +274,14 @@ mod tests {
         assert_eq!(Curation::Chunk.config(&base).level, Level::Chunk);
         assert!(!Curation::NoCrossVal.config(&base).cross_val);
         assert_eq!(Curation::Standard.config(&base), base);
-        assert!(Method::ALL.iter().all(|m| m.curates()
-            == matches!(
-                m.training_data(),
-                TrainingData::KeptDemos
-                    | TrainingData::KeptDemosAndRollouts
-                    | TrainingData::KeptWindows
-            )));
+        assert!(Method::ALL
+            .iter()
+            .all(|m| !m.curates() || m.curation().is_some()));
+        assert_eq!(
+            Method::Random.curation(),
+            Some(Curation::Standard),
+            "a control counts Demo-SCORE's keeps"
+        );
+        assert!(!Method::defaults().contains(&Method::Oracle));
     }
 }

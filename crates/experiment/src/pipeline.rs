@@ -54,6 +54,11 @@ pub struct EvalRecord {
     pub seconds: f64,
     /// Always "90% Wilson score".
     pub interval: String,
+    /// Each evaluation episode's success, in seed order (the same seeds for
+    /// every method, so two methods' outcomes pair up); empty in records
+    /// written before it was kept.
+    #[serde(default)]
+    pub outcomes: Vec<bool>,
 }
 
 /// Rollout success of one base checkpoint.
@@ -574,6 +579,38 @@ impl Ctx<'_> {
                 let kept = ts::kept_windows_per_strategy(&demos, &frames);
                 (demos.clone(), Some(frames), kept, 0, false)
             }
+            TrainingData::RandomDemos | TrainingData::ShortestDemos => {
+                let s = scores
+                    .as_ref()
+                    .ok_or_else(|| Error::runtime("curation missing"))?;
+                let k = s.summary.demos_kept;
+                let picks = if m.training_data() == TrainingData::RandomDemos {
+                    ts::random_picks(&demos, k, self.cfg().seed)
+                } else {
+                    ts::shortest_picks(&demos, k)
+                };
+                let w = ts::pick_weights(demos.episodes.len(), &picks);
+                let kept = ts::kept_per_strategy(&demos, Some(&w));
+                (ts::subset(&demos, &picks), None, kept, 0, false)
+            }
+            TrainingData::ReliableStrategyDemos => {
+                let task = demo_score_sim::tasks()
+                    .into_iter()
+                    .find(|t| t.name == self.cfg().task)
+                    .ok_or_else(|| {
+                        Error::bad(format!("oracle: unknown task {}", self.cfg().task))
+                    })?;
+                let reliable: Vec<&str> = task
+                    .strategies
+                    .iter()
+                    .filter(|s| s.reliable)
+                    .map(|s| s.name)
+                    .collect();
+                let picks = ts::reliable_picks(&demos, &reliable)?;
+                let w = ts::pick_weights(demos.episodes.len(), &picks);
+                let kept = ts::kept_per_strategy(&demos, Some(&w));
+                (ts::subset(&demos, &picks), None, kept, 0, false)
+            }
             TrainingData::KeptDemos | TrainingData::KeptDemosAndRollouts => {
                 let dir = curate_dir
                     .as_ref()
@@ -620,11 +657,8 @@ impl Ctx<'_> {
         let dir = checkpoint_path(&run, None).map_err(Error::runtime)?;
         let ds = rollouts(&dir, &self.cfg().task, episodes, seed, "eval", &|_, _| {})
             .map_err(Error::runtime)?;
-        let ok = ds
-            .episodes
-            .iter()
-            .filter(|e| e.success == Some(1.0))
-            .count();
+        let outcomes: Vec<bool> = ds.episodes.iter().map(|e| e.success == Some(1.0)).collect();
+        let ok = outcomes.iter().filter(|&&o| o).count();
         let r = wilson90(ok, ds.episodes.len());
         // Kept for the report's view of the final policy's states.
         data::write_new(&ds, Format::LeRobot, &self.path(&format!("eval/{m}")))?;
@@ -641,6 +675,7 @@ impl Ctx<'_> {
                 success: r,
                 seconds: t.elapsed().as_secs_f64(),
                 interval: "90% Wilson score".into(),
+                outcomes,
             },
         )
     }
@@ -698,6 +733,25 @@ impl Ctx<'_> {
         for w in &warnings {
             (self.log)(&format!("warning: {w}"));
         }
+        // Do the scores mostly track episode length? (Curation audits find many do.)
+        let mut correlations: BTreeMap<String, Option<f64>> = BTreeMap::new();
+        let curations: BTreeSet<crate::method::Curation> = self
+            .cfg()
+            .methods
+            .iter()
+            .filter_map(|m| m.curation())
+            .collect();
+        for c in curations {
+            let path = self.path(&format!("curate/{}/scores.json", c.dir_name()));
+            if let Ok(s) = ScoresFile::read(&path) {
+                let score: Vec<f64> = s.demos.iter().map(|d| d.score as f64).collect();
+                let length: Vec<f64> = s.demos.iter().map(|d| d.length as f64).collect();
+                correlations.insert(
+                    c.dir_name().to_string(),
+                    crate::training_sets::spearman(&score, &length),
+                );
+            }
+        }
         let results = with_earlier_results(&out, self.method_results()?, self.p.force.is_empty())?;
         let cfg = self.cfg().clone();
         write_json(
@@ -730,10 +784,15 @@ impl Ctx<'_> {
             cfg.eval_episodes,
             cfg.seed
         );
-        write_text(
-            &out.join("results.md"),
-            &markdown_table(&heading, &rows, &warnings),
-        )?;
+        let mut md = markdown_table(&heading, &rows, &warnings);
+        for (c, rho) in &correlations {
+            md.push_str(&format!(
+                "\nSpearman correlation of `{c}`'s demo scores with episode length: {}.\n",
+                rho.map(|r| format!("{r:.3}"))
+                    .unwrap_or_else(|| "undefined".into())
+            ));
+        }
+        write_text(&out.join("results.md"), &md)?;
         write_json(
             &out.join("run.json"),
             &RunRecord {
@@ -752,6 +811,7 @@ impl Ctx<'_> {
                 timings_seconds_this_invocation: self.timings.clone(),
                 wall_seconds_this_invocation: started.elapsed().as_secs_f64(),
                 warnings,
+                score_length_correlation: correlations,
                 results: results.clone(),
             },
         )?;
@@ -795,6 +855,11 @@ pub struct RunRecord {
     pub wall_seconds_this_invocation: f64,
     /// Warnings about the rollouts.
     pub warnings: Vec<String>,
+    /// Per curation: Spearman correlation of the demos' scores with their
+    /// lengths (a score that mostly tracks length is no better than the
+    /// `length` control).
+    #[serde(default)]
+    pub score_length_correlation: BTreeMap<String, Option<f64>>,
     /// The results table.
     pub results: Vec<MethodResult>,
 }

@@ -254,10 +254,7 @@ pub fn write(
     }
     html.push_str("</table><h2>Demos kept per strategy</h2><table><tr><th>method</th><th>strategy</th><th>kept</th><th>keep rate</th></tr>");
     // Methods that train on every demo keep them all: nothing to show.
-    for r in results
-        .iter()
-        .filter(|r| r.method.curates() || r.method == Method::LossWeight)
-    {
+    for r in results.iter().filter(|r| r.method.selects_demos()) {
         for (s, (k, n)) in &r.demos_kept_per_strategy {
             html.push_str(&format!(
                 "<tr><td>{}</td><td>{}</td><td>{k} of {n}</td><td>{:.0}%</td></tr>",

@@ -119,6 +119,98 @@ pub fn kept_windows_per_strategy(
     per
 }
 
+/// The demos at `picks` (positions), as a dataset of their own.
+pub fn subset(ds: &Dataset, picks: &[usize]) -> Dataset {
+    let mut out = ds.clone();
+    out.episodes = picks.iter().map(|&i| ds.episodes[i].clone()).collect();
+    out
+}
+
+/// Control: `k` demos drawn uniformly without replacement with `seed`
+/// (positions, ascending).
+pub fn random_picks(ds: &Dataset, k: usize, seed: u64) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..ds.episodes.len()).collect();
+    demo_score_data::rng::Xoshiro256pp::derive(seed, 0xC0_17_A0_1D).shuffle(&mut idx);
+    idx.truncate(k);
+    idx.sort_unstable();
+    idx
+}
+
+/// Control: the `k` shortest demos (ties in source order; positions, ascending).
+pub fn shortest_picks(ds: &Dataset, k: usize) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..ds.episodes.len()).collect();
+    idx.sort_by_key(|&i| (ds.episodes[i].len, i));
+    idx.truncate(k);
+    idx.sort_unstable();
+    idx
+}
+
+/// Oracle: the demos whose strategy label is in `reliable` (positions);
+/// an error when a demo has no strategy label.
+pub fn reliable_picks(ds: &Dataset, reliable: &[&str]) -> Result<Vec<usize>> {
+    let mut out = Vec::new();
+    for (i, e) in ds.episodes.iter().enumerate() {
+        let s = e.strategy.as_deref().ok_or_else(|| {
+            Error::bad(format!(
+                "the oracle needs every demo's strategy label (scripted demos); episode {} has none",
+                e.source_index
+            ))
+        })?;
+        if reliable.contains(&s) {
+            out.push(i);
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::bad(format!(
+            "the oracle found no demo of a reliable strategy ({})",
+            reliable.join(", ")
+        )));
+    }
+    Ok(out)
+}
+
+/// 1 for picked positions, 0 for the rest: keep counts of a subset.
+pub fn pick_weights(n: usize, picks: &[usize]) -> Vec<f32> {
+    let mut w = vec![0.0; n];
+    for &i in picks {
+        w[i] = 1.0;
+    }
+    w
+}
+
+/// Spearman's rank correlation of `x` and `y` (ties get their mean rank);
+/// `None` for fewer than 3 pairs or a constant variable.
+pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
+    fn ranks(v: &[f64]) -> Vec<f64> {
+        let mut idx: Vec<usize> = (0..v.len()).collect();
+        idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+        let mut r = vec![0.0; v.len()];
+        let mut i = 0;
+        while i < idx.len() {
+            let mut j = i + 1;
+            while j < idx.len() && v[idx[j]] == v[idx[i]] {
+                j += 1;
+            }
+            let mean = (i + j - 1) as f64 / 2.0 + 1.0;
+            for &k in &idx[i..j] {
+                r[k] = mean;
+            }
+            i = j;
+        }
+        r
+    }
+    if x.len() != y.len() || x.len() < 3 {
+        return None;
+    }
+    let (rx, ry) = (ranks(x), ranks(y));
+    let n = x.len() as f64;
+    let (mx, my) = (rx.iter().sum::<f64>() / n, ry.iter().sum::<f64>() / n);
+    let cov: f64 = rx.iter().zip(&ry).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let vx: f64 = rx.iter().map(|a| (a - mx).powi(2)).sum();
+    let vy: f64 = ry.iter().map(|b| (b - my).powi(2)).sum();
+    (vx > 0.0 && vy > 0.0).then(|| cov / (vx * vy).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -237,5 +329,52 @@ mod tests {
             &[(1, None, Some(1.0)), (1, None, Some(0.0)), (1, None, None)],
         );
         assert_eq!(successes(&d).episodes.len(), 1);
+    }
+
+    #[test]
+    fn controls_pick_as_many_demos_as_asked() {
+        let d = dataset(
+            &[("s", 1)],
+            &[
+                (5, Some("wide"), None),
+                (2, Some("narrow"), None),
+                (9, Some("wide"), None),
+                (2, Some("loop"), None),
+                (4, Some("narrow"), None),
+            ],
+        );
+        let r = random_picks(&d, 3, 7);
+        assert_eq!(r.len(), 3);
+        assert_eq!(r, random_picks(&d, 3, 7), "same seed, same draw");
+        assert!(r.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(shortest_picks(&d, 3), vec![1, 3, 4]);
+        assert_eq!(
+            reliable_picks(&d, &["wide", "loop"]).unwrap(),
+            vec![0, 2, 3]
+        );
+        assert!(reliable_picks(&d, &["none"]).is_err());
+        assert_eq!(pick_weights(5, &[1, 3]), vec![0.0, 1.0, 0.0, 1.0, 0.0]);
+        assert_eq!(
+            subset(&d, &[2, 4])
+                .episodes
+                .iter()
+                .map(|e| e.len)
+                .collect::<Vec<_>>(),
+            [9, 4]
+        );
+        let mut unlabelled = d.clone();
+        unlabelled.episodes[0].strategy = None;
+        assert!(reliable_picks(&unlabelled, &["wide"])
+            .unwrap_err()
+            .is_bad_input());
+    }
+
+    #[test]
+    fn spearman_ranks() {
+        let x = [1.0, 2.0, 3.0, 4.0];
+        assert!((spearman(&x, &[10.0, 20.0, 30.0, 40.0]).unwrap() - 1.0).abs() < 1e-12);
+        assert!((spearman(&x, &[4.0, 3.0, 2.0, 1.0]).unwrap() + 1.0).abs() < 1e-12);
+        assert_eq!(spearman(&x, &[1.0, 1.0, 1.0, 1.0]), None);
+        assert_eq!(spearman(&x[..2], &x[..2]), None);
     }
 }

@@ -67,6 +67,23 @@ pub struct EpisodeMeta {
 
 /// Read a whole parquet file into one batch.
 pub fn read_parquet(path: &Path) -> Result<RecordBatch> {
+    // The parquet crate asserts on some corrupt metadata (negative column
+    // offsets) instead of returning an error: a corrupt file is bad input,
+    // never a crash.
+    std::panic::catch_unwind(|| read_parquet_unguarded(path)).unwrap_or_else(|p| {
+        let why = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "the parquet reader failed".into());
+        Err(DataError::bad(
+            Location::file(path),
+            format!("not a readable parquet file (corrupt metadata: {why})"),
+        ))
+    })
+}
+
+fn read_parquet_unguarded(path: &Path) -> Result<RecordBatch> {
     let file = File::open(path)
         .map_err(|e| DataError::bad(Location::file(path), format!("cannot open: {e}")))?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)
