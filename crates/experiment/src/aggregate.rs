@@ -141,7 +141,11 @@ pub fn aggregate(root: &Path, rows: &[BenchRow]) -> Vec<MethodAggregate> {
     out
 }
 
-fn paired(method: &SeedOutcomes, base: &SeedOutcomes, rng: &mut Xoshiro256pp) -> Option<PairedDiff> {
+fn paired(
+    method: &SeedOutcomes,
+    base: &SeedOutcomes,
+    rng: &mut Xoshiro256pp,
+) -> Option<PairedDiff> {
     let pairs: Vec<(&Vec<bool>, &Vec<bool>)> = method
         .iter()
         .filter_map(|(s, (o, ok))| {
