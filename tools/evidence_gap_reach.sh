@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# The pre-registered gap-reach run of docs/experiments.md (2026-12-15): every
+# named mixture × seeds 0-4 × every method with the random, length and oracle
+# controls, at the quick scale. Resumable: rerun it and finished stages are
+# skipped. Runs niced; the log goes to runs/evidence/log.txt.
+# Usage: tools/evidence_gap_reach.sh   (after `make setup` and a release build)
+set -u
+cd "$(dirname "$0")/.."
+mkdir -p runs/evidence
+for m in even default few-unreliable mostly-unreliable all-reliable; do
+  nice -n 19 ./target/release/demo-score bench --task gap-reach --scale quick --mixture "$m" --seeds 5 \
+    --methods base,auto-il,rcp,loss-weight,demo-score,demo-score-demos,demo-score-chunk,demo-score-traj,demo-score-no-cv,random,length,oracle \
+    --out runs/evidence >> runs/evidence/log.txt 2>&1
+  echo "=== $m done $(date -u)" >> runs/evidence/log.txt
+done
