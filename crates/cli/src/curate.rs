@@ -41,6 +41,10 @@ pub struct CurateArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Exit 1 and write nothing when the chosen classifier has no signal
+    /// (held-out AUROC indistinguishable from chance).
+    #[arg(long)]
+    pub require_signal: bool,
     #[command(flatten)]
     pub options: CurateOptions,
 }
@@ -273,6 +277,18 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         b.finish();
     }
     let elapsed = started.elapsed().as_secs_f64();
+    let verdict = result.signal.verdict;
+    if verdict == demo_score_curate::signal::Verdict::NoSignal {
+        eprintln!(
+            "warning: the chosen classifier has no signal: its keep set is noise around γ. {}",
+            result.signal.line()
+        );
+        if a.require_signal {
+            return Err(CliError::runtime(
+                "--require-signal: the chosen classifier has no signal; nothing was written (more rollouts per checkpoint, or checkpoints with both outcomes, give it something to learn)",
+            ));
+        }
+    }
     let written = write_outputs(
         &a.out,
         &demos,
@@ -306,6 +322,7 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
                 c.name, c.best_loss, c.best_epoch
             );
         }
+        println!("{}", result.signal.line());
         println!("demos kept {} / {}", s.demos_kept, s.demos_total);
         for (name, v) in &s.demos_per_strategy {
             let distance = s

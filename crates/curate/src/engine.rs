@@ -12,6 +12,7 @@ use crate::mlp::{AdamW, Mlp, Trainer};
 use crate::rng::Rng;
 use crate::selection::held_out_criterion;
 pub use crate::selection::{auroc, CandidateReport, Progress};
+use crate::signal::{measure, Signal};
 use crate::traj;
 
 /// (rollout set, episodes in it).
@@ -82,6 +83,8 @@ pub struct CurateResult {
     /// How much of each demo lies outside the chosen classifier's training
     /// rollouts (where its score is extrapolation).
     pub coverage: Coverage,
+    /// Whether the chosen classifier knows anything, from the held-out rollouts.
+    pub signal: Signal,
 }
 
 fn bad(ds: &Dataset, message: impl Into<String>) -> DataError {
@@ -430,6 +433,12 @@ pub fn curate(
             .collect();
         let (demo_keep, weights, kept_windows, windows_total) =
             decide(&demo_scores, &step_scores, gamma, cfg);
+        // One "state" per held-out rollout: the trajectory classifier scores rollouts.
+        let (vset, veps) = (&val_eps.0, &val_eps.1);
+        let vp: Vec<f32> = veps.iter().map(|&e| rollout_probs[*vset][e]).collect();
+        let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
+        let offsets: Vec<usize> = (0..=vp.len()).collect();
+        let signal = measure(&vp, &vl, &offsets, cfg.seed);
         let mut rollout_scores = Vec::new();
         for (si, probs) in rollout_probs.iter().enumerate() {
             for (e, &score) in probs.iter().enumerate() {
@@ -458,6 +467,7 @@ pub fn curate(
             features: keys.clone(),
             input_dims: dims,
             coverage,
+            signal,
         });
     }
 
@@ -493,6 +503,13 @@ pub fn curate(
         .map(|(k, _)| k)
         .unwrap_or(0);
     let model = &trained[chosen].model;
+    let val_m = StateMatrix {
+        dims,
+        values: val_data.states.clone(),
+        offsets: val_data.offsets.clone(),
+    };
+    let val_probs = pool.install(|| score_states(model, &val_m));
+    let signal = measure(&val_probs, &val_data.labels, &val_data.offsets, cfg.seed);
 
     // γ from the chosen classifier's own training rollouts.
     let own = &cand_data[chosen];
@@ -549,6 +566,7 @@ pub fn curate(
         features: keys,
         input_dims: dims,
         coverage,
+        signal,
     })
 }
 

@@ -49,6 +49,7 @@ pub mod mlp;
 pub mod output;
 pub mod rng;
 pub mod selection;
+pub mod signal;
 pub mod summary;
 pub mod synthetic;
 mod traj;

@@ -170,6 +170,10 @@ pub struct ScoresSummary {
     /// How `demos_plus_rollouts/` was written: `copy`, `common-features` or `new`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub demos_plus_rollouts_written_as: Option<String>,
+    /// Whether the chosen classifier knows anything (absent in files written
+    /// before it was measured).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub signal: Option<crate::signal::Signal>,
     /// Set when nothing was kept (no `demos/` was written).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
@@ -441,6 +445,7 @@ impl ScoresSummary {
                 demos_extrapolated_per_strategy,
             },
             demos_plus_rollouts_written_as: None,
+            signal: Some(r.signal.clone()),
             warning: None,
         }
     }

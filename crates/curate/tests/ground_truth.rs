@@ -303,3 +303,29 @@ fn scores_json_and_csv_round_trip() {
         "{e}"
     );
 }
+
+/// The verdict says whether the rollouts carry signal: informative on the
+/// ground truth, no signal when the labels are independent of the states.
+#[test]
+fn the_verdict_tells_signal_from_noise() {
+    use demo_score_curate::signal::Verdict;
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
+    let r = curate_sets(&demos, &sets, &fast());
+    assert_eq!(r.signal.verdict, Verdict::Informative, "{:?}", r.signal);
+    assert!(
+        r.signal.skill > 0.0 && r.signal.auroc_ci90.0 > 0.6,
+        "{:?}",
+        r.signal
+    );
+    // Shuffle each set's labels among its rollouts: same success rates, no signal.
+    let mut shuffled = sets.clone();
+    for (k, s) in shuffled.iter_mut().enumerate() {
+        let mut labels: Vec<Option<f32>> = s.episodes.iter().map(|e| e.success).collect();
+        demo_score_data::rng::Xoshiro256pp::new(100 + k as u64).shuffle(&mut labels);
+        for (e, l) in s.episodes.iter_mut().zip(labels) {
+            e.success = l;
+        }
+    }
+    let r = curate_sets(&demos, &shuffled, &fast());
+    assert_eq!(r.signal.verdict, Verdict::NoSignal, "{:?}", r.signal);
+}

@@ -486,6 +486,11 @@ impl Ctx<'_> {
             s.successful_rollouts_kept,
             s.successful_rollouts
         ));
+        (self.log)(&format!(
+            "curate {}: {}",
+            curation.dir_name(),
+            r.signal.line()
+        ));
         if let Some(w) = &s.warning {
             (self.log)(&format!("warning: {w}"));
         }

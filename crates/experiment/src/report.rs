@@ -309,16 +309,29 @@ fn coverage_note(curate_dir: &Path) -> String {
         .map(|(k, d)| format!("{} {d:.2}", esc(k)))
         .collect();
     let n = c.demos_extrapolated;
-    format!(
-        "<p>Median distance of each strategy's demos to the chosen classifier's rollouts \
+    let signal = s
+        .summary
+        .signal
+        .as_ref()
+        .map(|g| {
+            format!(
+                "<p><b>Classifier signal: {}.</b> {}</p>",
+                g.verdict.name(),
+                esc(&g.line())
+            )
+        })
+        .unwrap_or_default();
+    signal
+        + &format!(
+            "<p>Median distance of each strategy's demos to the chosen classifier's rollouts \
          (1 = as far as a rollout is from the other rollouts): {}. {}</p>",
-        parts.join(", "),
-        if n == 0 {
-            "No demo lies mostly outside them.".to_string()
-        } else {
-            format!("<b>{n} demos lie mostly outside them: their scores are extrapolation.</b>")
-        }
-    )
+            parts.join(", "),
+            if n == 0 {
+                "No demo lies mostly outside them.".to_string()
+            } else {
+                format!("<b>{n} demos lie mostly outside them: their scores are extrapolation.</b>")
+            }
+        )
 }
 
 #[cfg(test)]
