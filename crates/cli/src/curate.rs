@@ -312,14 +312,18 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             "γ = {:.4}  (chosen: {} at epoch {}, held-out BCE {:.4})",
             result.gamma, s.chosen.name, s.chosen.epoch, s.chosen.held_out_loss
         );
-        for c in &result.candidates {
+        for c in &s.candidates {
             let auc = c
-                .best_auc
+                .best_held_out_auc
                 .map(|a| format!(", AUROC {a:.3}"))
                 .unwrap_or_default();
+            let skill = c
+                .best_held_out_skill
+                .map(|k| format!(", skill {k:.3}"))
+                .unwrap_or_default();
             println!(
-                "  candidate {}: held-out BCE {:.4}{auc} at epoch {}",
-                c.name, c.best_loss, c.best_epoch
+                "  candidate {}: held-out BCE {:.4}{skill}{auc} at epoch {}",
+                c.name, c.best_held_out_loss, c.best_epoch
             );
         }
         println!("{}", result.signal.line());

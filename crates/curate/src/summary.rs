@@ -86,6 +86,10 @@ pub struct CandidateSummary {
     pub best_held_out_loss: f64,
     /// Held-out AUROC at that epoch (with `select = auc`).
     pub best_held_out_auc: Option<f64>,
+    /// 1 − its held-out BCE / a constant's at the held-out success rate
+    /// (every candidate shares the held-out set, so the constant is one).
+    #[serde(default)]
+    pub best_held_out_skill: Option<f64>,
 }
 
 /// Demos scored by extrapolation, of how many, for one strategy.
@@ -419,6 +423,8 @@ impl ScoresSummary {
                     best_epoch: c.best_epoch,
                     best_held_out_loss: c.best_loss,
                     best_held_out_auc: c.best_auc,
+                    best_held_out_skill: (r.signal.constant_bce > 0.0)
+                        .then(|| 1.0 - c.best_loss / r.signal.constant_bce),
                 })
                 .collect(),
             demos_total: r.demo_keep.len(),
