@@ -248,6 +248,14 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         } else {
             (&named[..], None)
         };
+    // Before anything trains: are the rollouts enough?
+    let readiness = demo_score_curate::readiness::check(&named);
+    if !a.json || a.dry_run {
+        eprintln!("rollouts per set (held-out last):");
+        for line in readiness.lines() {
+            eprintln!("{line}");
+        }
+    }
     let candidates = if cfg.cross_val { train.len() } else { 1 };
     let multi = MultiProgress::new();
     let style = ProgressStyle::with_template(

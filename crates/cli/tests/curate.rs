@@ -128,6 +128,13 @@ fn lerobot_end_to_end() {
         "{s}"
     );
     assert_eq!(s["options"]["hidden"], serde_json::json!([8, 8]));
+    // The rollouts' outcome counts and the classifier's verdict are recorded.
+    assert_eq!(s["readiness"]["sets"].as_array().unwrap().len(), 4, "{s}");
+    assert_eq!(s["signal"]["verdict"], "informative", "{s}");
+    assert!(
+        s["candidates"][0]["best_held_out_skill"].as_f64().is_some(),
+        "{s}"
+    );
     assert_eq!(s["seed"], 1);
     for f in [
         "scores.json",

@@ -47,6 +47,7 @@ pub mod engine;
 pub mod features;
 pub mod mlp;
 pub mod output;
+pub mod readiness;
 pub mod rng;
 pub mod selection;
 pub mod signal;

@@ -174,6 +174,10 @@ pub struct ScoresSummary {
     /// How `demos_plus_rollouts/` was written: `copy`, `common-features` or `new`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub demos_plus_rollouts_written_as: Option<String>,
+    /// The rollouts' outcomes per set and what to collect more of (absent in
+    /// files written before it was checked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub readiness: Option<crate::readiness::Readiness>,
     /// Whether the chosen classifier knows anything (absent in files written
     /// before it was measured).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -451,6 +455,7 @@ impl ScoresSummary {
                 demos_extrapolated_per_strategy,
             },
             demos_plus_rollouts_written_as: None,
+            readiness: Some(crate::readiness::check(sets)),
             signal: Some(r.signal.clone()),
             warning: None,
         }

@@ -466,6 +466,9 @@ impl Ctx<'_> {
             curation.dir_name(),
             named.len()
         ));
+        for a in demo_score_curate::readiness::check(&named).advice {
+            (self.log)(&format!("curate {}: advice: {a}", curation.dir_name()));
+        }
         let r = curate(&demos, train_sets, val, &cfg, &|_| {})?;
         let w = write_outputs(
             out,
