@@ -89,6 +89,44 @@ enum BenchCommand {
     Sim(SimBenchArgs),
     /// Policy training steps/s, peak memory and inference latency, beside PyTorch.
     Policy(PolicyBenchArgs),
+    /// Render a curation benchmark's results (over seeds, keep rates, score vs length) as Markdown and HTML.
+    Render(RenderArgs),
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// The benchmark folder holding results.json (OUT/TASK/SCALE, e.g. runs/bench/gap-reach/quick).
+    #[arg(long)]
+    root: PathBuf,
+    /// The Markdown page to write (e.g. docs/results/gap-reach-quick.md).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write a self-contained HTML report with the charts here.
+    #[arg(long)]
+    html: Option<PathBuf>,
+}
+
+fn bench_render(a: RenderArgs) -> Result<(), CliError> {
+    let mut command = format!(
+        "demo-score bench render --root {} --out {}",
+        a.root.display(),
+        a.out.display()
+    );
+    if let Some(h) = &a.html {
+        command.push_str(&format!(" --html {}", h.display()));
+    }
+    let inputs = [("--root", a.root.as_path())];
+    demo_score_data::atomic::refuse_overlap("--out", &a.out, &inputs)?;
+    if let Some(h) = &a.html {
+        demo_score_data::atomic::refuse_overlap("--html", h, &inputs)?;
+    }
+    demo_score_experiment::render::render(&a.root, &a.out, a.html.as_deref(), &command)?;
+    println!(
+        "rendered {} from {}",
+        a.out.display(),
+        a.root.join("results.json").display()
+    );
+    Ok(())
 }
 
 #[derive(Args)]
@@ -257,6 +295,7 @@ fn main() -> ExitCode {
             Some(BenchCommand::Curate(a)) => bench_curate(a),
             Some(BenchCommand::Sim(a)) => bench_sim(a),
             Some(BenchCommand::Policy(a)) => bench_policy(a),
+            Some(BenchCommand::Render(a)) => bench_render(a),
             None => pipeline::bench(&b.mixtures),
         },
     };

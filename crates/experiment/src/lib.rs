@@ -14,7 +14,8 @@
 //! - [`bench`](mod@bench): named mixtures and scales, the pipeline over mixtures × seeds;
 //!   [`aggregate`]: success over seeds with intervals that include seed
 //!   variation, and paired comparisons against base.
-//! - [`results`] and [`report`]: the tables and the self-contained HTML report.
+//! - [`results`] and [`report`]: the tables and the self-contained HTML report;
+//!   [`render`]: a benchmark's pages for `docs/`, from its results files.
 //! - [`rollout`]: rolling out a checkpoint in simulation, Wilson intervals.
 //!
 //! Dependencies point one way: this crate uses `data`, `curate`, `sim`,
@@ -42,6 +43,7 @@ pub mod config;
 pub mod error;
 pub mod method;
 pub mod pipeline;
+pub mod render;
 pub mod report;
 pub mod results;
 pub mod rollout;

@@ -1,0 +1,241 @@
+//! Figures from results files, never typed by hand: a benchmark's
+//! `results.json` (and its runs' `run.json`) rendered as a Markdown page for
+//! `docs/` and a self-contained HTML report — success per method over seeds
+//! with intervals, keep rate per strategy, and how Demo-SCORE's scores track
+//! episode length.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use demo_score_data::{atomic, DataError};
+use demo_score_plot as plot;
+
+use crate::aggregate::MethodAggregate;
+use crate::bench::BenchResults;
+use crate::error::{Error, Result};
+use crate::method::Method;
+use crate::pipeline::RunRecord;
+use crate::results::read_json;
+
+/// What [`render`] read, for the page.
+struct Inputs {
+    bench: BenchResults,
+    /// (mixture, seed) → Spearman ρ of `demo-score`'s scores with length.
+    rho: BTreeMap<(String, u64), f64>,
+}
+
+fn read(root: &Path) -> Result<Inputs> {
+    let bench: BenchResults = read_json(&root.join("results.json"))?;
+    let mut rho = BTreeMap::new();
+    for r in &bench.rows {
+        let run = root
+            .join(&r.mixture)
+            .join(format!("seed{}", r.seed))
+            .join("run.json");
+        if let Ok(rec) = read_json::<RunRecord>(&run) {
+            if let Some(Some(v)) = rec.score_length_correlation.get("demo-score") {
+                rho.insert((r.mixture.clone(), r.seed), *v);
+            }
+        }
+    }
+    Ok(Inputs { bench, rho })
+}
+
+/// Kept / total demos per strategy, summed over seeds, per (mixture, method).
+fn keep_rates(b: &BenchResults) -> BTreeMap<(String, Method), BTreeMap<String, (usize, usize)>> {
+    let mut out: BTreeMap<(String, Method), BTreeMap<String, (usize, usize)>> = BTreeMap::new();
+    for r in &b.rows {
+        let e = out.entry((r.mixture.clone(), r.result.method)).or_default();
+        for (s, (k, n)) in &r.result.demos_kept_per_strategy {
+            let c = e.entry(s.clone()).or_default();
+            c.0 += k;
+            c.1 += n;
+        }
+    }
+    out
+}
+
+fn markdown(root: &Path, inp: &Inputs, command: &str) -> String {
+    let b = &inp.bench;
+    let mut md = format!(
+        "# {} at the `{}` scale: results over seeds\n\nRendered by `{command}` from `{}` — do not edit by hand.{}\n\n",
+        b.task,
+        b.scale.name(),
+        root.join("results.json").display(),
+        if b.curation.is_empty() {
+            String::new()
+        } else {
+            format!(" Curation: `{}`.", b.curation)
+        }
+    );
+    md.push_str(&crate::aggregate::markdown(&b.over_seeds));
+    md.push_str("\n## Demos kept per strategy (summed over seeds)\n\n| mixture | method | kept / total per strategy |\n|---|---|---|\n");
+    for ((m, method), per) in keep_rates(b) {
+        if !method.selects_demos() {
+            continue;
+        }
+        let cells: Vec<String> = per
+            .iter()
+            .map(|(s, (k, n))| {
+                format!(
+                    "{s} {k}/{n} ({:.0}%)",
+                    100.0 * *k as f64 / (*n).max(1) as f64
+                )
+            })
+            .collect();
+        md.push_str(&format!("| {m} | {method} | {} |\n", cells.join(", ")));
+    }
+    md.push_str("\n## Do Demo-SCORE's scores track episode length?\n\nSpearman ρ between each demo's score and its length (`demo-score` curation), per seed.\n\n| mixture | ρ per seed | mean |\n|---|---|---|\n");
+    let mut by_mix: BTreeMap<&str, Vec<(u64, f64)>> = BTreeMap::new();
+    for ((m, s), r) in &inp.rho {
+        by_mix.entry(m.as_str()).or_default().push((*s, *r));
+    }
+    for (m, v) in by_mix {
+        let mean = v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64;
+        let per: Vec<String> = v.iter().map(|(s, r)| format!("seed {s}: {r:.2}")).collect();
+        md.push_str(&format!("| {m} | {} | {mean:.2} |\n", per.join(", ")));
+    }
+    md
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// Render the bench at `root` (`OUT/TASK/SCALE`) into `md_out` and, when
+/// given, a self-contained `html_out`; `command` is recorded on the page.
+pub fn render(root: &Path, md_out: &Path, html_out: Option<&Path>, command: &str) -> Result<()> {
+    let inp = read(root)?;
+    let md = markdown(root, &inp, command);
+    crate::results::write_text(md_out, &md)?;
+    let Some(html_out) = html_out else {
+        return Ok(());
+    };
+    let mut by_mix: BTreeMap<&str, Vec<&MethodAggregate>> = BTreeMap::new();
+    for a in &inp.bench.over_seeds {
+        by_mix.entry(a.mixture.as_str()).or_default().push(a);
+    }
+    let mut html = format!(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>demo-score — {t} over seeds</title>\
+         <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}}svg{{max-width:100%;height:auto}}\
+         pre{{white-space:pre-wrap;background:#f6f6f6;padding:1em}}</style></head><body><h1>{t}, {s} scale: success over seeds</h1>\
+         <p>Mean success over training seeds with 90% bootstrap intervals over seeds and evaluation episodes. Rendered by <code>{c}</code>.</p>",
+        t = esc(&inp.bench.task),
+        s = inp.bench.scale.name(),
+        c = esc(command)
+    );
+    let tmp = tempfile_dir(html_out)?;
+    for (m, aggs) in by_mix {
+        let stem = tmp.join(format!(
+            "success_{}",
+            m.replace(|c: char| !c.is_ascii_alphanumeric(), "_")
+        ));
+        plot::write_bar_chart(
+            &stem,
+            &plot::BarChart {
+                title: &format!(
+                    "{m}: success over {} seed(s)",
+                    aggs.first().map(|a| a.seeds.len()).unwrap_or(0)
+                ),
+                y_label: "success rate",
+                bars: aggs
+                    .iter()
+                    .map(|a| (a.method.to_string(), a.mean, a.ci90.0, a.ci90.1))
+                    .collect(),
+                y_range: (0.0, 1.0),
+            },
+        )
+        .map_err(Error::runtime)?;
+        let svg = std::fs::read_to_string(stem.with_extension("svg"))
+            .map_err(|e| Error::runtime(e.to_string()))?;
+        html.push_str(&format!("<h2>{}</h2>", esc(m)));
+        html.push_str(&svg[svg.find("<svg").unwrap_or(0)..]);
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    html.push_str(&format!(
+        "<h2>Tables</h2><pre>{}</pre></body></html>\n",
+        esc(&md)
+    ));
+    atomic::write_file(html_out, |t| {
+        std::fs::write(t, &html)
+            .map_err(|e| DataError::io(format!("writing {}", html_out.display()), e))
+    })?;
+    Ok(())
+}
+
+/// A scratch folder beside `out` for the charts before they are inlined.
+fn tempfile_dir(out: &Path) -> Result<std::path::PathBuf> {
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let dir = parent.join(format!(".render-charts-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| Error::runtime(format!("creating {}: {e}", dir.display())))?;
+    Ok(dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::{BenchRow, ScaleName};
+    use crate::results::{write_json, MethodResult};
+    use crate::rollout::wilson90;
+
+    #[test]
+    fn a_bench_renders_from_its_results_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("gap-reach/quick");
+        std::fs::create_dir_all(&root).unwrap();
+        let row = |seed: u64, method: Method, ok: usize, kept: usize| BenchRow {
+            mixture: "even".into(),
+            seed,
+            result: MethodResult {
+                method,
+                success: wilson90(ok, 10),
+                train_episodes: 10,
+                demos_kept_per_strategy: [("narrow".to_string(), (kept, 5))].into(),
+                rollouts_used: 0,
+                train_seconds: 1.0,
+                eval_seconds: 1.0,
+            },
+        };
+        let rows = vec![
+            row(0, Method::Base, 3, 5),
+            row(0, Method::DemoScoreDemos, 8, 1),
+            row(1, Method::Base, 5, 5),
+            row(1, Method::DemoScoreDemos, 9, 0),
+        ];
+        let over_seeds = crate::aggregate::aggregate(&root, &rows);
+        let bench = BenchResults {
+            task: "gap-reach".into(),
+            scale: ScaleName::Quick,
+            interval: "90% Wilson score".into(),
+            curation: String::new(),
+            rows,
+            over_seeds,
+        };
+        write_json(&root.join("results.json"), &bench).unwrap();
+        let md = dir.path().join("page.md");
+        let html = dir.path().join("page.html");
+        render(&root, &md, Some(&html), "demo-score bench render").unwrap();
+        let text = std::fs::read_to_string(&md).unwrap();
+        assert!(
+            text.contains("| even | demo-score-demos | 2 | 85.0% |"),
+            "{text}"
+        );
+        assert!(
+            text.contains("| even | demo-score-demos | narrow 1/10 (10%) |"),
+            "{text}"
+        );
+        let page = std::fs::read_to_string(&html).unwrap();
+        assert!(page.contains("<svg") && page.contains("Rendered by"));
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left.len(), 3, "no scratch left: {left:?}");
+    }
+}
