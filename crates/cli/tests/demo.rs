@@ -204,12 +204,46 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
             .map(|x| x["method"].as_str().unwrap().to_string())
             .collect()
     };
+    // The rollout studies, on the same base run: each trains on the kept demos
+    // plus a different share of the rollouts (the 10-rollout ablation curates anew).
+    let mut study = bin();
+    args(&mut study);
+    let o = study
+        .args([
+            "--methods",
+            "demo-score-10,demo-score-last-rollouts,demo-score-light-rollouts,demo-score-strict-rollouts",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r2 = read(&out.join("results.json"));
+    let used = |m: &str| -> u64 {
+        r2["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["method"] == m)
+            .unwrap_or_else(|| panic!("{m} missing"))["rollouts_used"]
+            .as_u64()
+            .unwrap()
+    };
+    let all = used("demo-score");
+    assert_eq!(used("demo-score-light-rollouts"), all);
+    assert!(used("demo-score-last-rollouts") <= all && used("demo-score-strict-rollouts") <= all);
+    assert!(out.join("curate/demo-score-10/scores.json").exists());
     // Rerunning one method keeps the earlier methods' rows.
     let mut again = bin();
     args(&mut again);
     let o = again.args(["--methods", "rcp"]).output().unwrap();
     assert!(o.status.success());
-    assert_eq!(methods_in(&out.join("results.json")), methods);
+    let mut with_studies: Vec<&str> = methods.clone();
+    with_studies.extend([
+        "demo-score-10",
+        "demo-score-last-rollouts",
+        "demo-score-light-rollouts",
+        "demo-score-strict-rollouts",
+    ]);
+    assert_eq!(methods_in(&out.join("results.json")), with_studies);
     // `--force eval` redoes the evaluations only, and drops the rows it did
     // not redo (they may be stale).
     let mut third = bin();

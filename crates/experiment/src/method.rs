@@ -48,6 +48,20 @@ pub enum Method {
     /// task marks reliable for a learned policy (from their single-strategy
     /// success rates), from the strategy labels.
     Oracle,
+    /// The paper's "rollouts needed" ablation: curated from a seeded
+    /// subsample of 10 rollouts per checkpoint, then as `demo-score`.
+    #[serde(rename = "demo-score-10")]
+    #[value(name = "demo-score-10")]
+    DemoScore10,
+    /// When do rollouts help: kept demos + the last checkpoint's kept
+    /// successful rollouts only.
+    DemoScoreLastRollouts,
+    /// When do rollouts help: kept demos + kept successful rollouts, the
+    /// rollouts' frames at loss weight 0.25.
+    DemoScoreLightRollouts,
+    /// When do rollouts help: kept demos + the kept successful rollouts that
+    /// score above the kept demos' median score.
+    DemoScoreStrictRollouts,
 }
 
 /// What a method's policy is trained on.
@@ -74,6 +88,12 @@ pub enum TrainingData {
     ShortestDemos,
     /// The demos of the task's reliable strategies.
     ReliableStrategyDemos,
+    /// Kept demos + the last checkpoint's kept successful rollouts.
+    KeptDemosAndLastRollouts,
+    /// Kept demos + kept successful rollouts at a lower frame weight.
+    KeptDemosAndLightRollouts,
+    /// Kept demos + kept successful rollouts above the kept demos' median score.
+    KeptDemosAndStrictRollouts,
 }
 
 /// A curation a method needs: one `curate/<name>/` folder each, shared by
@@ -89,6 +109,8 @@ pub enum Curation {
     Trajectory,
     /// On the last checkpoint alone, without cross-validation.
     NoCrossVal,
+    /// On a seeded subsample of 10 rollouts per checkpoint.
+    TenRollouts,
 }
 
 impl Curation {
@@ -99,6 +121,7 @@ impl Curation {
             Curation::Chunk => "demo-score-chunk",
             Curation::Trajectory => "demo-score-traj",
             Curation::NoCrossVal => "demo-score-no-cv",
+            Curation::TenRollouts => "demo-score-10",
         }
     }
 
@@ -110,6 +133,7 @@ impl Curation {
             Curation::Chunk => c.level = Level::Chunk,
             Curation::Trajectory => c.classifier = ClassifierKind::Trajectory,
             Curation::NoCrossVal => c.cross_val = false,
+            Curation::TenRollouts => {}
         }
         c
     }
@@ -118,11 +142,16 @@ impl Curation {
     pub fn last_checkpoint_only(self) -> bool {
         self == Curation::NoCrossVal
     }
+
+    /// Rollouts per checkpoint it subsamples to, if it does.
+    pub fn rollouts_per_checkpoint(self) -> Option<usize> {
+        (self == Curation::TenRollouts).then_some(10)
+    }
 }
 
 impl Method {
     /// Every method, in report order.
-    pub const ALL: [Method; 12] = [
+    pub const ALL: [Method; 16] = [
         Method::Base,
         Method::AutoIl,
         Method::Rcp,
@@ -135,15 +164,32 @@ impl Method {
         Method::Random,
         Method::Length,
         Method::Oracle,
+        Method::DemoScore10,
+        Method::DemoScoreLastRollouts,
+        Method::DemoScoreLightRollouts,
+        Method::DemoScoreStrictRollouts,
     ];
 
-    /// What a pipeline compares by default: every method but `oracle`, which
-    /// needs strategy labels (scripted demos only).
+    /// What a pipeline compares by default: the paper's methods and
+    /// baselines with the random and length controls. Not `oracle` (it needs
+    /// strategy labels: scripted demos only) nor the rollout studies
+    /// (`demo-score-10` and the `*-rollouts` variants), which are asked for.
     pub fn defaults() -> Vec<Method> {
         Method::ALL
             .into_iter()
-            .filter(|m| *m != Method::Oracle)
+            .filter(|m| m.in_defaults())
             .collect()
+    }
+
+    fn in_defaults(self) -> bool {
+        !matches!(
+            self,
+            Method::Oracle
+                | Method::DemoScore10
+                | Method::DemoScoreLastRollouts
+                | Method::DemoScoreLightRollouts
+                | Method::DemoScoreStrictRollouts
+        )
     }
 
     /// The name used in flags, files and tables (`auto-il`, `demo-score-no-cv`).
@@ -161,6 +207,10 @@ impl Method {
             Method::Random => "random",
             Method::Length => "length",
             Method::Oracle => "oracle",
+            Method::DemoScore10 => "demo-score-10",
+            Method::DemoScoreLastRollouts => "demo-score-last-rollouts",
+            Method::DemoScoreLightRollouts => "demo-score-light-rollouts",
+            Method::DemoScoreStrictRollouts => "demo-score-strict-rollouts",
         }
     }
 
@@ -184,6 +234,10 @@ impl Method {
             Method::Random => TrainingData::RandomDemos,
             Method::Length => TrainingData::ShortestDemos,
             Method::Oracle => TrainingData::ReliableStrategyDemos,
+            Method::DemoScore10 => TrainingData::KeptDemosAndRollouts,
+            Method::DemoScoreLastRollouts => TrainingData::KeptDemosAndLastRollouts,
+            Method::DemoScoreLightRollouts => TrainingData::KeptDemosAndLightRollouts,
+            Method::DemoScoreStrictRollouts => TrainingData::KeptDemosAndStrictRollouts,
         }
     }
 
@@ -191,9 +245,14 @@ impl Method {
     pub fn curation(self) -> Option<Curation> {
         match self {
             // The controls take their demo count from Demo-SCORE's curation.
-            Method::DemoScore | Method::DemoScoreDemos | Method::Random | Method::Length => {
-                Some(Curation::Standard)
-            }
+            Method::DemoScore
+            | Method::DemoScoreDemos
+            | Method::Random
+            | Method::Length
+            | Method::DemoScoreLastRollouts
+            | Method::DemoScoreLightRollouts
+            | Method::DemoScoreStrictRollouts => Some(Curation::Standard),
+            Method::DemoScore10 => Some(Curation::TenRollouts),
             Method::DemoScoreChunk => Some(Curation::Chunk),
             Method::DemoScoreTraj => Some(Curation::Trajectory),
             Method::DemoScoreNoCv => Some(Curation::NoCrossVal),
@@ -216,6 +275,9 @@ impl Method {
             TrainingData::KeptDemos
                 | TrainingData::KeptDemosAndRollouts
                 | TrainingData::KeptWindows
+                | TrainingData::KeptDemosAndLastRollouts
+                | TrainingData::KeptDemosAndLightRollouts
+                | TrainingData::KeptDemosAndStrictRollouts
         )
     }
 

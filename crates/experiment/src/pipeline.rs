@@ -422,8 +422,9 @@ impl Ctx<'_> {
             "rollouts of step {step}: {ok}/{} succeeded",
             ds.episodes.len()
         ));
+        // Not cached: the stages after this one read the rollouts back from
+        // disk, so their scores.json names the folders (as on a resumed run).
         data::write_new(&ds, Format::LeRobot, out)?;
-        self.rollouts.insert(step, ds);
         Ok(())
     }
 
@@ -446,6 +447,33 @@ impl Ctx<'_> {
             &usable[usable.len() - 1..]
         } else {
             &usable[..]
+        };
+        // The "rollouts needed" ablation: a seeded subsample per checkpoint,
+        // of which the sets with both outcomes are used.
+        let subsampled: Vec<(usize, PathBuf, Dataset)> = match curation.rollouts_per_checkpoint() {
+            Some(k) => used
+                .iter()
+                .map(|(step, p, d)| {
+                    let picks =
+                        crate::training_sets::random_picks(d, k, self.cfg().seed ^ *step as u64);
+                    (*step, p.clone(), crate::training_sets::subset(d, &picks))
+                })
+                .filter(|(_, _, d)| has_both_outcomes(d))
+                .collect(),
+            None => Vec::new(),
+        };
+        let used: Vec<&(usize, PathBuf, Dataset)> = if curation.rollouts_per_checkpoint().is_some()
+        {
+            if subsampled.len() < 2 {
+                return Err(Error::runtime(format!(
+                    "{}: only {} checkpoint(s) keep both outcomes in their subsample; the ablation needs 2",
+                    curation.dir_name(),
+                    subsampled.len()
+                )));
+            }
+            subsampled.iter().collect()
+        } else {
+            used.to_vec()
         };
         let cfg = curation.config(&self.cfg().curate_config());
         let demos = self.demos()?.clone();
@@ -644,6 +672,75 @@ impl Ctx<'_> {
                 let kept_demos: usize = kept.values().map(|v| v.0).sum();
                 let n = ds.episodes.len().saturating_sub(kept_demos);
                 (ds, None, kept, n, false)
+            }
+            TrainingData::KeptDemosAndLastRollouts
+            | TrainingData::KeptDemosAndLightRollouts
+            | TrainingData::KeptDemosAndStrictRollouts => {
+                let dir = curate_dir
+                    .as_ref()
+                    .ok_or_else(|| Error::runtime("curation missing"))?;
+                let s = scores
+                    .as_ref()
+                    .ok_or_else(|| Error::runtime("curation missing"))?;
+                let kept_path = dir.join("demos");
+                if !kept_path.exists() {
+                    return Err(Error::runtime(format!(
+                        "{m}: Demo-SCORE kept no demos; see {}",
+                        dir.join("scores.json").display()
+                    )));
+                }
+                let kept_demos = data::open(&kept_path, &ReadOptions::default())?;
+                let mut kept_scores: Vec<f32> =
+                    s.demos.iter().filter(|d| d.keep).map(|d| d.score).collect();
+                kept_scores.sort_by(f32::total_cmp);
+                let median = kept_scores
+                    .get(kept_scores.len() / 2)
+                    .copied()
+                    .unwrap_or(0.0);
+                let last = s.summary.rollouts.len().saturating_sub(1);
+                let td = m.training_data();
+                let chosen: Vec<&demo_score_curate::summary::RolloutRow> = s
+                    .successful_rollouts
+                    .iter()
+                    .filter(|r| r.keep)
+                    .filter(|r| td != TrainingData::KeptDemosAndLastRollouts || r.set == last)
+                    .filter(|r| td != TrainingData::KeptDemosAndStrictRollouts || r.score > median)
+                    .collect();
+                let mut parts_owned: Vec<Dataset> = Vec::new();
+                for (si, info) in s.summary.rollouts.iter().enumerate() {
+                    let picks: Vec<usize> = chosen
+                        .iter()
+                        .filter(|r| r.set == si)
+                        .map(|r| r.episode)
+                        .collect();
+                    if picks.is_empty() {
+                        continue;
+                    }
+                    let set = data::open(Path::new(&info.path), &ReadOptions::default())?;
+                    parts_owned.push(ts::subset(&set, &picks));
+                }
+                let mut parts = vec![&kept_demos];
+                parts.extend(parts_owned.iter());
+                let ds = ts::combine(&parts)?;
+                let n = ds.episodes.len() - kept_demos.episodes.len();
+                // Light: the rollouts' frames count a quarter of a demo's.
+                let weights = (td == TrainingData::KeptDemosAndLightRollouts).then(|| {
+                    ds.episodes
+                        .iter()
+                        .enumerate()
+                        .map(|(i, e)| {
+                            vec![
+                                if i < kept_demos.episodes.len() {
+                                    1.0
+                                } else {
+                                    0.25
+                                };
+                                e.len
+                            ]
+                        })
+                        .collect::<Vec<_>>()
+                });
+                (ds, weights, s.summary.kept_per_strategy(), n, false)
             }
         };
         let req = self.request(ckpts, flag, if flag { None } else { init })?;
