@@ -144,6 +144,8 @@ pub enum SelectArg {
     Loss,
     /// Highest held-out AUROC.
     Auc,
+    /// Lowest held-out BCE after refitting only the output bias (calibration-free).
+    LossRefit,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -183,6 +185,7 @@ impl CurateOptions {
             select: match self.select {
                 SelectArg::Loss => Selection::Loss,
                 SelectArg::Auc => Selection::Auc,
+                SelectArg::LossRefit => Selection::LossRefit,
             },
             level: match self.level {
                 LevelArg::Episode => Level::Episode,

@@ -47,6 +47,12 @@ pub enum Selection {
     /// classifier: of rollout probabilities). Ranking only, so a classifier is
     /// not penalised for the held-out checkpoint's different success rate.
     Auc,
+    /// Lowest held-out BCE after refitting only the output bias on the
+    /// held-out states: calibration-free, so a shift of success rate between
+    /// checkpoints does not decide, but spread and ranking still do (step
+    /// classifier; the trajectory classifier falls back to plain BCE).
+    #[serde(rename = "loss-refit")]
+    LossRefit,
 }
 
 /// The tagged form [`Threshold`] is written in.

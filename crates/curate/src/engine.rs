@@ -220,7 +220,12 @@ fn train_candidate(
             trainer.step(&model, &bx[..b * dims], &by[..b], &bw[..b], &mut rng);
             opt.update(&mut model, &trainer.grads);
         }
-        let loss = model.mean_bce(&val.states, &val.labels);
+        let loss = if cfg.select == Selection::LossRefit {
+            model.logits(&val.states, &mut val_probs);
+            crate::selection::bias_refit_bce(&val_probs, &val.labels)
+        } else {
+            model.mean_bce(&val.states, &val.labels)
+        };
         curve.push(loss);
         let auc = (cfg.select == Selection::Auc).then(|| {
             model.predict(&val.states, &mut val_probs);

@@ -137,6 +137,22 @@ impl Mlp {
         }
     }
 
+    /// Logits of `states` (rows of `input_dims()` values).
+    pub fn logits(&self, states: &[f32], out: &mut [f32]) {
+        let d = self.input_dims();
+        if self.is_h8() {
+            for (x, z) in states.chunks_exact(d).zip(out.iter_mut()) {
+                *z = self.logit_h8(x);
+            }
+            return;
+        }
+        let widest = *self.sizes.iter().max().unwrap_or(&1);
+        let mut scratch = vec![0f32; 2 * widest];
+        for (x, z) in states.chunks_exact(d).zip(out.iter_mut()) {
+            *z = self.logit_one(x, &mut scratch);
+        }
+    }
+
     /// Mean unweighted BCE over `states` with `labels` (soft labels allowed).
     pub fn mean_bce(&self, states: &[f32], labels: &[f32]) -> f64 {
         let d = self.input_dims();

@@ -76,3 +76,65 @@ pub fn auroc(scores: &[f32], labels: &[f32]) -> f64 {
     }
     (rank_sum - positives * (positives + 1.0) / 2.0) / (positives * negatives)
 }
+
+/// Held-out BCE after refitting only the output bias on the held-out states:
+/// min over b of mean BCE(σ(z + b), y). A classifier is then not charged for
+/// the held-out checkpoint's different success rate (a shift of the base
+/// rate moves the best bias, not the ranking), only for how well its logits
+/// separate and spread. Newton's method on the one-dimensional convex loss.
+pub fn bias_refit_bce(logits: &[f32], labels: &[f32]) -> f64 {
+    let n = logits.len().max(1) as f64;
+    let loss = |b: f64| -> f64 {
+        logits
+            .iter()
+            .zip(labels)
+            .map(|(&z, &y)| {
+                let t = z as f64 + b;
+                // BCE with logits, stably: max(t, 0) − t·y + ln(1 + e^−|t|).
+                t.max(0.0) - t * y as f64 + (-t.abs()).exp().ln_1p()
+            })
+            .sum::<f64>()
+            / n
+    };
+    let mut b = 0.0f64;
+    for _ in 0..20 {
+        let (mut g, mut h) = (0.0f64, 0.0f64);
+        for (&z, &y) in logits.iter().zip(labels) {
+            let p = 1.0 / (1.0 + (-(z as f64 + b)).exp());
+            g += p - y as f64;
+            h += p * (1.0 - p);
+        }
+        if h <= 1e-12 {
+            break;
+        }
+        let step = g / h;
+        b -= step.clamp(-5.0, 5.0);
+        if step.abs() < 1e-9 {
+            break;
+        }
+    }
+    loss(b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refitting_the_bias_forgives_a_base_rate_shift_only() {
+        // Perfectly ranked logits, shifted far off: plain BCE is poor, the
+        // refit one is as good as the unshifted.
+        let labels: Vec<f32> = (0..100).map(|i| (i % 2) as f32).collect();
+        let good: Vec<f32> = labels
+            .iter()
+            .map(|&y| if y > 0.5 { 2.0 } else { -2.0 })
+            .collect();
+        let shifted: Vec<f32> = good.iter().map(|z| z - 3.0).collect();
+        let refit_good = bias_refit_bce(&good, &labels);
+        assert!((bias_refit_bce(&shifted, &labels) - refit_good).abs() < 1e-6);
+        // A constant logit refits to the base rate's BCE (ln 2 here).
+        let flat = vec![-4.0f32; 100];
+        assert!((bias_refit_bce(&flat, &labels) - std::f64::consts::LN_2).abs() < 1e-6);
+        assert!(refit_good < 0.2);
+    }
+}

@@ -329,3 +329,43 @@ fn the_verdict_tells_signal_from_noise() {
     let r = curate_sets(&demos, &shuffled, &fast());
     assert_eq!(r.signal.verdict, Verdict::NoSignal, "{:?}", r.signal);
 }
+
+/// The calibration-free rule (bias refit on the held-out states), measured
+/// against the paper's rule on the ground truth. Printed, and checked only
+/// for what holds: it ranks the strategies apart (every reliable demo above
+/// every unreliable one). Where γ then falls is the finding (see
+/// docs/experiments.md): it is not the default.
+#[test]
+fn loss_refit_selection_on_the_ground_truth() {
+    for seed in [11, 12] {
+        let cfg = SyntheticConfig::two_strategies(seed);
+        let refit = CurateConfig {
+            select: Selection::LossRefit,
+            ..fast()
+        };
+        let (demos, sets) = generate(&cfg);
+        let r = curate_sets(&demos, &sets, &refit);
+        let p = curate_sets(&demos, &sets, &fast());
+        let rates = keep_rates(&cfg, &refit);
+        let paper = keep_rates(&cfg, &fast());
+        let chosen = |r: &demo_score_curate::CurateResult| {
+            (r.chosen, r.candidates[r.chosen].best_epoch, r.gamma)
+        };
+        eprintln!(
+            "seed {seed}: loss-refit keeps {rates:?} (candidate, epoch, γ = {:?}), the paper's loss {paper:?} ({:?})",
+            chosen(&r),
+            chosen(&p)
+        );
+        let (mut reliable_min, mut unreliable_max) = (f32::MAX, f32::MIN);
+        for (score, ep) in r.demo_scores.iter().zip(&demos.episodes) {
+            match ep.strategy.as_deref() {
+                Some("reliable") => reliable_min = reliable_min.min(*score),
+                _ => unreliable_max = unreliable_max.max(*score),
+            }
+        }
+        assert!(
+            reliable_min > unreliable_max,
+            "seed {seed}: {reliable_min} vs {unreliable_max}"
+        );
+    }
+}
