@@ -278,6 +278,14 @@ fn bench_sim(a: SimBenchArgs) -> Result<(), CliError> {
 }
 
 fn main() -> ExitCode {
+    // A corrupt file that makes a dependency panic is caught by the reader
+    // and reported as bad input; its panic message would only confuse.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !demo_score_data::panic_is_quiet() {
+            default_hook(info);
+        }
+    }));
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(a) => inspect::run(&a.path, a.json, a.success_reward, a.labels),

@@ -112,6 +112,26 @@ impl DataError {
 /// The crate's result type.
 pub type Result<T, E = DataError> = std::result::Result<T, E>;
 
+thread_local! {
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Run `f`, catching a panic inside a dependency (which the caller turns
+/// into an error) and telling [`panic_is_quiet`] to hold back its message.
+pub(crate) fn quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+    QUIET.with(|q| q.set(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET.with(|q| q.set(false));
+    r
+}
+
+/// Whether the panic now being raised on this thread is one a reader
+/// catches and reports as bad input. A binary's panic hook can skip printing
+/// those, so a corrupt file gives one clean error line, not a panic message.
+pub fn panic_is_quiet() -> bool {
+    QUIET.with(|q| q.get())
+}
+
 /// Shorthand: a bad-input error at `file`.
 pub(crate) fn bad_file<T>(file: impl AsRef<Path>, message: impl Into<String>) -> Result<T> {
     Err(DataError::bad(Location::file(file), message))

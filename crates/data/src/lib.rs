@@ -39,7 +39,7 @@ pub mod lerobot;
 mod model;
 pub mod rng;
 
-pub use error::{DataError, Location, Result};
+pub use error::{panic_is_quiet, DataError, Location, Result};
 pub use model::{Dataset, Episode, FeatureSpec, Format};
 pub mod aloha;
 mod h5;

@@ -301,3 +301,20 @@ fn non_positive_fps_is_refused() {
         assert_mentions(&read_err(&ds), &["info.json", "'fps'", "must be positive"]);
     }
 }
+
+/// A parquet file whose metadata makes the parquet crate assert (found by
+/// the fuzzer: negative column offsets) is bad input naming the file.
+#[test]
+fn parquet_that_makes_the_reader_assert_is_bad_input() {
+    let (_d, ds) = scratch_copy("lerobot_v3");
+    let target = ds.join("data/chunk-000/file-000.parquet");
+    std::fs::copy(fixture("fuzz/data_negative_offset.parquet"), &target).unwrap();
+    assert_mentions(
+        &read_err(&ds),
+        &["file-000.parquet", "not a readable parquet file"],
+    );
+    assert!(
+        !demo_score_data::panic_is_quiet(),
+        "the quiet flag is reset after the read"
+    );
+}

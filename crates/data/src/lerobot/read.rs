@@ -70,7 +70,7 @@ pub fn read_parquet(path: &Path) -> Result<RecordBatch> {
     // The parquet crate asserts on some corrupt metadata (negative column
     // offsets) instead of returning an error: a corrupt file is bad input,
     // never a crash.
-    std::panic::catch_unwind(|| read_parquet_unguarded(path)).unwrap_or_else(|p| {
+    crate::error::quietly(|| read_parquet_unguarded(path)).unwrap_or_else(|p| {
         let why = p
             .downcast_ref::<&str>()
             .map(|s| s.to_string())
