@@ -354,8 +354,12 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             );
         }
         println!(
-            "successful rollouts kept {} / {}",
-            s.successful_rollouts_kept, s.successful_rollouts
+            "successful rollouts kept {} / {}{}",
+            s.successful_rollouts_kept,
+            s.successful_rollouts,
+            s.kept_rollouts_distance_to_demos
+                .map(|d| format!(" (median distance to the demos {d:.2}; 1 = as close as a demo is to the others)"))
+                .unwrap_or_default()
         );
         if let Some(w) = s.extrapolation_warning() {
             eprintln!("{w}");

@@ -135,6 +135,9 @@ fn lerobot_end_to_end() {
         s["candidates"][0]["best_held_out_skill"].as_f64().is_some(),
         "{s}"
     );
+    // Coverage reversed: how far the kept successful rollouts lie from the demos.
+    let d = s["kept_rollouts_distance_to_demos"].as_f64().unwrap();
+    assert!(d > 0.0 && d < 10.0, "{d}");
     assert_eq!(s["seed"], 1);
     for f in [
         "scores.json",

@@ -37,6 +37,32 @@ pub struct RolloutScore {
     pub score: f32,
     /// Whether it is kept (score above γ).
     pub keep: bool,
+    /// Median distance of its frames to the nearest demo frame, in units of
+    /// the demos' own spacing (coverage reversed: 1 = as close as one demo is
+    /// to the others; far rollouts show the policy doing what no demo did).
+    pub distance_to_demos: f32,
+}
+
+/// Fill each successful rollout's distance to the demos.
+fn rollout_distances(set_m: &[StateMatrix], scores: &mut [RolloutScore], demos: &StateMatrix) {
+    if scores.is_empty() || demos.episodes() < 2 {
+        return;
+    }
+    let mut all = StateMatrix {
+        dims: demos.dims,
+        values: Vec::new(),
+        offsets: vec![0],
+    };
+    for r in scores.iter() {
+        let m = &set_m[r.set];
+        all.values.extend_from_slice(m.episode(r.episode));
+        all.offsets
+            .push(all.offsets.last().unwrap_or(&0) + m.episode_len(r.episode));
+    }
+    let c = coverage(&all, demos);
+    for (r, d) in scores.iter_mut().zip(&c.distance) {
+        r.distance_to_demos = *d;
+    }
 }
 
 /// A kept policy-training window of a demo (`level = chunk`).
@@ -453,10 +479,12 @@ pub fn curate(
                         episode: e,
                         score,
                         keep: score > gamma,
+                        distance_to_demos: f32::NAN,
                     });
                 }
             }
         }
+        rollout_distances(&set_m, &mut rollout_scores, &demo_m);
         return Ok(CurateResult {
             gamma,
             chosen,
@@ -552,10 +580,12 @@ pub fn curate(
                     episode: e,
                     score,
                     keep: score > gamma,
+                    distance_to_demos: f32::NAN,
                 });
             }
         }
     }
+    pool.install(|| rollout_distances(&set_m, &mut rollout_scores, &demo_m));
     Ok(CurateResult {
         gamma,
         chosen,

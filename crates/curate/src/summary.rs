@@ -165,6 +165,11 @@ pub struct ScoresSummary {
     pub successful_rollouts_kept: usize,
     /// Per strategy label: kept and dropped successful rollouts.
     pub successful_rollouts_per_strategy: BTreeMap<String, RolloutKeep>,
+    /// Median distance to the demos of the kept successful rollouts, in
+    /// units of the demos' spacing (how far from the demos the rollouts
+    /// that Algorithm 1 adds lie); absent when none is kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kept_rollouts_distance_to_demos: Option<f32>,
     /// Chunk level: training windows in all.
     pub windows_total: usize,
     /// Chunk level: windows kept.
@@ -220,6 +225,18 @@ pub struct RolloutRow {
     pub score: f32,
     /// Kept (score above γ)?
     pub keep: bool,
+    /// Median distance of its frames to the demos, in units of the demos'
+    /// own spacing (absent in files written before it was measured).
+    #[serde(default = "nan", deserialize_with = "f32_or_nan")]
+    pub distance_to_demos: f32,
+}
+
+fn nan() -> f32 {
+    f32::NAN
+}
+
+fn f32_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
+    Ok(Option::<f32>::deserialize(d)?.unwrap_or(f32::NAN))
 }
 
 /// A kept policy-training window: `(episode_index, start, end)`.
@@ -278,6 +295,7 @@ impl ScoresFile {
                 episode: s.episode,
                 score: s.score,
                 keep: s.keep,
+                distance_to_demos: s.distance_to_demos,
             })
             .collect();
         let kept_windows = (r.windows_total > 0).then(|| {
@@ -438,6 +456,16 @@ impl ScoresSummary {
             successful_rollouts: r.rollout_scores.len(),
             successful_rollouts_kept: rollouts_kept,
             successful_rollouts_per_strategy,
+            kept_rollouts_distance_to_demos: {
+                let mut d: Vec<f32> = r
+                    .rollout_scores
+                    .iter()
+                    .filter(|s| s.keep && s.distance_to_demos.is_finite())
+                    .map(|s| s.distance_to_demos)
+                    .collect();
+                d.sort_by(f32::total_cmp);
+                d.get(d.len() / 2).copied()
+            },
             windows_total: r.windows_total,
             windows_kept: r.kept_windows.len(),
             coverage: CoverageSummary {

@@ -509,13 +509,16 @@ impl Ctx<'_> {
         )?;
         let s = &w.summary;
         (self.log)(&format!(
-            "curate {}: γ = {:.3}, kept {} / {} demos, {} / {} successful rollouts",
+            "curate {}: γ = {:.3}, kept {} / {} demos, {} / {} successful rollouts (median distance to the demos {})",
             curation.dir_name(),
             s.gamma,
             s.demos_kept,
             s.demos_total,
             s.successful_rollouts_kept,
-            s.successful_rollouts
+            s.successful_rollouts,
+            s.kept_rollouts_distance_to_demos
+                .map(|d| format!("{d:.2}"))
+                .unwrap_or_else(|| "—".into())
         ));
         (self.log)(&format!(
             "curate {}: {}",
