@@ -277,12 +277,22 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
                     result,
                 });
             }
+            // The aggregate after every finished run, so a long benchmark
+            // shows where it stands (and a stopped one keeps its tables).
+            write_aggregate(&root, b, &rows)?;
         }
     }
+    write_aggregate(&root, b, &rows)
+}
+
+/// This invocation's rows plus the earlier invocations' (other mixture ×
+/// seed folders under `root`), written as the benchmark's tables.
+fn write_aggregate(root: &Path, b: &BenchConfig, ran_rows: &[BenchRow]) -> Result<String> {
+    let mut rows = ran_rows.to_vec();
     let ran: Vec<(String, u64)> = rows.iter().map(|r| (r.mixture.clone(), r.seed)).collect();
-    rows.extend(earlier_rows(&root, &ran)?);
+    rows.extend(earlier_rows(root, &ran)?);
     rows.sort_by(|a, b| (&a.mixture, a.seed).cmp(&(&b.mixture, b.seed)));
-    write(&root, b, &rows)
+    write(root, b, &rows)
 }
 
 /// Results of mixture × seed folders under `root` that this invocation did
