@@ -126,6 +126,7 @@ pub fn render(root: &Path, md_out: &Path, html_out: Option<&Path>, command: &str
         s = inp.bench.scale.name(),
         c = esc(command)
     );
+    let keeps = keep_rates(&inp.bench);
     let tmp = tempfile_dir(html_out)?;
     for (m, aggs) in by_mix {
         let stem = tmp.join(format!(
@@ -152,6 +153,32 @@ pub fn render(root: &Path, md_out: &Path, html_out: Option<&Path>, command: &str
             .map_err(|e| Error::runtime(e.to_string()))?;
         html.push_str(&format!("<h2>{}</h2>", esc(m)));
         html.push_str(&svg[svg.find("<svg").unwrap_or(0)..]);
+        // Keep rate per strategy of each method that selects demos, summed
+        // over seeds: a table (a chart of method × strategy bars is unreadable).
+        let rows: Vec<String> = keeps
+            .iter()
+            .filter(|((mix, method), _)| mix == m && method.selects_demos())
+            .map(|((_, method), per)| {
+                let cells: String = per
+                    .iter()
+                    .map(|(strategy, (k, n))| {
+                        format!(
+                            "{} {k}/{n} ({:.0}%)",
+                            esc(strategy),
+                            100.0 * *k as f64 / (*n).max(1) as f64
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                format!("<tr><td>{method}</td><td>{cells}</td></tr>")
+            })
+            .collect();
+        if !rows.is_empty() {
+            html.push_str(&format!(
+                "<h3>Demos kept per strategy (all seeds)</h3><table border=\"1\" cellpadding=\"4\" style=\"border-collapse:collapse\"><tr><th>method</th><th>kept / total per strategy</th></tr>{}</table>",
+                rows.concat()
+            ));
+        }
     }
     let _ = std::fs::remove_dir_all(&tmp);
     html.push_str(&format!(
@@ -232,6 +259,15 @@ mod tests {
         );
         let page = std::fs::read_to_string(&html).unwrap();
         assert!(page.contains("<svg") && page.contains("Rendered by"));
+        assert_eq!(
+            page.matches("<svg").count(),
+            1,
+            "a success chart per mixture"
+        );
+        assert!(
+            page.contains("<td>demo-score-demos</td><td>narrow 1/10 (10%)</td>"),
+            "{page}"
+        );
         let left: Vec<_> = std::fs::read_dir(dir.path())
             .unwrap()
             .map(|e| e.unwrap().file_name())
