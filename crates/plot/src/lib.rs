@@ -163,6 +163,9 @@ fn draw_bars<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, c: &BarChart) -> 
         })
         .y_desc(c.y_label)
         .label_style(("sans-serif", 13))
+        // Many bars: smaller bar names, so neighbours do not overlap.
+        .x_label_style(("sans-serif", (13 * 9 / n.max(9)).max(8) as u32))
+        .axis_desc_style(("sans-serif", 14))
         .draw()
         .map_err(err)?;
     for (i, (_, v, lo, hi)) in c.bars.iter().enumerate() {
