@@ -84,7 +84,7 @@ pub fn run(a: DemoArgs) -> Result<(), CliError> {
         force: vec![],
         config_files: vec![],
     };
-    let results = p.run(&|line| eprintln!("[pipeline] {line}"))?;
+    let results = p.run(&crate::pipeline::log)?;
     crate::pipeline::print_summary(&a.out, &results);
     Ok(())
 }

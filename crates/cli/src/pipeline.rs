@@ -179,7 +179,8 @@ impl PipelineArgs {
     }
 }
 
-fn log(line: &str) {
+/// One progress line of a pipeline run, on stderr.
+pub fn log(line: &str) {
     eprintln!("[pipeline] {line}");
 }
 

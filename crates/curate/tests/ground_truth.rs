@@ -38,6 +38,22 @@ fn keep_rates(cfg: &SyntheticConfig, ccfg: &CurateConfig) -> BTreeMap<String, f3
         .collect()
 }
 
+/// (lowest reliable demo score, highest unreliable one): the strategies are
+/// ranked apart when the first is above the second.
+fn score_bounds(
+    r: &demo_score_curate::CurateResult,
+    demos: &demo_score_data::Dataset,
+) -> (f32, f32) {
+    let (mut reliable_min, mut unreliable_max) = (f32::MAX, f32::MIN);
+    for (score, ep) in r.demo_scores.iter().zip(&demos.episodes) {
+        match ep.strategy.as_deref() {
+            Some("reliable") => reliable_min = reliable_min.min(*score),
+            _ => unreliable_max = unreliable_max.max(*score),
+        }
+    }
+    (reliable_min, unreliable_max)
+}
+
 fn fast() -> CurateConfig {
     // Fewer epochs than the paper's 3000, with a larger step, to keep tests fast.
     CurateConfig {
@@ -67,13 +83,7 @@ fn auroc_selection_ranks_the_strategies_apart_and_reports_its_choice() {
     let r = curate_sets(&demos, &sets, &ccfg);
     // AUROC judges ranking only, so the check is the ranking: every reliable
     // demo above every unreliable one. (Where γ falls is the threshold's job.)
-    let (mut reliable_min, mut unreliable_max) = (f32::MAX, f32::MIN);
-    for (score, ep) in r.demo_scores.iter().zip(&demos.episodes) {
-        match ep.strategy.as_deref() {
-            Some("reliable") => reliable_min = reliable_min.min(*score),
-            _ => unreliable_max = unreliable_max.max(*score),
-        }
-    }
+    let (reliable_min, unreliable_max) = score_bounds(&r, &demos);
     assert!(
         reliable_min > unreliable_max,
         "{reliable_min} vs {unreliable_max}"
@@ -356,13 +366,7 @@ fn loss_refit_selection_on_the_ground_truth() {
             chosen(&r),
             chosen(&p)
         );
-        let (mut reliable_min, mut unreliable_max) = (f32::MAX, f32::MIN);
-        for (score, ep) in r.demo_scores.iter().zip(&demos.episodes) {
-            match ep.strategy.as_deref() {
-                Some("reliable") => reliable_min = reliable_min.min(*score),
-                _ => unreliable_max = unreliable_max.max(*score),
-            }
-        }
+        let (reliable_min, unreliable_max) = score_bounds(&r, &demos);
         assert!(
             reliable_min > unreliable_max,
             "seed {seed}: {reliable_min} vs {unreliable_max}"

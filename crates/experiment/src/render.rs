@@ -15,6 +15,7 @@ use crate::bench::BenchResults;
 use crate::error::{Error, Result};
 use crate::method::Method;
 use crate::pipeline::RunRecord;
+use crate::report::{esc, inline_svg};
 use crate::results::read_json;
 
 /// What [`render`] read, for the page.
@@ -98,12 +99,6 @@ fn markdown(root: &Path, inp: &Inputs, command: &str) -> String {
     md
 }
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
-
 /// Render the bench at `root` (`OUT/TASK/SCALE`) into `md_out` and, when
 /// given, a self-contained `html_out`; `command` is recorded on the page.
 pub fn render(root: &Path, md_out: &Path, html_out: Option<&Path>, command: &str) -> Result<()> {
@@ -149,10 +144,8 @@ pub fn render(root: &Path, md_out: &Path, html_out: Option<&Path>, command: &str
             },
         )
         .map_err(Error::runtime)?;
-        let svg = std::fs::read_to_string(stem.with_extension("svg"))
-            .map_err(|e| Error::runtime(e.to_string()))?;
         html.push_str(&format!("<h2>{}</h2>", esc(m)));
-        html.push_str(&svg[svg.find("<svg").unwrap_or(0)..]);
+        html.push_str(&inline_svg(&stem.with_extension("svg")));
         // Keep rate per strategy of each method that selects demos, summed
         // over seeds: a table (a chart of method × strategy bars is unreadable).
         let rows: Vec<String> = keeps

@@ -87,14 +87,15 @@ fn by_success(ds: &Dataset, pc: &(Vec<f64>, Vec<f64>)) -> Vec<(String, Vec<plot:
     vec![("success".into(), ok), ("failure".into(), fail)]
 }
 
-fn esc(s: &str) -> String {
+/// `s` escaped for HTML text.
+pub(crate) fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
 }
 
 /// The SVG text of a chart, without its XML prolog, to inline.
-fn inline_svg(path: &Path) -> String {
+pub(crate) fn inline_svg(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     match text.find("<svg") {
         Some(i) => text[i..].to_string(),
