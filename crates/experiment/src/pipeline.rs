@@ -257,26 +257,41 @@ impl Ctx<'_> {
         Ok(self.demos.as_ref().expect("read above"))
     }
 
-    /// The rollout sets of every base checkpoint, in step order.
-    fn rollout_sets(&mut self) -> Result<Vec<(usize, PathBuf, Dataset)>> {
-        let steps: Vec<usize> = self
-            .graph
+    fn rollout_steps(&self) -> Vec<usize> {
+        self.graph
             .nodes
             .iter()
             .filter_map(|n| match n.job {
                 Job::RollOut { step, .. } => Some(step),
                 _ => None,
             })
-            .collect();
-        let mut out = Vec::new();
-        for step in steps {
-            let p = self.path(&crate::stage::rollouts_id(step));
+            .collect()
+    }
+
+    /// Read every base checkpoint's rollouts from disk, once per invocation.
+    fn load_rollouts(&mut self) -> Result<()> {
+        for step in self.rollout_steps() {
             if let std::collections::btree_map::Entry::Vacant(e) = self.rollouts.entry(step) {
+                let p = self.p.out.join(crate::stage::rollouts_id(step));
                 e.insert(data::open(&p, &ReadOptions::default())?);
             }
-            out.push((step, p, self.rollouts[&step].clone()));
         }
-        Ok(out)
+        Ok(())
+    }
+
+    /// The rollout sets of every base checkpoint, in step order (after
+    /// [`Ctx::load_rollouts`]), borrowed rather than copied.
+    fn rollout_sets(&self) -> Vec<(usize, PathBuf, &Dataset)> {
+        self.rollout_steps()
+            .into_iter()
+            .map(|s| {
+                (
+                    s,
+                    self.path(&crate::stage::rollouts_id(s)),
+                    &self.rollouts[&s],
+                )
+            })
+            .collect()
     }
 
     fn collect_demos(&mut self, task: &str, mixture: &str, seed: u64, out: &Path) -> Result<()> {
@@ -431,9 +446,11 @@ impl Ctx<'_> {
     /// A checkpoint whose rollouts all failed (or all succeeded) cannot train
     /// or validate a success classifier: it is left out.
     fn curate(&mut self, curation: crate::method::Curation, out: &Path) -> Result<()> {
-        let sets = self.rollout_sets()?;
-        let usable: Vec<&(usize, PathBuf, Dataset)> = sets
-            .iter()
+        self.load_rollouts()?;
+        let demos = self.demos()?.clone();
+        let sets = self.rollout_sets();
+        let usable: Vec<(usize, PathBuf, &Dataset)> = sets
+            .into_iter()
             .filter(|(_, _, d)| has_both_outcomes(d))
             .collect();
         if usable.len() < 2 {
@@ -462,7 +479,7 @@ impl Ctx<'_> {
                 .collect(),
             None => Vec::new(),
         };
-        let used: Vec<&(usize, PathBuf, Dataset)> = if curation.rollouts_per_checkpoint().is_some()
+        let used: Vec<(usize, PathBuf, &Dataset)> = if curation.rollouts_per_checkpoint().is_some()
         {
             if subsampled.len() < 2 {
                 return Err(Error::runtime(format!(
@@ -471,12 +488,14 @@ impl Ctx<'_> {
                     subsampled.len()
                 )));
             }
-            subsampled.iter().collect()
+            subsampled
+                .iter()
+                .map(|(s, p, d)| (*s, p.clone(), d))
+                .collect()
         } else {
             used.to_vec()
         };
         let cfg = curation.config(&self.cfg().curate_config());
-        let demos = self.demos()?.clone();
         let named: Vec<RolloutSet> = used
             .iter()
             .map(|(_, p, d)| RolloutSet {
@@ -555,8 +574,9 @@ impl Ctx<'_> {
                 false,
             ),
             TrainingData::DemosAndSuccessfulRollouts => {
+                self.load_rollouts()?;
                 let succ: Vec<Dataset> = self
-                    .rollout_sets()?
+                    .rollout_sets()
                     .iter()
                     .map(|(_, _, d)| ts::successes(d))
                     .collect();
@@ -571,13 +591,10 @@ impl Ctx<'_> {
                 for e in &mut d.episodes {
                     e.success = Some(1.0);
                 }
-                let sets: Vec<Dataset> = self
-                    .rollout_sets()?
-                    .into_iter()
-                    .map(|(_, _, d)| d)
-                    .collect();
+                self.load_rollouts()?;
+                let sets = self.rollout_sets();
                 let mut parts = vec![&d];
-                parts.extend(sets.iter());
+                parts.extend(sets.iter().map(|(_, _, s)| *s));
                 let ds = ts::combine(&parts)?;
                 let n = ds.episodes.len() - demos.episodes.len();
                 (ds, None, ts::kept_per_strategy(&demos, None), n, true)
@@ -810,7 +827,9 @@ impl Ctx<'_> {
 
     fn report(&mut self, started: Instant) -> Result<Vec<MethodResult>> {
         let out = self.p.out.clone();
-        let sets = self.rollout_sets()?;
+        self.load_rollouts()?;
+        let demos = self.demos()?.clone();
+        let sets = self.rollout_sets();
         let rates: Vec<CheckpointRollouts> = sets
             .iter()
             .map(|(step, _, d)| CheckpointRollouts {
@@ -931,8 +950,7 @@ impl Ctx<'_> {
                     .map(|c| (*m, out.join("curate").join(c.dir_name())))
             })
             .collect();
-        let demos = self.demos()?.clone();
-        let set_data: Vec<(PathBuf, Dataset)> = sets.into_iter().map(|(_, p, d)| (p, d)).collect();
+        let set_data: Vec<(PathBuf, &Dataset)> = sets.into_iter().map(|(_, p, d)| (p, d)).collect();
         crate::report::write(&out, &demos, &set_data, &curated, &results, &cfg)?;
         Ok(results)
     }

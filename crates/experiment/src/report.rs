@@ -110,7 +110,7 @@ pub(crate) fn inline_svg(path: &Path) -> String {
 pub fn write(
     out: &Path,
     demos: &Dataset,
-    sets: &[(PathBuf, Dataset)],
+    sets: &[(PathBuf, &Dataset)],
     curated: &BTreeMap<Method, PathBuf>,
     results: &[MethodResult],
     cfg: &PipelineConfig,
