@@ -6,14 +6,14 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint
+.PHONY: setup demo test python test-python bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint
 
 setup: $(STAMP)
 
-$(STAMP): tools/requirements.txt tools/requirements-libtorch.txt tools/requirements-mujoco.txt
+$(STAMP): tools/requirements.txt tools/requirements-libtorch.txt tools/requirements-mujoco.txt python/requirements-test.txt
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -r tools/requirements.txt
+	$(VENV)/bin/python -m pip install --quiet -r tools/requirements.txt -r python/requirements-test.txt
 	# LibTorch for tch: the torch wheel's CPU libraries plus the two CUDA runtime
 	# stubs libtorch_cpu.so links against (not the 3 GB CUDA stack; see the file).
 	$(VENV)/bin/python -m pip install --quiet --no-deps -r tools/requirements-libtorch.txt
@@ -32,6 +32,17 @@ demo: setup
 
 test: setup
 	cargo test --workspace
+	$(MAKE) test-python
+
+# The Python package (python/), built in place into .venv with the dev profile
+# (it reuses what `cargo test` compiled). Users install it with `pip install ./python`.
+python: setup
+	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --quiet --manifest-path python/Cargo.toml
+
+# pytest of the Python package; DEMO_SCORE_BIN lets it compare against the CLI.
+test-python: python
+	cargo build --quiet -p demo-score
+	DEMO_SCORE_BIN=$(abspath target/debug/demo-score) $(VENV)/bin/python -m pytest -q python/tests
 
 bench-io: setup
 	cargo run --release -p demo-score -- bench io

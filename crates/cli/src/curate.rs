@@ -4,11 +4,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Args;
-use demo_score_curate::output::{write_outputs, OutputOptions};
-use demo_score_curate::{
-    curate, ClassifierKind, CurateConfig, Level, RolloutSet, Selection, Threshold,
-};
-use demo_score_data::{self as data, ReadOptions};
+use demo_score_curate::job::InputPaths;
+use demo_score_curate::output::OutputOptions;
+use demo_score_curate::{ClassifierKind, CurateConfig, Level, Selection, Threshold};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::exit::CliError;
@@ -207,59 +205,23 @@ impl CurateOptions {
 
 pub fn run(a: CurateArgs) -> Result<(), CliError> {
     let cfg = a.options.config()?;
-    if let Some(r) = a.success_reward {
-        if !r.is_finite() {
-            return Err(CliError::bad_input(format!(
-                "--success-reward must be a finite reward, got {r}"
-            )));
-        }
-    }
-    let set_paths: Vec<PathBuf> = a.rollouts.iter().chain(a.val.iter()).cloned().collect();
-    if !a.labels.is_empty() && a.labels.len() != set_paths.len() {
-        return Err(CliError::bad_input(format!(
-            "--labels: give one CSV per rollout set ({} sets, {} CSVs)",
-            set_paths.len(),
-            a.labels.len()
-        )));
-    }
-    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("--demos", a.demos.as_path())];
-    inputs.extend(a.rollouts.iter().map(|p| ("--rollouts", p.as_path())));
-    inputs.extend(a.val.iter().map(|p| ("--val", p.as_path())));
-    inputs.extend(a.labels.iter().map(|p| ("--labels", p.as_path())));
-    data::atomic::refuse_overlap("--out", &a.out, &inputs)?;
-    refuse_repeated_sets(&set_paths)?;
-    let demos = data::open(&a.demos, &ReadOptions::default())?;
-    let mut sets = Vec::new();
-    for (i, p) in set_paths.iter().enumerate() {
-        let opts = ReadOptions {
-            success_reward: a.success_reward,
-            labels_csv: a.labels.get(i).cloned(),
-        };
-        sets.push(data::open(p, &opts)?);
-    }
-    let named: Vec<RolloutSet> = set_paths
-        .iter()
-        .zip(&sets)
-        .map(|(p, d)| RolloutSet {
-            name: p.display().to_string(),
-            data: d,
-        })
-        .collect();
-    let (train, val): (&[RolloutSet], Option<&RolloutSet>) =
-        if a.val.is_some() || (cfg.cross_val && named.len() >= 2) {
-            (&named[..named.len() - 1], named.last())
-        } else {
-            (&named[..], None)
-        };
+    let paths = InputPaths {
+        demos: a.demos.clone(),
+        rollouts: a.rollouts.clone(),
+        val: a.val.clone(),
+        labels: a.labels.clone(),
+        success_reward: a.success_reward,
+    };
+    let inputs = paths.open(Some(&a.out))?;
     // Before anything trains: are the rollouts enough?
-    let readiness = demo_score_curate::readiness::check(&named);
+    let readiness = inputs.readiness();
     if !a.json || a.dry_run {
         eprintln!("rollouts per set (held-out last):");
         for line in readiness.lines() {
             eprintln!("{line}");
         }
     }
-    let candidates = if cfg.cross_val { train.len() } else { 1 };
+    let candidates = inputs.candidates(&cfg);
     let multi = MultiProgress::new();
     let style = ProgressStyle::with_template(
         "{prefix:>14} [{bar:30}] {pos}/{len} epochs  {msg}  {per_sec} ETA {eta}",
@@ -278,7 +240,7 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let started = Instant::now();
-    let result = curate(&demos, train, val, &cfg, &|p| {
+    let result = inputs.curate(&cfg, &|p| {
         if let Some(b) = bars.get(p.candidate) {
             b.set_position(p.epoch as u64);
             b.set_message(format!("held-out BCE {:.4}", p.val_loss));
@@ -300,15 +262,7 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             ));
         }
     }
-    let written = write_outputs(
-        &a.out,
-        &demos,
-        &named,
-        a.val.is_some(),
-        &result,
-        &cfg,
-        &OutputOptions { dry_run: a.dry_run },
-    )?;
+    let written = inputs.write(&a.out, &result, &cfg, &OutputOptions { dry_run: a.dry_run })?;
     let s = &written.summary;
     if let Some(w) = &s.warning {
         eprintln!("warning: {w}");
@@ -372,24 +326,6 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             );
         }
         println!("curated in {elapsed:.1} s; outputs in {}", a.out.display());
-    }
-    Ok(())
-}
-
-/// The same rollout folder given twice (say `--val` equal to a `--rollouts`)
-/// would cross-validate a classifier on its own training data.
-fn refuse_repeated_sets(paths: &[PathBuf]) -> Result<(), CliError> {
-    let mut seen: Vec<(PathBuf, &PathBuf)> = Vec::new();
-    for p in paths {
-        let r = data::atomic::resolve(p).unwrap_or_else(|_| p.clone());
-        if let Some((_, first)) = seen.iter().find(|(q, _)| *q == r) {
-            return Err(CliError::bad_input(format!(
-                "{} and {} are the same rollout set: every --rollouts and --val must be a different checkpoint's rollouts",
-                first.display(),
-                p.display()
-            )));
-        }
-        seen.push((r, p));
     }
     Ok(())
 }

@@ -258,6 +258,11 @@ impl CurateConfig {
             })?;
         }
         check(
+            cfg!(feature = "trajectory") || self.classifier != ClassifierKind::Trajectory,
+            "--classifier",
+            || crate::engine::TRAJECTORY_MISSING.into(),
+        )?;
+        check(
             !self.features.iter().any(|f| f.is_empty()),
             "--features",
             || "a feature key is empty".into(),

@@ -13,6 +13,7 @@ use crate::rng::Rng;
 use crate::selection::held_out_criterion;
 pub use crate::selection::{auroc, CandidateReport, Progress};
 use crate::signal::{measure, Signal};
+#[cfg(feature = "trajectory")]
 use crate::traj;
 
 /// (rollout set, episodes in it).
@@ -113,11 +114,11 @@ pub struct CurateResult {
     pub signal: Signal,
 }
 
+/// Why a build without the `trajectory` feature refuses the trajectory classifier.
+pub const TRAJECTORY_MISSING: &str = "the trajectory classifier needs LibTorch, and this build has no `trajectory` feature (the Python package leaves LibTorch out so it never loads a second one beside your torch): run it with the demo-score CLI";
+
 fn bad(ds: &Dataset, message: impl Into<String>) -> DataError {
-    DataError::bad(
-        Location::file(ds.source.clone().unwrap_or_default()),
-        message,
-    )
+    DataError::bad(Location::file(ds.origin()), message)
 }
 
 /// Episode labels of a rollout set, checked: every episode labelled, and both
@@ -127,7 +128,7 @@ fn labels_of(set: &RolloutSet, need_both: bool) -> Result<Vec<f32>, DataError> {
     for ep in &set.data.episodes {
         let l = ep.success.ok_or_else(|| {
             DataError::bad(
-                Location::file(set.data.source.clone().unwrap_or_default())
+                Location::file(set.data.origin())
                     .episode(ep.source_index)
                     .field("success"),
                 "rollout has no success label (use next.success, --success-reward or --labels)",
@@ -164,6 +165,7 @@ struct TrainData {
 }
 
 /// The frames of `episodes` of `m`, as a matrix of their own.
+#[cfg(feature = "trajectory")]
 fn select(m: &StateMatrix, episodes: &[usize]) -> StateMatrix {
     let mut out = StateMatrix {
         dims: m.dims,
@@ -447,61 +449,66 @@ pub fn curate(
         .collect();
 
     if cfg.classifier == ClassifierKind::Trajectory {
-        let inputs = traj::Inputs {
-            demos: &demo_m,
-            sets: &set_m,
-            labels: &labels,
-            candidates: &cand_eps,
-            val: &val_eps,
-            names: &names,
-        };
-        let (chosen, reports, gamma, demo_scores, rollout_probs) =
-            traj::train_and_score(&inputs, cfg, progress)?;
-        let (set, eps) = &cand_eps[chosen];
-        let coverage = coverage(&demo_m, &select(&set_m[*set], eps));
-        let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
-            .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
-            .collect();
-        let (demo_keep, weights, kept_windows, windows_total) =
-            decide(&demo_scores, &step_scores, gamma, cfg);
-        // One "state" per held-out rollout: the trajectory classifier scores rollouts.
-        let (vset, veps) = (&val_eps.0, &val_eps.1);
-        let vp: Vec<f32> = veps.iter().map(|&e| rollout_probs[*vset][e]).collect();
-        let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
-        let offsets: Vec<usize> = (0..=vp.len()).collect();
-        let signal = measure(&vp, &vl, &offsets, cfg.seed);
-        let mut rollout_scores = Vec::new();
-        for (si, probs) in rollout_probs.iter().enumerate() {
-            for (e, &score) in probs.iter().enumerate() {
-                if labels[si][e] >= 0.5 {
-                    rollout_scores.push(RolloutScore {
-                        set: si,
-                        episode: e,
-                        score,
-                        keep: score > gamma,
-                        distance_to_demos: f32::NAN,
-                    });
+        #[cfg(not(feature = "trajectory"))]
+        return Err(bad(demos, TRAJECTORY_MISSING));
+        #[cfg(feature = "trajectory")]
+        {
+            let inputs = traj::Inputs {
+                demos: &demo_m,
+                sets: &set_m,
+                labels: &labels,
+                candidates: &cand_eps,
+                val: &val_eps,
+                names: &names,
+            };
+            let (chosen, reports, gamma, demo_scores, rollout_probs) =
+                traj::train_and_score(&inputs, cfg, progress)?;
+            let (set, eps) = &cand_eps[chosen];
+            let coverage = coverage(&demo_m, &select(&set_m[*set], eps));
+            let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
+                .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
+                .collect();
+            let (demo_keep, weights, kept_windows, windows_total) =
+                decide(&demo_scores, &step_scores, gamma, cfg);
+            // One "state" per held-out rollout: the trajectory classifier scores rollouts.
+            let (vset, veps) = (&val_eps.0, &val_eps.1);
+            let vp: Vec<f32> = veps.iter().map(|&e| rollout_probs[*vset][e]).collect();
+            let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
+            let offsets: Vec<usize> = (0..=vp.len()).collect();
+            let signal = measure(&vp, &vl, &offsets, cfg.seed);
+            let mut rollout_scores = Vec::new();
+            for (si, probs) in rollout_probs.iter().enumerate() {
+                for (e, &score) in probs.iter().enumerate() {
+                    if labels[si][e] >= 0.5 {
+                        rollout_scores.push(RolloutScore {
+                            set: si,
+                            episode: e,
+                            score,
+                            keep: score > gamma,
+                            distance_to_demos: f32::NAN,
+                        });
+                    }
                 }
             }
+            rollout_distances(&set_m, &mut rollout_scores, &demo_m);
+            return Ok(CurateResult {
+                gamma,
+                chosen,
+                candidates: reports,
+                demo_scores,
+                demo_keep,
+                step_scores,
+                weights,
+                kept_windows,
+                windows_total,
+                rollout_scores,
+                normalizer,
+                features: keys.clone(),
+                input_dims: dims,
+                coverage,
+                signal,
+            });
         }
-        rollout_distances(&set_m, &mut rollout_scores, &demo_m);
-        return Ok(CurateResult {
-            gamma,
-            chosen,
-            candidates: reports,
-            demo_scores,
-            demo_keep,
-            step_scores,
-            weights,
-            kept_windows,
-            windows_total,
-            rollout_scores,
-            normalizer,
-            features: keys.clone(),
-            input_dims: dims,
-            coverage,
-            signal,
-        });
     }
 
     let cand_data: Vec<TrainData> = cand_eps
@@ -558,7 +565,7 @@ pub fn curate(
     let demo_probs = pool.install(|| score_states(model, &demo_m));
     if let Some(i) = demo_probs.iter().position(|p| !p.is_finite()) {
         return Err(DataError::bad(
-            Location::file(demos.source.clone().unwrap_or_default()).field(keys.join(",")),
+            Location::file(demos.origin()).field(keys.join(",")),
             format!("the classifier produced a non-finite score at demo frame {i}; the inputs may be badly scaled: try --normalize or a smaller --lr"),
         ));
     }

@@ -67,7 +67,7 @@ pub fn check_same_dims(
         if let (Some(a), Some(b)) = (a, b) {
             if a != b {
                 return Err(DataError::bad(
-                    Location::file(other.source.clone().unwrap_or_default()).field(key.clone()),
+                    Location::file(other.origin()).field(key.clone()),
                     format!(
                         "has {b} dims here but {a} in {}",
                         reference

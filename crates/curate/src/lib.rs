@@ -17,8 +17,9 @@
 //! Everything is deterministic given [`CurateConfig::seed`]. [`curate`]
 //! returns the curation in memory; [`output::write_outputs`] writes the
 //! output folder (scores, filtered datasets, plots) atomically, with
-//! `scores.json` as the typed [`ScoresFile`]. The CLI and the pipeline both
-//! call these two.
+//! `scores.json` as the typed [`ScoresFile`]. The pipeline calls these two;
+//! the CLI's `curate` and the Python package run [`job`], which wraps them
+//! with the input checks a user's own paths need.
 //!
 //! ```
 //! use demo_score_curate::synthetic::{generate, SyntheticConfig};
@@ -45,6 +46,7 @@ pub mod config;
 pub mod coverage;
 pub mod engine;
 pub mod features;
+pub mod job;
 pub mod mlp;
 pub mod output;
 pub mod readiness;
@@ -53,6 +55,7 @@ pub mod selection;
 pub mod signal;
 pub mod summary;
 pub mod synthetic;
+#[cfg(feature = "trajectory")]
 mod traj;
 
 pub use config::{ClassifierKind, ConfigError, CurateConfig, Level, Selection, Threshold};

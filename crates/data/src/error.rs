@@ -89,6 +89,14 @@ impl DataError {
             message: message.into(),
         }
     }
+    /// A bad option (a command-line flag or a Python keyword argument, named
+    /// as the user spelt it): shown as `OPTION: message`.
+    pub fn option(option: impl Into<String>, message: impl Into<String>) -> Self {
+        DataError::BadInput {
+            at: Location::file(option.into()),
+            message: message.into(),
+        }
+    }
     /// An I/O error while doing `context` (name the file in it).
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
         DataError::Io {

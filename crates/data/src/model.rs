@@ -149,6 +149,9 @@ pub struct Dataset {
     /// Format-specific dataset attributes carried through writes
     /// (robomimic `env_args`, LeRobot `robot_type`, ...).
     pub attrs: BTreeMap<String, String>,
+    /// What errors call a dataset that has no `source` file (e.g. `rollouts[2]`
+    /// for arrays handed over from Python).
+    pub label: Option<String>,
 }
 
 impl Dataset {
@@ -163,6 +166,7 @@ impl Dataset {
             other_features: Vec::new(),
             episodes: Vec::new(),
             attrs: BTreeMap::new(),
+            label: None,
         }
     }
 
@@ -176,10 +180,11 @@ impl Dataset {
         self.features.iter().find(|f| f.key == key)
     }
 
-    fn origin(&self) -> PathBuf {
-        self.source
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("<in-memory dataset>"))
+    /// Where the dataset came from, for messages: its file, else its label.
+    pub fn origin(&self) -> PathBuf {
+        self.source.clone().unwrap_or_else(|| {
+            PathBuf::from(self.label.as_deref().unwrap_or("<in-memory dataset>"))
+        })
     }
 
     /// Resolve feature keys to their total width, with an error naming the

@@ -1,0 +1,202 @@
+//! One curation from inputs to outputs: open and check the inputs, curate,
+//! write the output folder. The CLI's `curate` and the Python package both run
+//! exactly this, so a user gets the same checks, the same errors and the same
+//! files from either; each only adds its own progress display and printout.
+//!
+//! [`InputPaths`] names datasets on disk; [`Inputs`] holds them in memory
+//! (opened from paths, or built from arrays by the Python package).
+
+use std::path::{Path, PathBuf};
+
+use demo_score_data::{self as data, atomic, DataError, Dataset, ReadOptions};
+
+use crate::config::CurateConfig;
+use crate::engine::{curate, CurateResult, Progress, RolloutSet};
+use crate::output::{write_outputs, OutputOptions, Written};
+use crate::readiness::{self, Readiness};
+use crate::summary::{ScoresFile, ScoresSummary};
+
+/// The datasets of one curation, by path, as `curate`'s flags give them.
+#[derive(Debug, Clone, Default)]
+pub struct InputPaths {
+    /// The demonstrations to score.
+    pub demos: PathBuf,
+    /// Labelled rollouts, one set per checkpoint in checkpoint order.
+    pub rollouts: Vec<PathBuf>,
+    /// Held-out rollouts (then every `rollouts` set trains a candidate).
+    pub val: Option<PathBuf>,
+    /// One `episode_index,success` CSV per rollout set (rollouts, then val), or none.
+    pub labels: Vec<PathBuf>,
+    /// Label = 1 when an episode's final reward is at least this.
+    pub success_reward: Option<f32>,
+}
+
+impl InputPaths {
+    /// Every rollout set in order, the held-out one last.
+    pub fn sets(&self) -> Vec<&Path> {
+        self.rollouts
+            .iter()
+            .chain(self.val.iter())
+            .map(PathBuf::as_path)
+            .collect()
+    }
+
+    /// Refuse options that contradict each other, and an `out` that would
+    /// destroy an input (checked before anything is read).
+    pub fn check(&self, out: Option<&Path>) -> Result<(), DataError> {
+        if let Some(r) = self.success_reward {
+            if !r.is_finite() {
+                return Err(DataError::option(
+                    "--success-reward",
+                    format!("must be a finite reward, got {r}"),
+                ));
+            }
+        }
+        let sets = self.sets();
+        if sets.is_empty() {
+            return Err(DataError::option(
+                "--rollouts",
+                "give the labelled rollouts of at least two checkpoints (one with --no-cross-val)",
+            ));
+        }
+        if !self.labels.is_empty() && self.labels.len() != sets.len() {
+            return Err(DataError::option(
+                "--labels",
+                format!(
+                    "give one CSV per rollout set ({} sets, {} CSVs)",
+                    sets.len(),
+                    self.labels.len()
+                ),
+            ));
+        }
+        if let Some(out) = out {
+            let mut inputs: Vec<(&str, &Path)> = vec![("--demos", self.demos.as_path())];
+            inputs.extend(self.rollouts.iter().map(|p| ("--rollouts", p.as_path())));
+            inputs.extend(self.val.iter().map(|p| ("--val", p.as_path())));
+            inputs.extend(self.labels.iter().map(|p| ("--labels", p.as_path())));
+            atomic::refuse_overlap("--out", out, &inputs)?;
+        }
+        refuse_repeated_sets(&sets)
+    }
+
+    /// Check, then read every dataset (labels applied).
+    pub fn open(&self, out: Option<&Path>) -> Result<Inputs, DataError> {
+        self.check(out)?;
+        let demos = data::open(&self.demos, &ReadOptions::default())?;
+        let mut sets = Vec::new();
+        for (i, p) in self.sets().into_iter().enumerate() {
+            let opts = ReadOptions {
+                success_reward: self.success_reward,
+                labels_csv: self.labels.get(i).cloned(),
+            };
+            sets.push((p.display().to_string(), data::open(p, &opts)?));
+        }
+        Ok(Inputs {
+            demos,
+            sets,
+            val_given: self.val.is_some(),
+        })
+    }
+}
+
+/// The same rollout folder given twice (say `--val` equal to a `--rollouts`)
+/// would cross-validate a classifier on its own training data.
+fn refuse_repeated_sets(paths: &[&Path]) -> Result<(), DataError> {
+    let mut seen: Vec<(PathBuf, &Path)> = Vec::new();
+    for p in paths {
+        let r = atomic::resolve(p).unwrap_or_else(|_| p.to_path_buf());
+        if let Some((_, first)) = seen.iter().find(|(q, _)| *q == r) {
+            return Err(DataError::option(
+                "--rollouts",
+                format!(
+                    "{} and {} are the same rollout set: every --rollouts and --val must be a different checkpoint's rollouts",
+                    first.display(),
+                    p.display()
+                ),
+            ));
+        }
+        seen.push((r, p));
+    }
+    Ok(())
+}
+
+/// The datasets of one curation, in memory.
+pub struct Inputs {
+    /// The demonstrations to score.
+    pub demos: Dataset,
+    /// (name, rollouts) per checkpoint in order; the held-out set last.
+    pub sets: Vec<(String, Dataset)>,
+    /// The held-out set was named as such (`--val`), so every other set
+    /// trains a candidate even without cross-validation.
+    pub val_given: bool,
+}
+
+impl Inputs {
+    /// The rollout sets, borrowed, as the engine takes them.
+    pub fn rollout_sets(&self) -> Vec<RolloutSet<'_>> {
+        self.sets
+            .iter()
+            .map(|(name, data)| RolloutSet {
+                name: name.clone(),
+                data,
+            })
+            .collect()
+    }
+
+    /// Are the rollouts enough? (Before anything trains.)
+    pub fn readiness(&self) -> Readiness {
+        readiness::check(&self.rollout_sets())
+    }
+
+    /// Run Demo-SCORE: the last set is held out when cross-validating (or
+    /// when it was given as `val`).
+    pub fn curate(
+        &self,
+        cfg: &CurateConfig,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<CurateResult, DataError> {
+        let named = self.rollout_sets();
+        let (train, val): (&[RolloutSet], Option<&RolloutSet>) =
+            if self.val_given || (cfg.cross_val && named.len() >= 2) {
+                (&named[..named.len() - 1], named.last())
+            } else {
+                (&named[..], None)
+            };
+        curate(&self.demos, train, val, cfg, progress)
+    }
+
+    /// Candidates the engine will train (one progress bar each).
+    pub fn candidates(&self, cfg: &CurateConfig) -> usize {
+        let n = self.sets.len();
+        match cfg.cross_val {
+            true if self.val_given || n >= 2 => n - 1,
+            true => n,
+            false => 1,
+        }
+    }
+
+    /// The typed contents of `scores.json`, without writing anything.
+    pub fn scores(&self, r: &CurateResult, cfg: &CurateConfig) -> ScoresFile {
+        let summary = ScoresSummary::new(&self.demos, &self.rollout_sets(), self.val_given, r, cfg);
+        ScoresFile::new(&self.demos, r, summary)
+    }
+
+    /// Write the output folder at `out` (atomically).
+    pub fn write(
+        &self,
+        out: &Path,
+        r: &CurateResult,
+        cfg: &CurateConfig,
+        opts: &OutputOptions,
+    ) -> Result<Written, DataError> {
+        write_outputs(
+            out,
+            &self.demos,
+            &self.rollout_sets(),
+            self.val_given,
+            r,
+            cfg,
+            opts,
+        )
+    }
+}
