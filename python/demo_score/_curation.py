@@ -160,6 +160,7 @@ def curate(
     fps: Optional[float] = None,
     out: Optional[PathLike] = None,
     dry_run: bool = False,
+    report: bool = False,
     require_signal: bool = False,
     progress: Union[bool, ProgressFn] = True,
     **options: Any,
@@ -182,7 +183,7 @@ def curate(
 
     ``out`` writes the output folder (``scores.json``, ``scores.csv``, the
     filtered ``demos/`` a trainer loads, plots) atomically; ``dry_run`` writes
-    only the scores. ``require_signal`` raises :class:`NoSignalError` (writing
+    only the scores; ``report`` adds ``report.html`` (as ``curate --report``). ``require_signal`` raises :class:`NoSignalError` (writing
     nothing) when the chosen classifier has no signal; otherwise that case
     warns with :class:`NoSignalWarning`. ``progress``: True prints about ten
     lines per candidate on stderr, False nothing, or a callable
@@ -202,6 +203,7 @@ def curate(
     common = dict(
         out=out_s,
         dry_run=dry_run,
+        report=report,
         require_signal=require_signal,
         options=options,
         progress=cb,

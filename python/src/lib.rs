@@ -157,16 +157,33 @@ fn progress_fn(cb: &Option<Py<PyAny>>) -> impl Fn(Progress) + Sync + '_ {
     }
 }
 
+/// What to write, and when to refuse to.
+struct Writing {
+    out: Option<PathBuf>,
+    dry_run: bool,
+    report: bool,
+    require_signal: bool,
+}
+
 /// Curate, write when asked, and return what `Curation` is built from.
 fn run(
     py: Python<'_>,
     inputs: Inputs,
     cfg: CurateConfig,
-    out: Option<PathBuf>,
-    dry_run: bool,
-    require_signal: bool,
+    writing: Writing,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<Py<PyDict>> {
+    let Writing {
+        out,
+        dry_run,
+        report,
+        require_signal,
+    } = writing;
+    if report && out.is_none() {
+        return Err(BadInputError::new_err(
+            "report: the report is written into the output folder; give out=PATH",
+        ));
+    }
     let readiness = inputs.readiness().lines();
     let started = Instant::now();
     let result: CurateResult = py
@@ -181,7 +198,7 @@ fn run(
     }
     let summary: ScoresSummary = match &out {
         Some(dir) => {
-            py.detach(|| inputs.write(dir, &result, &cfg, &OutputOptions { dry_run }))
+            py.detach(|| inputs.write(dir, &result, &cfg, &OutputOptions { dry_run, report }))
                 .map_err(py_err)?
                 .summary
         }
@@ -216,7 +233,7 @@ fn run(
 
 /// Curate datasets on disk, exactly as `demo-score curate` does.
 #[pyfunction]
-#[pyo3(signature = (demos, rollouts, val=None, labels=Vec::new(), success_reward=None, out=None, dry_run=false, require_signal=false, options=None, progress=None))]
+#[pyo3(signature = (demos, rollouts, val=None, labels=Vec::new(), success_reward=None, out=None, dry_run=false, report=false, require_signal=false, options=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn curate_paths(
     py: Python<'_>,
@@ -227,6 +244,7 @@ fn curate_paths(
     success_reward: Option<f32>,
     out: Option<PathBuf>,
     dry_run: bool,
+    report: bool,
     require_signal: bool,
     options: Option<Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
@@ -240,7 +258,18 @@ fn curate_paths(
         success_reward,
     };
     let inputs = py.detach(|| paths.open(out.as_deref())).map_err(py_err)?;
-    run(py, inputs, cfg, out, dry_run, require_signal, progress)
+    run(
+        py,
+        inputs,
+        cfg,
+        Writing {
+            out,
+            dry_run,
+            report,
+            require_signal,
+        },
+        progress,
+    )
 }
 
 /// One in-memory dataset of `observation.state` episodes, labelled as errors
@@ -318,7 +347,7 @@ fn dataset_of(
 /// Curate demos and rollouts given as arrays (frames × dims, float32), for
 /// data in no format demo-score reads. The last rollout set is held out.
 #[pyfunction]
-#[pyo3(signature = (demos, rollouts, success, demo_strategies=None, val_given=false, fps=None, out=None, dry_run=false, require_signal=false, options=None, progress=None))]
+#[pyo3(signature = (demos, rollouts, success, demo_strategies=None, val_given=false, fps=None, out=None, dry_run=false, report=false, require_signal=false, options=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn curate_arrays(
     py: Python<'_>,
@@ -330,6 +359,7 @@ fn curate_arrays(
     fps: Option<f64>,
     out: Option<PathBuf>,
     dry_run: bool,
+    report: bool,
     require_signal: bool,
     options: Option<Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
@@ -362,7 +392,18 @@ fn curate_arrays(
         sets,
         val_given,
     };
-    run(py, inputs, cfg, out, dry_run, require_signal, progress)
+    run(
+        py,
+        inputs,
+        cfg,
+        Writing {
+            out,
+            dry_run,
+            report,
+            require_signal,
+        },
+        progress,
+    )
 }
 
 /// The extension module.

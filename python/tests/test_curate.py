@@ -262,3 +262,15 @@ def test_labels_csv_override(on_disk, tmp_path):
     a = demo_score.curate(demos, rollouts, labels=csvs, features="obs/object", **FAST)
     b = demo_score.curate(demos, rollouts, success_reward=1.0, features="obs/object", **FAST)
     pd.testing.assert_frame_equal(a.scores, b.scores)
+
+
+def test_report_from_python(tmp_path):
+    demos, strategies, sets, labels = make_data()
+    c = demo_score.curate(
+        demos, sets, success=labels, demo_strategies=strategies, out=tmp_path / "o", report=True, **FAST
+    )
+    html = (tmp_path / "o" / "report.html").read_text()
+    assert html.count("<svg") == 6 and "Demos ranked by score" in html
+    assert html.count('<tr class="kept">') == int(c.keep.sum())
+    with pytest.raises(BadInputError, match=r"report: .*give out=PATH"):
+        demo_score.curate(demos, sets, success=labels, report=True, **FAST)

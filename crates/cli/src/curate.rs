@@ -36,6 +36,11 @@ pub struct CurateArgs {
     /// Write only the scores.
     #[arg(long)]
     pub dry_run: bool,
+    /// Also write report.html: verdict and warnings, keep counts, score
+    /// histogram with γ, rollout success per checkpoint, loss curves, the
+    /// Figure 5 view, and the demos ranked by score (self-contained).
+    #[arg(long)]
+    pub report: bool,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -262,7 +267,15 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             ));
         }
     }
-    let written = inputs.write(&a.out, &result, &cfg, &OutputOptions { dry_run: a.dry_run })?;
+    let written = inputs.write(
+        &a.out,
+        &result,
+        &cfg,
+        &OutputOptions {
+            dry_run: a.dry_run,
+            report: a.report,
+        },
+    )?;
     let s = &written.summary;
     if let Some(w) = &s.warning {
         eprintln!("warning: {w}");
@@ -326,6 +339,9 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             );
         }
         println!("curated in {elapsed:.1} s; outputs in {}", a.out.display());
+        if a.report {
+            println!("report: {}", a.out.join("report.html").display());
+        }
     }
     Ok(())
 }

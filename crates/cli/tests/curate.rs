@@ -1,5 +1,7 @@
 //! `demo-score curate` end to end on LeRobot and robomimic files.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -234,6 +236,96 @@ fn robomimic_end_to_end_with_mask_and_chunks() {
     let masked = data::open(&out.join("masked/demos.hdf5"), &ReadOptions::default()).unwrap();
     assert_eq!(masked.episodes.len(), 60, "the masked copy keeps all demos");
     assert_eq!(scores["summary"]["demos_plus_rollouts_written_as"], "copy");
+}
+
+/// `--report`: one self-contained page with every section drawn, for a
+/// user's own data (no simulator), in headless Chromium too.
+#[test]
+fn report_draws_every_section() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = write_synthetic(dir.path(), Format::LeRobot, 11);
+    let out = dir.path().join("curated");
+    let o = run(&curate_args(&demos, &rollouts, &out, &["--report"]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    for section in [
+        "Can this keep set be trusted?",
+        "What was kept",
+        "Spearman correlation of demo score and length",
+        "Demo scores with γ",
+        "Rollouts per checkpoint",
+        "Held-out loss per candidate",
+        "the paper's Figure 5 view",
+        "Demos ranked by score",
+        "Options",
+    ] {
+        assert!(html.contains(section), "no section {section:?}");
+    }
+    assert!(html.contains("class=\"verdict informative\""), "{html}");
+    assert!(!html.contains("(missing chart"), "a chart is missing");
+    // Six charts inlined (histogram, rollout success, loss curves, three
+    // Figure 5 views), each with something drawn in it.
+    let svgs: Vec<&str> = html.split("<svg").skip(1).collect();
+    assert_eq!(svgs.len(), 6, "charts inlined");
+    for (i, svg) in svgs.iter().enumerate() {
+        let svg = &svg[..svg.find("</svg>").unwrap()];
+        assert!(
+            svg.matches("<path").count()
+                + svg.matches("<rect").count()
+                + svg.matches("<polyline").count()
+                > 5,
+            "chart {i} is empty"
+        );
+    }
+    // Ranked: one row per demo, best score first, and the keep flags agree
+    // with scores.csv.
+    let csv = std::fs::read_to_string(out.join("scores.csv")).unwrap();
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    let ranked = html.split("Demos ranked by score").nth(1).unwrap();
+    assert_eq!(ranked.matches("<tr class=").count(), rows.len());
+    let best = rows
+        .iter()
+        .max_by(|a, b| {
+            a[2].parse::<f32>()
+                .unwrap()
+                .total_cmp(&b[2].parse().unwrap())
+        })
+        .unwrap();
+    let first_row = &ranked[ranked.find("<tr class=").unwrap()..];
+    assert!(
+        first_row.starts_with(&format!(
+            "<tr class=\"{}\"><td>1</td><td>{}</td>",
+            if best[3] == "true" { "kept" } else { "dropped" },
+            best[0]
+        )),
+        "{}",
+        &first_row[..120]
+    );
+    let kept_rows = ranked.matches("<tr class=\"kept\">").count();
+    assert_eq!(kept_rows, rows.iter().filter(|r| r[3] == "true").count());
+    common::renders_in_headless_chromium(&out.join("report.html"), dir.path());
+
+    // --dry-run --report: the scores and the report, no datasets.
+    let dry = dir.path().join("dry");
+    assert!(run(&curate_args(
+        &demos,
+        &rollouts,
+        &dry,
+        &["--dry-run", "--report"]
+    ))
+    .status
+    .success());
+    assert!(dry.join("report.html").is_file() && !dry.join("demos").exists());
+    // Without --report, no report.
+    let plain = dir.path().join("plain");
+    assert!(run(&curate_args(&demos, &rollouts, &plain, &[]))
+        .status
+        .success());
+    assert!(!plain.join("report.html").exists() && !plain.join("report").exists());
 }
 
 #[test]

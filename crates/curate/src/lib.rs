@@ -50,6 +50,7 @@ pub mod job;
 pub mod mlp;
 pub mod output;
 pub mod readiness;
+pub mod report;
 pub mod rng;
 pub mod selection;
 pub mod signal;

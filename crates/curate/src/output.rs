@@ -15,6 +15,8 @@ use demo_score_plot::{write_histogram, write_line_chart, Histogram, LineChart};
 pub struct OutputOptions {
     /// Write only the scores (scores.json, scores.csv, step_scores.parquet).
     pub dry_run: bool,
+    /// Also write `report.html` (with its charts; see [`crate::report`]).
+    pub report: bool,
 }
 
 /// What was written, for the caller to print.
@@ -188,8 +190,13 @@ pub fn write_outputs(
                 };
                 summary.demos_plus_rollouts_written_as = Some(mode.into());
             }
-            write_plots(tmp, demos, r).map_err(|e| DataError::runtime("drawing plots", e))?;
             write_loss_curves_csv(&tmp.join("loss_curves.csv"), r)?;
+        }
+        if !opts.dry_run || opts.report {
+            write_plots(tmp, demos, r).map_err(|e| DataError::runtime("drawing plots", e))?;
+        }
+        if opts.report {
+            crate::report::write_report(tmp, demos, sets, r, &summary)?;
         }
         let text = serde_json::to_string_pretty(&ScoresFile::new(demos, r, summary.clone()))
             .map_err(|e| DataError::runtime("serialising scores.json", e))?;

@@ -288,7 +288,10 @@ fn scores_json_and_csv_round_trip() {
         false,
         &r,
         &ccfg,
-        &OutputOptions { dry_run: true },
+        &OutputOptions {
+            dry_run: true,
+            report: false,
+        },
     )
     .unwrap();
     let back = ScoresFile::read(&out.join("scores.json")).unwrap();

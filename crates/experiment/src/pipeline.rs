@@ -524,7 +524,10 @@ impl Ctx<'_> {
             false,
             &r,
             &cfg,
-            &OutputOptions { dry_run: false },
+            &OutputOptions {
+                dry_run: false,
+                report: false,
+            },
         )?;
         let s = &w.summary;
         (self.log)(&format!(

@@ -14,45 +14,14 @@ use demo_score_curate::ScoresFile;
 use demo_score_data::keys::STATE;
 use demo_score_data::{self as data, atomic, DataError, Dataset, ReadOptions};
 use demo_score_plot as plot;
+pub(crate) use plot::html::{esc, inline_svg};
 
 use crate::config::PipelineConfig;
 use crate::error::Result;
 use crate::method::Method;
 use crate::results::MethodResult;
 
-/// First principal component of the rows (power iteration on the covariance).
-pub fn first_pc(rows: &[f32], dims: usize) -> (Vec<f64>, Vec<f64>) {
-    let n = (rows.len() / dims.max(1)).max(1);
-    let mut mean = vec![0f64; dims];
-    for r in rows.chunks_exact(dims) {
-        for (m, &v) in mean.iter_mut().zip(r) {
-            *m += v as f64 / n as f64;
-        }
-    }
-    let mut cov = vec![0f64; dims * dims];
-    for r in rows.chunks_exact(dims) {
-        for i in 0..dims {
-            for j in 0..dims {
-                cov[i * dims + j] += (r[i] as f64 - mean[i]) * (r[j] as f64 - mean[j]);
-            }
-        }
-    }
-    let mut v = vec![1.0 / (dims as f64).sqrt(); dims];
-    for _ in 0..200 {
-        let mut w = vec![0f64; dims];
-        for i in 0..dims {
-            for j in 0..dims {
-                w[i] += cov[i * dims + j] * v[j];
-            }
-        }
-        let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if norm < 1e-30 {
-            break;
-        }
-        v = w.iter().map(|x| x / norm).collect();
-    }
-    (mean, v)
-}
+pub use demo_score_curate::report::first_pc;
 
 fn project(ds: &Dataset, e: usize, pc: &(Vec<f64>, Vec<f64>)) -> Vec<(f64, f64)> {
     let Some(x) = ds.episodes[e].feature(STATE) else {
@@ -85,25 +54,6 @@ fn by_success(ds: &Dataset, pc: &(Vec<f64>, Vec<f64>)) -> Vec<(String, Vec<plot:
         }
     }
     vec![("success".into(), ok), ("failure".into(), fail)]
-}
-
-/// `s` escaped for HTML text.
-pub(crate) fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
-
-/// The SVG text of a chart, without its XML prolog, to inline.
-pub(crate) fn inline_svg(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    match text.find("<svg") {
-        Some(i) => text[i..].to_string(),
-        None => format!(
-            "<p>(missing chart {})</p>",
-            esc(&path.display().to_string())
-        ),
-    }
 }
 
 /// Write `plots/` and `report.html` into the run folder `out`.
@@ -333,27 +283,4 @@ fn coverage_note(curate_dir: &Path) -> String {
                 format!("<b>{n} demos lie mostly outside them: their scores are extrapolation.</b>")
             }
         )
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn first_pc_finds_the_long_axis() {
-        // Points along (1, 1) with a little spread along (1, −1).
-        let rows: Vec<f32> = (0..100)
-            .flat_map(|i| {
-                let t = i as f32 / 10.0;
-                let s = if i % 2 == 0 { 0.1 } else { -0.1 };
-                [t + s, t - s]
-            })
-            .collect();
-        let (_, v) = first_pc(&rows, 2);
-        assert!(
-            (v[0].abs() - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-3
-                && (v[0] - v[1]).abs() < 1e-3,
-            "{v:?}"
-        );
-    }
 }

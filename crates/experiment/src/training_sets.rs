@@ -178,38 +178,7 @@ pub fn pick_weights(n: usize, picks: &[usize]) -> Vec<f32> {
     w
 }
 
-/// Spearman's rank correlation of `x` and `y` (ties get their mean rank);
-/// `None` for fewer than 3 pairs or a constant variable.
-pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
-    fn ranks(v: &[f64]) -> Vec<f64> {
-        let mut idx: Vec<usize> = (0..v.len()).collect();
-        idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
-        let mut r = vec![0.0; v.len()];
-        let mut i = 0;
-        while i < idx.len() {
-            let mut j = i + 1;
-            while j < idx.len() && v[idx[j]] == v[idx[i]] {
-                j += 1;
-            }
-            let mean = (i + j - 1) as f64 / 2.0 + 1.0;
-            for &k in &idx[i..j] {
-                r[k] = mean;
-            }
-            i = j;
-        }
-        r
-    }
-    if x.len() != y.len() || x.len() < 3 {
-        return None;
-    }
-    let (rx, ry) = (ranks(x), ranks(y));
-    let n = x.len() as f64;
-    let (mx, my) = (rx.iter().sum::<f64>() / n, ry.iter().sum::<f64>() / n);
-    let cov: f64 = rx.iter().zip(&ry).map(|(a, b)| (a - mx) * (b - my)).sum();
-    let vx: f64 = rx.iter().map(|a| (a - mx).powi(2)).sum();
-    let vy: f64 = ry.iter().map(|b| (b - my).powi(2)).sum();
-    (vx > 0.0 && vy > 0.0).then(|| cov / (vx * vy).sqrt())
-}
+pub use demo_score_curate::report::spearman;
 
 #[cfg(test)]
 mod tests {
@@ -367,14 +336,5 @@ mod tests {
         assert!(reliable_picks(&unlabelled, &["wide"])
             .unwrap_err()
             .is_bad_input());
-    }
-
-    #[test]
-    fn spearman_ranks() {
-        let x = [1.0, 2.0, 3.0, 4.0];
-        assert!((spearman(&x, &[10.0, 20.0, 30.0, 40.0]).unwrap() - 1.0).abs() < 1e-12);
-        assert!((spearman(&x, &[4.0, 3.0, 2.0, 1.0]).unwrap() + 1.0).abs() < 1e-12);
-        assert_eq!(spearman(&x, &[1.0, 1.0, 1.0, 1.0]), None);
-        assert_eq!(spearman(&x[..2], &x[..2]), None);
     }
 }

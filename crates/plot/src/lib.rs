@@ -58,6 +58,8 @@ pub const PALETTE: [RGBColor; 8] = [
     RGBColor(0, 0, 0),
 ];
 
+pub mod html;
+
 /// What a chart writer returns: the drawing error as text.
 pub type PlotResult = Result<(), String>;
 
