@@ -406,3 +406,109 @@ fn bad_inputs_exit_2_and_write_nothing() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("observation.velocity"));
     assert!(!out.exists());
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
+
+/// The LeRobot v3 fixture (3 episodes, 18 frames at 10 fps, one camera)
+/// with its placeholder video replaced by a real one ffmpeg draws, as demos
+/// and as two rollout sets.
+fn lerobot_with_video(dir: &Path, ffmpeg: &Path) -> (PathBuf, Vec<PathBuf>) {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/tests/fixtures/lerobot_v3");
+    let demos = dir.join("demos");
+    copy_dir(&fixture, &demos);
+    let video = demos.join("videos/observation.images.top/chunk-000/file-000.mp4");
+    let o = Command::new(ffmpeg)
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc=size=64x48:rate=10:duration=1.8",
+        ])
+        .args(["-pix_fmt", "yuv420p"])
+        .arg(&video)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rollouts: Vec<PathBuf> = (0..2)
+        .map(|k| {
+            let r = dir.join(format!("rollouts{k}"));
+            copy_dir(&demos, &r);
+            r
+        })
+        .collect();
+    (demos, rollouts)
+}
+
+/// A LeRobot dataset with camera video: the ranked demos carry still frames
+/// decoded by ffmpeg; without ffmpeg the report says so. CI installs ffmpeg
+/// and sets DEMO_SCORE_REQUIRE_FFMPEG=1; elsewhere the check is skipped
+/// when no ffmpeg is found.
+#[test]
+fn report_shows_still_frames_of_lerobot_videos() {
+    let ffmpeg = std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default())
+        .map(|d| d.join("ffmpeg"))
+        .find(|p| p.is_file());
+    let Some(ffmpeg) = ffmpeg else {
+        assert!(
+            std::env::var_os("DEMO_SCORE_REQUIRE_FFMPEG").is_none(),
+            "DEMO_SCORE_REQUIRE_FFMPEG is set but no ffmpeg was found"
+        );
+        eprintln!("no ffmpeg found: skipping the still-frame check");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = lerobot_with_video(dir.path(), &ffmpeg);
+    let out = dir.path().join("curated");
+    let o = run(&curate_args(&demos, &rollouts, &out, &["--report"]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("Still frames of <code>observation.images.top</code>"),
+        "{html}"
+    );
+    assert!(!html.contains("could not be decoded"), "{html}");
+    // Three frames for each of the three demos, and they differ (first,
+    // middle, last of a moving test pattern).
+    let imgs: Vec<&str> = html
+        .split("<img alt=\"frame ")
+        .skip(1)
+        .map(|s| &s[..s.find("\">").unwrap()])
+        .collect();
+    assert_eq!(imgs.len(), 9);
+    assert!(imgs
+        .iter()
+        .all(|s| s.contains("src=\"data:image/jpeg;base64,/9j/")));
+    let distinct: std::collections::BTreeSet<&str> =
+        imgs.iter().map(|s| &s[s.find("src").unwrap()..]).collect();
+    assert!(distinct.len() >= 6, "{} distinct frames", distinct.len());
+    common::renders_in_headless_chromium(&out.join("report.html"), dir.path());
+
+    // No ffmpeg: the report says so, and still renders.
+    let plain = dir.path().join("plain");
+    let o = Command::new(env!("CARGO_BIN_EXE_demo-score"))
+        .args(curate_args(&demos, &rollouts, &plain, &["--report"]))
+        .env("PATH", "")
+        .env_remove("DEMO_SCORE_FFMPEG")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let html = std::fs::read_to_string(plain.join("report.html")).unwrap();
+    assert!(
+        html.contains("ffmpeg was not found") && !html.contains("<img"),
+        "{html}"
+    );
+}

@@ -8,11 +8,12 @@
 //! figures; the candidates' held-out loss curves; the paper's Figure 5 view
 //! (step against the first principal component of the classifier's input,
 //! for the first and last checkpoints' rollouts and for the demos kept vs
-//! dropped); the demos ranked by score; the options.
+//! dropped); the demos ranked by score, with still frames of a LeRobot
+//! dataset's first camera video where `ffmpeg` is found; the options.
 
 use std::path::Path;
 
-use demo_score_data::{DataError, Dataset};
+use demo_score_data::{DataError, Dataset, Format};
 use demo_score_plot::html::{esc, inline_svg};
 use demo_score_plot::{self as plot, BarChart, Trajectories, Trajectory};
 
@@ -315,6 +316,146 @@ fn short(name: &str) -> String {
         .unwrap_or_else(|| name.to_string())
 }
 
+/// Demos shown with still frames at most (the highest and lowest scored
+/// halves beyond it): three JPEGs each keep the page a few MB.
+const STILL_DEMOS: usize = 60;
+
+/// The `ffmpeg` to decode still frames with: `DEMO_SCORE_FFMPEG`, else the
+/// first `ffmpeg` on `PATH`.
+fn find_ffmpeg() -> Option<std::path::PathBuf> {
+    if let Some(p) = std::env::var_os("DEMO_SCORE_FFMPEG") {
+        return Some(p.into());
+    }
+    std::env::split_paths(&std::env::var_os("PATH")?)
+        .map(|d| d.join("ffmpeg"))
+        .find(|p| p.is_file())
+}
+
+/// One frame of `file` at `seconds`, as a small JPEG, decoded by ffmpeg.
+fn still(ffmpeg: &Path, file: &Path, seconds: f64) -> Result<Vec<u8>, String> {
+    let o = std::process::Command::new(ffmpeg)
+        .args(["-v", "error", "-ss", &format!("{seconds:.4}"), "-i"])
+        .arg(file)
+        .args([
+            "-frames:v",
+            "1",
+            "-vf",
+            "scale=96:-2",
+            "-f",
+            "image2pipe",
+            "-c:v",
+            "mjpeg",
+            "-q:v",
+            "6",
+            "-",
+        ])
+        .output()
+        .map_err(|e| format!("running {}: {e}", ffmpeg.display()))?;
+    if !o.status.success() || o.stdout.is_empty() {
+        return Err(format!(
+            "{} at {seconds:.2} s: {}",
+            file.display(),
+            String::from_utf8_lossy(&o.stderr).trim()
+        ));
+    }
+    Ok(o.stdout)
+}
+
+/// Still frames per demo (at its first, middle and last frame, first video
+/// feature), as `<img>` tags by demo position; and a note for the page
+/// (which feature, or why there are none).
+fn stills(demos: &Dataset, order: &[usize]) -> (Vec<String>, Option<String>) {
+    let mut tags = vec![String::new(); demos.episodes.len()];
+    let (Format::LeRobot, Some(root)) = (demos.format, &demos.source) else {
+        return (tags, None);
+    };
+    let clips = match demo_score_data::lerobot::video::video_clips(root) {
+        Ok(c) if c.is_empty() => return (tags, None),
+        Ok(c) => c,
+        Err(e) => {
+            return (
+                tags,
+                Some(format!("No still frames: {}.", esc(&e.to_string()))),
+            )
+        }
+    };
+    let Some(ffmpeg) = find_ffmpeg() else {
+        return (
+            tags,
+            Some("The demos have camera videos, but ffmpeg was not found on PATH (or DEMO_SCORE_FFMPEG), so no still frames are shown.".into()),
+        );
+    };
+    let fps = demos.fps.unwrap_or(30.0).max(1e-6);
+    let shown: Vec<usize> = if order.len() <= STILL_DEMOS {
+        order.to_vec()
+    } else {
+        let half = STILL_DEMOS / 2;
+        order[..half]
+            .iter()
+            .chain(&order[order.len() - half..])
+            .copied()
+            .collect()
+    };
+    let key = clips
+        .values()
+        .next()
+        .and_then(|c| c.first())
+        .map(|c| c.key.clone())
+        .unwrap_or_default();
+    use rayon::prelude::*;
+    let results: Vec<(usize, Result<String, String>)> = shown
+        .par_iter()
+        .map(|&i| {
+            let ep = &demos.episodes[i];
+            let Some(clip) = clips.get(&ep.source_index).and_then(|c| c.first()) else {
+                return (
+                    i,
+                    Err(format!("episode {}: no video clip", ep.source_index)),
+                );
+            };
+            let mut html = String::new();
+            for t in [0, ep.len / 2, ep.len.saturating_sub(1)] {
+                match still(&ffmpeg, &clip.file, clip.from_timestamp + t as f64 / fps) {
+                    Ok(jpeg) => html.push_str(&format!(
+                        "<img alt=\"frame {t}\" src=\"{}\">",
+                        demo_score_plot::html::data_uri("image/jpeg", &jpeg)
+                    )),
+                    Err(e) => return (i, Err(e)),
+                }
+            }
+            (i, Ok(html))
+        })
+        .collect();
+    let mut failed = Vec::new();
+    for (i, r) in results {
+        match r {
+            Ok(h) => tags[i] = h,
+            Err(e) => failed.push(e),
+        }
+    }
+    let mut note = format!(
+        "Still frames of <code>{}</code> at each demo's first, middle and last frame{}.",
+        esc(&key),
+        if shown.len() < order.len() {
+            format!(
+                " for the {} highest and {} lowest scored demos",
+                STILL_DEMOS / 2,
+                STILL_DEMOS / 2
+            )
+        } else {
+            String::new()
+        }
+    );
+    if let Some(first) = failed.first() {
+        note.push_str(&format!(
+            " {} demos could not be decoded (first: {}).",
+            failed.len(),
+            esc(first)
+        ));
+    }
+    (tags, Some(note))
+}
+
 fn page(
     dir: &Path,
     demos: &Dataset,
@@ -464,27 +605,26 @@ fn page(
         }
         h.push_str("</div>");
     }
-    let videos: Vec<&str> = demos
-        .other_features
-        .iter()
-        .filter(|f| f.dtype == "video" || f.dtype == "image")
-        .map(|f| f.key.as_str())
-        .collect();
-    if !videos.is_empty() {
-        h.push_str(&format!(
-            "<p>The demos have camera features ({}); this report shows no still frames of them yet.</p>",
-            esc(&videos.join(", "))
-        ));
+    let mut order: Vec<usize> = (0..demos.episodes.len()).collect();
+    order.sort_by(|&a, &b| r.demo_scores[b].total_cmp(&r.demo_scores[a]));
+    let (frames, note) = stills(demos, &order);
+    let with_frames = frames.iter().any(|f| !f.is_empty());
+    h.push_str("<h2>Demos ranked by score</h2>");
+    if let Some(note) = note {
+        h.push_str(&format!("<p>{note}</p>"));
     }
-
-    h.push_str("<h2>Demos ranked by score</h2><table><tr><th>rank</th><th>episode</th><th>score</th><th>kept</th><th>length</th>");
+    h.push_str(
+        "<table><tr><th>rank</th><th>episode</th><th>score</th><th>kept</th><th>length</th>",
+    );
     let with_strategy = demos.episodes.iter().any(|e| e.strategy.is_some());
     if with_strategy {
         h.push_str("<th>strategy</th>");
     }
-    h.push_str("<th>distance to rollouts</th><th>extrapolated</th></tr>");
-    let mut order: Vec<usize> = (0..demos.episodes.len()).collect();
-    order.sort_by(|&a, &b| r.demo_scores[b].total_cmp(&r.demo_scores[a]));
+    h.push_str("<th>distance to rollouts</th><th>extrapolated</th>");
+    if with_frames {
+        h.push_str("<th>first, middle, last frame</th>");
+    }
+    h.push_str("</tr>");
     let extrapolated = r.coverage.extrapolated();
     for (rank, &i) in order.iter().enumerate() {
         let ep = &demos.episodes[i];
@@ -504,10 +644,14 @@ fn page(
             ));
         }
         h.push_str(&format!(
-            "<td>{:.2}</td><td>{}</td></tr>",
+            "<td>{:.2}</td><td>{}</td>",
             r.coverage.distance[i],
             if extrapolated[i] { "yes" } else { "" }
         ));
+        if with_frames {
+            h.push_str(&format!("<td>{}</td>", frames[i]));
+        }
+        h.push_str("</tr>");
     }
     h.push_str("</table>");
 

@@ -7,6 +7,7 @@
 mod columns;
 pub mod info;
 pub mod read;
+pub mod video;
 pub mod write;
 
 pub use read::read;

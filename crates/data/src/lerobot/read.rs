@@ -108,7 +108,7 @@ fn read_parquet_unguarded(path: &Path) -> Result<RecordBatch> {
     })
 }
 
-fn list_parquet(dir: &Path) -> Result<Vec<PathBuf>> {
+pub(crate) fn list_parquet(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
