@@ -277,6 +277,23 @@ fn bench_sim(a: SimBenchArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// With `DEMO_SCORE_EXIT_WITH_PARENT=1` (set by the Ray executor for its
+/// stage processes), exit as soon as the parent process dies: a killed
+/// cluster worker must not leave its stage running beside the retry.
+fn exit_with_parent() {
+    if std::env::var_os("DEMO_SCORE_EXIT_WITH_PARENT").is_none_or(|v| v != "1") {
+        return;
+    }
+    let parent = std::os::unix::process::parent_id();
+    std::thread::spawn(move || loop {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        if std::os::unix::process::parent_id() != parent {
+            eprintln!("demo-score: the parent process {parent} died; exiting");
+            std::process::exit(1);
+        }
+    });
+}
+
 fn main() -> ExitCode {
     // A corrupt file that makes a dependency panic is caught by the reader
     // and reported as bad input; its panic message would only confuse.
@@ -286,6 +303,7 @@ fn main() -> ExitCode {
             default_hook(info);
         }
     }));
+    exit_with_parent();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(a) => inspect::run(&a.path, a.json, a.success_reward, a.labels),

@@ -25,6 +25,10 @@ pub struct PipelineArgs {
     /// Print the stage graph as JSON (stages, inputs, outputs, resources) and exit.
     #[arg(long)]
     pub plan: bool,
+    /// Run only this node of the graph (its id from --plan), as a cluster
+    /// executor's task does: its upstream nodes must be done.
+    #[arg(long, conflicts_with = "plan")]
+    pub node: Option<String>,
     /// Redo these stages and everything downstream of them.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub force: Vec<Stage>,
@@ -195,6 +199,12 @@ pub fn run(a: &PipelineArgs) -> Result<(), CliError> {
         );
         return Ok(());
     }
+    if let Some(id) = &a.node {
+        if let Some(results) = p.run_node(id, &log)? {
+            print_summary(&a.out, &results);
+        }
+        return Ok(());
+    }
     let results = p.run(&log)?;
     print_summary(&a.out, &results);
     Ok(())
@@ -278,6 +288,18 @@ pub struct MixtureBenchArgs {
     /// this changes: give such a bench its own --out.
     #[arg(long = "curate-arg", allow_hyphen_values = true)]
     pub curate: Vec<String>,
+    /// Print every run's stage graph as JSON (for a cluster executor) and exit.
+    #[arg(long, conflicts_with_all = ["node", "aggregate_only"])]
+    pub plan: bool,
+    /// With --node: the run, MIXTURE/seedS (from --plan).
+    #[arg(long, requires = "node")]
+    pub run: Option<String>,
+    /// Run only this node of --run's graph (a cluster executor's task).
+    #[arg(long, requires = "run", conflicts_with = "aggregate_only")]
+    pub node: Option<String>,
+    /// Only write the aggregate tables from the runs' results on disk.
+    #[arg(long)]
+    pub aggregate_only: bool,
 }
 
 /// `demo-score bench --task … --mixture …`.
@@ -305,7 +327,22 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         curate_note: a.curate.join(" "),
         config_files,
     };
-    let md = bench::run(&b, &|line| eprintln!("{line}"))?;
+    if a.plan {
+        let plan = bench::plan(&b)?;
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&plan).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+        return Ok(());
+    }
+    if let (Some(run), Some(id)) = (&a.run, &a.node) {
+        return Ok(bench::run_node(&b, run, id, &log)?);
+    }
+    let md = if a.aggregate_only {
+        bench::aggregate(&b)?
+    } else {
+        bench::run(&b, &|line| eprintln!("{line}"))?
+    };
     print!("{md}");
     Ok(())
 }

@@ -308,3 +308,51 @@ fn plan_prints_the_stage_graph_without_running() {
     assert_eq!(g["nodes"][1]["resources"]["gpu"], true);
     assert!(!out.exists(), "--plan wrote nothing");
 }
+
+/// `--node ID` runs one node of the graph, as a cluster executor's task:
+/// only after its upstream nodes, and only a node the graph has.
+#[test]
+fn node_runs_one_stage_after_its_upstream_nodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let node = |id: &str| {
+        bin()
+            .args([
+                "pipeline",
+                "--task",
+                "gap-reach",
+                "--mixture",
+                "wide=4,narrow=4",
+            ])
+            .args(["--steps", "20", "--checkpoints", "2", "--rollouts", "4"])
+            .args(["--eval-episodes", "4", "--methods", "base,demo-score-demos"])
+            .args(["--out", out.to_str().unwrap(), "--node", id])
+            .output()
+            .unwrap()
+    };
+    let o = node("base");
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--node base: it runs after demos, which is not done yet"),
+        "{err}"
+    );
+    let o = node("train/nope");
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no such node") && err.contains("eval/demo-score-demos"),
+        "{err}"
+    );
+    let o = node("demos");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("demos/meta/info.json").is_file());
+    // Only that node ran; run again, it is skipped.
+    assert!(!out.join("base").exists() && !out.join("results.json").exists());
+    let o = node("demos");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("demos: done, skipped"));
+    assert!(
+        !out.join(".demos.stage.lock").exists(),
+        "the stage lock is released"
+    );
+}

@@ -260,6 +260,23 @@ impl OutputLock {
     }
 }
 
+impl OutputLock {
+    /// [`acquire`](OutputLock::acquire), waiting up to `patience` for a live
+    /// holder to finish (a cluster retry that starts while the killed
+    /// attempt's process is still exiting).
+    pub fn acquire_within(out: &Path, patience: std::time::Duration) -> Result<OutputLock> {
+        let until = std::time::Instant::now() + patience;
+        loop {
+            match OutputLock::acquire(out) {
+                Err(DataError::BadInput { .. }) if std::time::Instant::now() < until => {
+                    std::thread::sleep(std::time::Duration::from_millis(250));
+                }
+                other => return other,
+            }
+        }
+    }
+}
+
 impl Drop for OutputLock {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.path);

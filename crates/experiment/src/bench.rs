@@ -23,6 +23,7 @@ use crate::pipeline::Pipeline;
 use crate::results::{
     csv_table, markdown_table, write_json, write_text, MethodResult, Row, RunResults,
 };
+use crate::stage::StageGraph;
 
 /// A benchmark: the pipeline over mixtures × seeds at one scale.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,6 +57,9 @@ pub struct BenchConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum ScaleName {
+    /// Test-sized (gap-reach: 300 steps, 2 checkpoints × 20 rollouts, 20
+    /// evaluation episodes): checks that a run completes, not what it finds.
+    Smoke,
     /// The demo's budget.
     Quick,
     /// Sized so one mixture × all methods fits 90 min on 2 cores.
@@ -69,6 +73,7 @@ impl ScaleName {
     /// Its name in paths and tables.
     pub fn name(self) -> &'static str {
         match self {
+            ScaleName::Smoke => "smoke",
             ScaleName::Quick => "quick",
             ScaleName::Cpu => "cpu",
             ScaleName::Paper => "paper",
@@ -177,6 +182,8 @@ pub struct Scale {
 pub fn scale(task: &str, s: ScaleName) -> Scale {
     let aloha = task == demo_score_sim::aloha::NAME;
     let (policy, preset, steps, checkpoints, rollouts, eval_episodes) = match (s, aloha) {
+        (ScaleName::Smoke, false) => ("diffusion", "cpu", 3000, 2, 40, 40),
+        (ScaleName::Smoke, true) => ("diffusion", "resmlp", 200, 2, 4, 4),
         (ScaleName::Quick, false) => ("diffusion", "cpu", 3000, 4, 60, 200),
         (ScaleName::Cpu, false) => ("diffusion", "cpu", 6000, 4, 100, 200),
         (ScaleName::Quick, true) => ("diffusion", "resmlp", 10_000, 4, 50, 50),
@@ -222,9 +229,42 @@ pub struct BenchResults {
     pub over_seeds: Vec<crate::aggregate::MethodAggregate>,
 }
 
-/// Run every mixture × seed (each a resumable pipeline run) and write the
-/// aggregate `results.{md,csv,json}`; returns the Markdown table.
-pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
+/// One mixture × seed of a benchmark: its pipeline run.
+#[derive(Debug, Clone)]
+pub struct BenchRun {
+    /// The mixture's name as given.
+    pub mixture: String,
+    /// The seed.
+    pub seed: u64,
+    /// The run (its folder is `OUT/TASK/SCALE/MIXTURE/seedS`).
+    pub pipeline: Pipeline,
+}
+
+/// A benchmark's plan, for a cluster executor: every run's stage graph and
+/// where the aggregate tables go. `demo-score bench ... --plan` prints it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchPlan {
+    /// The folder of the aggregate `results.{md,csv,json}`.
+    pub root: PathBuf,
+    /// One entry per mixture × seed, in the order the local executor runs them.
+    pub runs: Vec<PlannedRun>,
+}
+
+/// One run of a [`BenchPlan`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlannedRun {
+    /// `MIXTURE/seedS`: what `bench --node` names the run by.
+    pub run: String,
+    /// The mixture's name.
+    pub mixture: String,
+    /// The seed.
+    pub seed: u64,
+    /// Its stage graph.
+    pub graph: StageGraph,
+}
+
+/// The benchmark's runs, mixture by mixture, seed by seed.
+pub fn runs(b: &BenchConfig) -> Result<Vec<BenchRun>> {
     let sc = scale(&b.task, b.scale);
     let policy = b.policy.clone().unwrap_or_else(|| sc.policy.into());
     // Another policy class than the scale's gets its own preset of the scale.
@@ -233,22 +273,11 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
         (false, ScaleName::Paper) => "paper",
         (false, _) => "cpu",
     };
-    let inputs: Vec<(&str, &Path)> = b
-        .config_files
-        .iter()
-        .map(|(f, p)| (f.as_str(), p.as_path()))
-        .collect();
-    demo_score_data::atomic::refuse_overlap("--out", &b.out, &inputs)?;
     let root = b.out.join(&b.task).join(b.scale.name());
-    let mut rows: Vec<BenchRow> = Vec::new();
+    let mut out = Vec::new();
     for name in &b.mixtures {
         let mixture = parse_mixture(&b.task, name).map_err(Error::bad)?;
         for seed in 0..b.seeds.max(1) {
-            let out = root.join(name).join(format!("seed{seed}"));
-            log(&format!(
-                "[bench] {name} ({mixture}), seed {seed} → {}",
-                out.display()
-            ));
             let config = PipelineConfig {
                 task: b.task.clone(),
                 mixture: mixture.clone(),
@@ -264,23 +293,105 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
                 curate: b.curate.clone(),
                 ..Default::default()
             };
-            let pipeline = Pipeline {
-                config,
-                out,
-                force: vec![],
-                config_files: b.config_files.clone(),
-            };
-            for result in pipeline.run(log)? {
-                rows.push(BenchRow {
-                    mixture: name.clone(),
-                    seed,
-                    result,
-                });
-            }
-            // The aggregate after every finished run, so a long benchmark
-            // shows where it stands (and a stopped one keeps its tables).
-            write_aggregate(&root, b, &rows)?;
+            out.push(BenchRun {
+                mixture: name.clone(),
+                seed,
+                pipeline: Pipeline {
+                    config,
+                    out: root.join(name).join(format!("seed{seed}")),
+                    force: vec![],
+                    config_files: b.config_files.clone(),
+                },
+            });
         }
+    }
+    Ok(out)
+}
+
+fn check_out(b: &BenchConfig) -> Result<()> {
+    let inputs: Vec<(&str, &Path)> = b
+        .config_files
+        .iter()
+        .map(|(f, p)| (f.as_str(), p.as_path()))
+        .collect();
+    demo_score_data::atomic::refuse_overlap("--out", &b.out, &inputs)?;
+    Ok(())
+}
+
+/// The folder of the aggregate tables.
+pub fn root(b: &BenchConfig) -> PathBuf {
+    b.out.join(&b.task).join(b.scale.name())
+}
+
+/// Every run's stage graph (nothing is run).
+pub fn plan(b: &BenchConfig) -> Result<BenchPlan> {
+    let runs = runs(b)?
+        .into_iter()
+        .map(|r| PlannedRun {
+            run: format!("{}/seed{}", r.mixture, r.seed),
+            mixture: r.mixture,
+            seed: r.seed,
+            graph: r.pipeline.plan(),
+        })
+        .collect();
+    Ok(BenchPlan {
+        root: root(b),
+        runs,
+    })
+}
+
+/// Run one node of one run (`run` = `MIXTURE/seedS`), as a cluster task.
+pub fn run_node(b: &BenchConfig, run: &str, id: &str, log: &dyn Fn(&str)) -> Result<()> {
+    check_out(b)?;
+    let all = runs(b)?;
+    let r = all
+        .iter()
+        .find(|r| format!("{}/seed{}", r.mixture, r.seed) == run)
+        .ok_or_else(|| {
+            let names: Vec<String> = all
+                .iter()
+                .map(|r| format!("{}/seed{}", r.mixture, r.seed))
+                .collect();
+            Error::bad(format!(
+                "--run {run}: not a run of this benchmark (its runs: {})",
+                names.join(", ")
+            ))
+        })?;
+    r.pipeline.run_node(id, log)?;
+    Ok(())
+}
+
+/// Write the aggregate tables from the runs' `results.json` on disk (after a
+/// cluster executor ran them); returns the Markdown table.
+pub fn aggregate(b: &BenchConfig) -> Result<String> {
+    check_out(b)?;
+    write_aggregate(&root(b), b, &[])
+}
+
+/// Run every mixture × seed (each a resumable pipeline run) and write the
+/// aggregate `results.{md,csv,json}`; returns the Markdown table.
+pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
+    check_out(b)?;
+    let root = root(b);
+    let mut rows: Vec<BenchRow> = Vec::new();
+    for r in runs(b)? {
+        log(&format!(
+            "[bench] {} ({}), seed {} → {}",
+            r.mixture,
+            r.pipeline.config.mixture,
+            r.seed,
+            r.pipeline.out.display()
+        ));
+        for result in r.pipeline.run(log)? {
+            rows.push(BenchRow {
+                mixture: r.mixture.clone(),
+                seed: r.seed,
+                result,
+            });
+        }
+        // The aggregate after every finished run, so a long benchmark
+        // shows where it stands (and a stopped one keeps its tables).
+        write_aggregate(&root, b, &rows)?;
     }
     write_aggregate(&root, b, &rows)
 }

@@ -158,40 +158,117 @@ impl Pipeline {
             if ctx.forced.contains(&node.id) {
                 clear(node)?;
             }
-            if node.stage != Stage::Report && is_done(&ctx, node) {
-                log(&format!("{}: done, skipped", node.id));
-                continue;
+            if let Some(r) = ctx.execute(node, started)? {
+                results = r;
             }
-            let t = Instant::now();
-            match &node.job {
-                Job::CollectDemos {
-                    task,
-                    mixture,
-                    seed,
-                } => ctx.collect_demos(task, mixture, *seed, &node.outputs[0])?,
-                Job::UseDemos { .. } => {}
-                Job::TrainBase { checkpoints } => ctx.train_base(checkpoints)?,
-                Job::RollOut {
-                    step,
-                    episodes,
-                    seed,
-                } => ctx.roll_out(*step, *episodes, *seed, &node.outputs[0])?,
-                Job::Curate { curation } => ctx.curate(*curation, &node.outputs[0])?,
-                Job::Train { method } => ctx.train_method(*method)?,
-                Job::Evaluate {
-                    method,
-                    episodes,
-                    seed,
-                } => ctx.evaluate(*method, *episodes, *seed)?,
-                Job::Report => {
-                    results = ctx.report(started)?;
-                    continue;
-                }
-            }
-            ctx.timings
-                .insert(node.id.clone(), t.elapsed().as_secs_f64());
         }
         Ok(results)
+    }
+
+    /// Run one node of the graph, as a cluster executor's task does: its
+    /// upstream nodes must be done; a done node is skipped. Unlike [`run`],
+    /// it locks only the node's own output and leaves the rest of the run
+    /// folder alone, so that other nodes of the same run can run at the same
+    /// time (on this machine or others sharing the folder). Returns the
+    /// results when the node is the report.
+    ///
+    /// [`run`]: Pipeline::run
+    pub fn run_node(&self, id: &str, log: &dyn Fn(&str)) -> Result<Option<Vec<MethodResult>>> {
+        self.config.validate()?;
+        let out = self.out.as_path();
+        let mut inputs: Vec<(&str, &Path)> = self
+            .config_files
+            .iter()
+            .map(|(f, p)| (f.as_str(), p.as_path()))
+            .collect();
+        if let Some(d) = &self.config.demos {
+            inputs.push(("--demos", d));
+        }
+        atomic::refuse_overlap("--out", out, &inputs)?;
+        std::fs::create_dir_all(out)
+            .map_err(|e| Error::runtime(format!("creating {}: {e}", out.display())))?;
+        let graph = self.plan();
+        let node = graph.node(id).cloned().ok_or_else(|| {
+            let ids: Vec<&str> = graph.nodes.iter().map(|n| n.id.as_str()).collect();
+            Error::bad(format!(
+                "--node {id}: no such node in this run's graph (its nodes: {})",
+                ids.join(", ")
+            ))
+        })?;
+        let forced = graph.forced(&self.force);
+        let ctx = Ctx {
+            p: self,
+            graph,
+            forced,
+            log,
+            timings: BTreeMap::new(),
+            demos: None,
+            rollouts: BTreeMap::new(),
+        };
+        for up in &node.after {
+            let upstream = ctx.graph.node(up).cloned();
+            if let Some(u) = upstream {
+                if !is_done(&ctx, &u) {
+                    return Err(Error::bad(format!(
+                        "--node {id}: it runs after {up}, which is not done yet"
+                    )));
+                }
+            }
+        }
+        // One process per node: a lock beside the node's output (its own
+        // name, since the node's writers lock the output itself).
+        let _lock = match node.outputs.first() {
+            Some(o) if node.stage != Stage::Report => {
+                let name = o.file_name().map(|n| n.to_string_lossy().into_owned());
+                let stage = o.with_file_name(format!("{}.stage", name.unwrap_or_default()));
+                Some(atomic::OutputLock::acquire_within(
+                    &stage,
+                    std::time::Duration::from_secs(15),
+                )?)
+            }
+            _ => None,
+        };
+        let mut ctx = ctx;
+        if ctx.forced.contains(&node.id) {
+            clear(&node)?;
+        }
+        ctx.execute(&node, Instant::now())
+    }
+}
+
+impl Ctx<'_> {
+    /// Run `node` unless it is done; the report returns the results.
+    fn execute(&mut self, node: &StageNode, started: Instant) -> Result<Option<Vec<MethodResult>>> {
+        if node.stage != Stage::Report && is_done(self, node) {
+            (self.log)(&format!("{}: done, skipped", node.id));
+            return Ok(None);
+        }
+        let t = Instant::now();
+        match &node.job {
+            Job::CollectDemos {
+                task,
+                mixture,
+                seed,
+            } => self.collect_demos(task, mixture, *seed, &node.outputs[0])?,
+            Job::UseDemos { .. } => {}
+            Job::TrainBase { checkpoints } => self.train_base(checkpoints)?,
+            Job::RollOut {
+                step,
+                episodes,
+                seed,
+            } => self.roll_out(*step, *episodes, *seed, &node.outputs[0])?,
+            Job::Curate { curation } => self.curate(*curation, &node.outputs[0])?,
+            Job::Train { method } => self.train_method(*method)?,
+            Job::Evaluate {
+                method,
+                episodes,
+                seed,
+            } => self.evaluate(*method, *episodes, *seed)?,
+            Job::Report => return Ok(Some(self.report(started)?)),
+        }
+        self.timings
+            .insert(node.id.clone(), t.elapsed().as_secs_f64());
+        Ok(None)
     }
 }
 

@@ -1,0 +1,137 @@
+"""The Ray executor on a local cluster (loopback, two worker CPUs): the same
+results as the local executor, a killed worker survived, a failing stage
+fails the run with its own error and keeps what was done.
+
+Needs the demo-score binary (DEMO_SCORE_BIN; `make test-python` sets it).
+About three minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+BIN = os.environ.get("DEMO_SCORE_BIN")
+pytestmark = pytest.mark.skipif(not BIN, reason="DEMO_SCORE_BIN not set (make test-python sets it)")
+RAY = str(Path(sys.executable).with_name("ray"))
+BENCH = [
+    "--task", "gap-reach", "--scale", "smoke", "--mixture", "default,few-unreliable",
+    "--seeds", "2", "--methods", "base,demo-score-demos",
+]  # fmt: skip
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    port = free_port()
+    tmp = tmp_path_factory.mktemp("ray")
+    start = [
+        RAY, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
+        "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats",
+        "--temp-dir", str(tmp),
+    ]  # fmt: skip
+    subprocess.run(start, check=True, capture_output=True)
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([RAY, "stop", "--force"], capture_output=True)
+
+
+def driver(command: str, address: str, args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "demo_score.ray", command, "--address", address, "--bin", BIN, "--", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def kill_worker_during(stage: str, out: Path, stop: threading.Event, killed: list) -> None:
+    """SIGKILL the Ray worker running `stage` of a run under `out`, once."""
+    while not stop.is_set() and not killed:
+        for proc in Path("/proc").iterdir():
+            try:
+                args = (proc / "cmdline").read_bytes().split(b"\0")
+                ppid = int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            argv = [a.decode(errors="replace") for a in args]
+            if "--node" in argv and argv[argv.index("--node") + 1] == stage and str(out) in argv:
+                time.sleep(1.0)  # mid-stage, not at its start
+                os.kill(ppid, signal.SIGKILL)
+                killed.append((ppid, " ".join(argv)))
+                return
+        time.sleep(0.2)
+
+
+def comparable(run_root: Path) -> dict:
+    """What must not depend on the executor: every result but wall times,
+    every evaluation's per-episode outcomes, every curation's scores."""
+    r = json.loads((run_root / "gap-reach" / "smoke" / "results.json").read_text())
+    for row in r["rows"]:
+        for k in ("train_seconds", "eval_seconds"):
+            row["result"].pop(k, None)
+    evals = {
+        str(p.relative_to(run_root)): json.loads(p.read_text())["outcomes"]
+        for p in sorted(run_root.glob("gap-reach/smoke/*/seed*/eval/*.json"))
+    }
+    scores = {
+        str(p.relative_to(run_root)): json.loads(p.read_text())["demos"]
+        for p in sorted(run_root.glob("gap-reach/smoke/*/seed*/curate/*/scores.json"))
+    }
+    return {"results": r, "evals": evals, "scores": scores}
+
+
+def test_bench_on_ray_equals_local_and_survives_a_killed_worker(cluster, tmp_path):
+    local, remote = tmp_path / "local", tmp_path / "ray"
+    subprocess.run([BIN, "bench", *BENCH, "--out", str(local)], check=True, capture_output=True)
+    stop, killed = threading.Event(), []
+    killer = threading.Thread(target=kill_worker_during, args=("base", remote, stop, killed))
+    killer.start()
+    d = driver("bench", cluster, [*BENCH, "--out", str(remote)])
+    out, err = d.communicate(timeout=900)
+    stop.set()
+    killer.join()
+    assert d.returncode == 0, err
+    assert killed, "no base training was caught running"
+    assert "| default | 1 | demo-score-demos |" in out
+    assert "stages done" in err
+    a, b = comparable(local), comparable(remote)
+    assert len(a["evals"]) == 8 and len(a["scores"]) == 4
+    assert a == b
+    # Resumable: a second run finds every stage done and changes nothing.
+    d = driver("bench", cluster, [*BENCH, "--out", str(remote)])
+    _, err = d.communicate(timeout=300)
+    assert d.returncode == 0, err
+    assert comparable(remote) == b
+
+
+def test_a_failing_stage_fails_the_run_and_keeps_what_was_done(cluster, tmp_path):
+    # 300 steps: no checkpoint's rollouts have both outcomes, so curation fails.
+    out = tmp_path / "run"
+    args = [
+        "--task", "gap-reach", "--mixture", "wide=20,narrow=20", "--steps", "300",
+        "--checkpoints", "2", "--rollouts", "10", "--eval-episodes", "4",
+        "--methods", "base,demo-score-demos", "--out", str(out),
+    ]  # fmt: skip
+    d = driver("pipeline", cluster, args)
+    _, err = d.communicate(timeout=300)
+    assert d.returncode != 0
+    assert "stage curate/demo-score failed" in err, err
+    assert "both successful and failed rollouts" in err, err
+    assert (out / "base").is_dir() and (out / "rollouts" / "step_0000300").is_dir()
+    assert not (out / "results.json").exists()
