@@ -318,3 +318,101 @@ mod tests {
         assert!(network("resnet").is_err());
     }
 }
+
+/// How LibTorch's OpenMP threads wait, as the contention benchmark compares.
+pub const WAIT_POLICIES: [(&str, &str, &str); 3] = [
+    ("spin (LibTorch's own default)", "GOMP_SPINCOUNT", "300000"),
+    (
+        "short spin (demo-score's default)",
+        "GOMP_SPINCOUNT",
+        "3000",
+    ),
+    ("passive", "OMP_WAIT_POLICY", "PASSIVE"),
+];
+
+/// One wait policy's training speed alone and with a second, identical
+/// training on the same cores.
+#[derive(Debug, Clone, Serialize)]
+pub struct ContentionRow {
+    /// The wait policy.
+    pub policy: String,
+    /// Training steps per second alone.
+    pub solo_steps_per_s: f64,
+    /// Each of two trainings at once (the slower of the two).
+    pub side_by_side_steps_per_s: f64,
+}
+
+impl ContentionRow {
+    /// How many times longer a training takes beside another one.
+    pub fn slowdown(&self) -> f64 {
+        self.solo_steps_per_s / self.side_by_side_steps_per_s.max(1e-12)
+    }
+}
+
+/// Train `network` for `steps` in child processes (`exe bench policy --one`)
+/// under each wait policy: once alone, then two at once.
+pub fn contention(
+    exe: &Path,
+    network: &str,
+    steps: usize,
+    threads: usize,
+    log: &dyn Fn(&str),
+) -> Result<Vec<ContentionRow>, String> {
+    let child = |var: &str, value: &str| {
+        let mut c = std::process::Command::new(exe);
+        c.args(["bench", "policy", "--no-reference", "--one", network])
+            .args([
+                "--steps",
+                &steps.to_string(),
+                "--threads",
+                &threads.to_string(),
+            ])
+            .env_remove("GOMP_SPINCOUNT")
+            .env_remove("OMP_WAIT_POLICY")
+            .env(var, value)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null());
+        c.spawn()
+            .map_err(|e| format!("running {}: {e}", exe.display()))
+    };
+    let speed = |c: std::process::Child| -> Result<f64, String> {
+        let o = c.wait_with_output().map_err(|e| e.to_string())?;
+        if !o.status.success() {
+            return Err(format!("a {network} training child failed"));
+        }
+        let m: Measurement = serde_json::from_slice(&o.stdout).map_err(|e| e.to_string())?;
+        Ok(m.steps_per_s)
+    };
+    let mut rows = Vec::new();
+    for (name, var, value) in WAIT_POLICIES {
+        log(&format!("{name}: alone"));
+        let solo = speed(child(var, value)?)?;
+        log(&format!("{name}: two at once"));
+        let (a, b) = (child(var, value)?, child(var, value)?);
+        let pair = speed(a)?.min(speed(b)?);
+        rows.push(ContentionRow {
+            policy: name.into(),
+            solo_steps_per_s: solo,
+            side_by_side_steps_per_s: pair,
+        });
+    }
+    Ok(rows)
+}
+
+/// The contention table.
+pub fn format_contention(rows: &[ContentionRow], network: &str, threads: usize) -> String {
+    let mut s = format!(
+        "Training {network} ({threads} LibTorch threads) alone and beside an identical training on the same cores:\n\n\
+         | OpenMP wait | alone, steps/s | two at once, steps/s each | slowdown |\n|---|---|---|---|\n"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {:.0} | {:.0} | {:.1}× |\n",
+            r.policy,
+            r.solo_steps_per_s,
+            r.side_by_side_steps_per_s,
+            r.slowdown()
+        ));
+    }
+    s
+}

@@ -153,6 +153,13 @@ struct PolicyBenchArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+    /// Instead: train --contention-network alone and two at once under each
+    /// OpenMP wait policy (LibTorch's spin, demo-score's short spin, passive).
+    #[arg(long)]
+    contention: bool,
+    /// The network of --contention.
+    #[arg(long, default_value = "diffusion-mlp-cpu")]
+    contention_network: String,
     /// Internal: measure one network in this process and print JSON.
     #[arg(long, hide = true)]
     one: Option<String>,
@@ -176,6 +183,17 @@ fn bench_policy(a: PolicyBenchArgs) -> Result<(), CliError> {
     }
     let exe = std::env::current_exe()
         .map_err(|e| CliError::runtime(format!("locating this executable: {e}")))?;
+    if a.contention {
+        let steps = a.steps.unwrap_or(1000);
+        let rows = pb::contention(&exe, &a.contention_network, steps, a.threads, &|line| {
+            eprintln!("[bench policy] {line}")
+        })
+        .map_err(CliError::runtime)?;
+        let (network, threads) = (a.contention_network.clone(), a.threads);
+        return print_report(a.json, &rows, |r: &Vec<pb::ContentionRow>| {
+            pb::format_contention(r, &network, threads)
+        });
+    }
     let py = python::torch_interpreter();
     let rows = pb::run(
         &exe,
@@ -294,6 +312,40 @@ fn exit_with_parent() {
     });
 }
 
+/// LibTorch's OpenMP threads spin for about 300,000 iterations before they
+/// sleep (libgomp's default), so a training starves anything else on the
+/// same cores: a second training or a build makes it, and itself, many
+/// times slower. libgomp reads its settings when it is loaded, before
+/// `main`, so unless the user chose a wait policy, run this binary again
+/// with a short spin (`GOMP_SPINCOUNT=3000`: 14% slower alone, two
+/// trainings at once each about 2.2× their solo time instead of 16×;
+/// `bench policy --contention` measures it). Numerics are unchanged: only
+/// how idle threads wait.
+fn short_openmp_spin() {
+    use std::os::unix::process::CommandExt;
+    if std::env::var_os("GOMP_SPINCOUNT").is_some() || std::env::var_os("OMP_WAIT_POLICY").is_some()
+    {
+        return;
+    }
+    // Only the commands that train or run policies pay the restart (~0.15 s).
+    const LIBTORCH: [&str; 7] = [
+        "train", "rollout", "eval", "losses", "pipeline", "demo", "bench",
+    ];
+    let command = std::env::args().nth(1).unwrap_or_default();
+    if !LIBTORCH.contains(&command.as_str()) {
+        return;
+    }
+    let Ok(exe) = std::env::current_exe() else {
+        return;
+    };
+    let err = std::process::Command::new(exe)
+        .args(std::env::args_os().skip(1))
+        .env("GOMP_SPINCOUNT", "3000")
+        .exec();
+    // Only reached when exec failed: carry on with libgomp's default.
+    eprintln!("demo-score: could not restart with a short OpenMP spin ({err}); continuing");
+}
+
 fn main() -> ExitCode {
     // A corrupt file that makes a dependency panic is caught by the reader
     // and reported as bad input; its panic message would only confuse.
@@ -303,6 +355,7 @@ fn main() -> ExitCode {
             default_hook(info);
         }
     }));
+    short_openmp_spin();
     exit_with_parent();
     let cli = Cli::parse();
     let result = match cli.command {
