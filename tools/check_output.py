@@ -32,9 +32,18 @@ def lerobot(root):
         "to_index": eps.column("dataset_to_index").to_pylist(),
         "task_index_max": max(table.column("task_index").to_pylist()),
         "num_tasks": tasks.num_rows,
+        # As LeRobot reads it: pandas, the task strings as the index.
+        "task_lookup": task_lookup(root),
         "types": {f.name: str(f.type) for f in table.schema},
         "row_groups": sum(pq.ParquetFile(f).num_row_groups for f in files),
     }))
+
+
+def task_lookup(root):
+    import pandas as pd
+
+    t = pd.read_parquet(os.path.join(root, "meta", "tasks.parquet"))
+    return {str(task): int(row.task_index) for task, row in t.iterrows()}
 
 
 def mask(path, key):

@@ -177,6 +177,9 @@ fn lerobot_v3_subset_renumbers_and_carries_videos() {
         check["num_tasks"], 1,
         "only the kept episodes' task remains"
     );
+    // LeRobot looks tasks up by the pandas index of tasks.parquet.
+    let task = open(&out).episodes[0].task.clone().unwrap();
+    assert_eq!(check["task_lookup"], serde_json::json!({ task: 0 }));
     assert_eq!(check["task_index_max"], 0);
     assert_fixed_size_list(&check["types"]["observation.state"], 4);
     assert_eq!(check["types"]["index"], "int64");
@@ -237,6 +240,13 @@ fn lerobot_demos_and_rollouts_combine_into_one_dataset() {
     let check = run_check(&["lerobot", out.to_str().unwrap()]);
     assert_eq!(check["index_is_arange"], true);
     assert_eq!(check["num_tasks"], 2);
+    let lookup = check["task_lookup"].as_object().unwrap();
+    for ep in &back.episodes {
+        assert!(
+            lookup.contains_key(ep.task.as_deref().unwrap()),
+            "{lookup:?}"
+        );
+    }
 }
 
 #[test]

@@ -357,11 +357,20 @@ fn write_metadata(
     std::fs::create_dir_all(&ep_dir)
         .map_err(|e| DataError::io(format!("creating {}", ep_dir.display()), e))?;
 
-    // meta/tasks.parquet
-    let tasks_schema = Arc::new(Schema::new(vec![
-        Field::new("task_index", DataType::Int64, false),
-        Field::new("task", DataType::Utf8, false),
-    ]));
+    // meta/tasks.parquet, as LeRobot writes it (`pd.DataFrame({"task_index":
+    // ...}, index=tasks).to_parquet`): the task strings are the pandas index,
+    // which LeRobot looks tasks up by (`tasks.loc[task]`, `tasks.iloc[i].name`).
+    let tasks_schema = Arc::new(
+        Schema::new(vec![
+            Field::new("task_index", DataType::Int64, false),
+            Field::new(TASK_INDEX_COLUMN, DataType::Utf8, false),
+        ])
+        .with_metadata(
+            [("pandas".to_string(), PANDAS_TASKS_METADATA.to_string())]
+                .into_iter()
+                .collect::<std::collections::HashMap<String, String>>(),
+        ),
+    );
     let tasks_batch = RecordBatch::try_new(
         tasks_schema.clone(),
         vec![
@@ -541,6 +550,13 @@ fn write_metadata(
     info.insert("splits".into(), json!({"train": format!("0:{n}")}));
     write_json(&meta.join("info.json"), &Value::Object(info))
 }
+
+/// The column pandas stores an unnamed index in.
+const TASK_INDEX_COLUMN: &str = "__index_level_0__";
+
+/// The `pandas` schema metadata of a frame with an int64 `task_index` column
+/// and an unnamed string index (pandas 2's spelling, which pandas 3 reads too).
+const PANDAS_TASKS_METADATA: &str = r#"{"index_columns": ["__index_level_0__"], "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}], "columns": [{"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null}, {"name": null, "field_name": "__index_level_0__", "pandas_type": "unicode", "numpy_type": "object", "metadata": null}], "creator": {"library": "demo-score", "version": "0.1.0"}, "pandas_version": "2.2.3"}"#;
 
 fn write_single_parquet(path: &Path, batch: &RecordBatch) -> Result<()> {
     let f =
