@@ -165,6 +165,29 @@ fn lerobot_v3_subset_renumbers_and_carries_videos() {
         .collect();
     let mean = frames.iter().map(|&v| v as f64).sum::<f64>() / frames.len() as f64;
     assert!((stats["observation.state"]["mean"][0].as_f64().unwrap() - mean).abs() < 1e-6);
+    // LeRobot 0.4.4's quantiles: exact per episode (linear interpolation),
+    // aggregated as LeRobot does, by count-weighted mean.
+    let median = |e: &Episode| {
+        let mut v: Vec<f64> = e
+            .feature("observation.state")
+            .unwrap()
+            .chunks(4)
+            .map(|r| r[0] as f64)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        let pos = 0.5 * (v.len() - 1) as f64;
+        let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+        v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+    };
+    let (e0, e1) = (&back.episodes[0], &back.episodes[1]);
+    let want = (median(e0) * e0.len as f64 + median(e1) * e1.len as f64) / 11.0;
+    let q = &stats["observation.state"];
+    assert!((q["q50"][0].as_f64().unwrap() - want).abs() < 1e-6, "{q}");
+    let qs: Vec<f64> = ["min", "q01", "q10", "q50", "q90", "q99", "max"]
+        .iter()
+        .map(|k| q[*k][0].as_f64().unwrap())
+        .collect();
+    assert!(qs.windows(2).all(|w| w[0] <= w[1]), "{qs:?}");
 
     let check = run_check(&["lerobot", out.to_str().unwrap()]);
     assert_eq!(check["rows"], 11);

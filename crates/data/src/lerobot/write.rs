@@ -64,7 +64,17 @@ struct EpisodeRow {
     extra: EpisodeExtra,
 }
 
-/// min/max/mean/std/count per dim, as LeRobot stores them.
+/// LeRobot 0.4.4's quantile stats (`DEFAULT_QUANTILES`): quantile
+/// normalisation reads them.
+const QUANTILES: [(&str, f64); 5] = [
+    ("q01", 0.01),
+    ("q10", 0.10),
+    ("q50", 0.50),
+    ("q90", 0.90),
+    ("q99", 0.99),
+];
+
+/// min/max/mean/std/count and the quantiles per dim, as LeRobot stores them.
 #[derive(Clone, Debug)]
 struct Stats {
     min: Vec<f64>,
@@ -72,6 +82,18 @@ struct Stats {
     mean: Vec<f64>,
     std: Vec<f64>,
     count: i64,
+    /// One per [`QUANTILES`], each per dim.
+    quantiles: Vec<Vec<f64>>,
+}
+
+/// The `q` quantile of sorted values, interpolating linearly (numpy's default).
+fn quantile_of_sorted(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let pos = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
 impl Stats {
@@ -84,6 +106,7 @@ impl Stats {
             mean: vec![0.0; dims],
             std: vec![0.0; dims],
             count: n as i64,
+            quantiles: Vec::new(),
         };
         for row in values.chunks_exact(dims) {
             for d in 0..dims {
@@ -103,11 +126,22 @@ impl Stats {
         for d in 0..dims {
             s.std[d] = (s.std[d] / n.max(1) as f64).sqrt();
         }
+        // Exact per episode; LeRobot's own are histogram estimates of the same.
+        let mut column = Vec::with_capacity(n);
+        s.quantiles = vec![vec![0.0; dims]; QUANTILES.len()];
+        for d in 0..dims {
+            column.clear();
+            column.extend(values.chunks_exact(dims).map(|row| row[d]));
+            column.sort_by(f64::total_cmp);
+            for (k, (_, q)) in QUANTILES.iter().enumerate() {
+                s.quantiles[k][d] = quantile_of_sorted(&column, *q);
+            }
+        }
         s
     }
 
     /// LeRobot's aggregation: element-wise min/max, count-weighted mean,
-    /// pooled variance.
+    /// pooled variance, count-weighted quantiles.
     fn aggregate(parts: &[&Stats]) -> Stats {
         let dims = parts[0].mean.len();
         let total: i64 = parts.iter().map(|p| p.count).sum();
@@ -117,12 +151,17 @@ impl Stats {
             mean: vec![0.0; dims],
             std: vec![0.0; dims],
             count: total,
+            quantiles: vec![vec![0.0; dims]; QUANTILES.len()],
         };
         for p in parts {
+            let w = p.count as f64 / total.max(1) as f64;
             for d in 0..dims {
                 out.min[d] = out.min[d].min(p.min[d]);
                 out.max[d] = out.max[d].max(p.max[d]);
-                out.mean[d] += p.mean[d] * p.count as f64 / total.max(1) as f64;
+                out.mean[d] += p.mean[d] * w;
+                for k in 0..QUANTILES.len() {
+                    out.quantiles[k][d] += p.quantiles[k][d] * w;
+                }
             }
         }
         for p in parts {
@@ -138,7 +177,11 @@ impl Stats {
     }
 
     fn to_json(&self) -> Value {
-        json!({"min": self.min, "max": self.max, "mean": self.mean, "std": self.std, "count": [self.count]})
+        let mut v = json!({"min": self.min, "max": self.max, "mean": self.mean, "std": self.std, "count": [self.count]});
+        for ((name, _), q) in QUANTILES.iter().zip(&self.quantiles) {
+            v[*name] = json!(q);
+        }
+        v
     }
 }
 
@@ -445,15 +488,19 @@ fn write_metadata(
         .map(|d| d.name.clone())
         .collect();
     for key in &stat_keys {
-        for stat in ["min", "max", "mean", "std"] {
+        let names = ["min", "max", "mean", "std"]
+            .into_iter()
+            .chain(QUANTILES.iter().map(|(n, _)| *n));
+        for (i, stat) in names.enumerate() {
             let mut b = ListBuilder::new(Float64Builder::new());
             for r in &w.rows {
                 let s = &r.stats[key];
-                let v = match stat {
-                    "min" => &s.min,
-                    "max" => &s.max,
-                    "mean" => &s.mean,
-                    _ => &s.std,
+                let v = match i {
+                    0 => &s.min,
+                    1 => &s.max,
+                    2 => &s.mean,
+                    3 => &s.std,
+                    k => &s.quantiles[k - 4],
                 };
                 b.values().append_slice(v);
                 b.append(true);
