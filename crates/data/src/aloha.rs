@@ -80,6 +80,7 @@ pub fn read(dir: &Path) -> Result<Dataset> {
     }
     let mut ds = Dataset::new(Format::Aloha, Vec::new());
     ds.source = Some(dir.to_path_buf());
+    // ACT's sim data is 50 Hz and carries no rate; ours records it as `fps`.
     ds.fps = Some(50.0);
     for (k, (i, path)) in files.iter().enumerate() {
         let file = h5::open_read(path)?;
@@ -109,6 +110,9 @@ pub fn read(dir: &Path) -> Result<Dataset> {
             }
             if let Ok(root) = file.as_group() {
                 h5::other_datasets(&root, "", &mut ds.other_features);
+            }
+            if let Some(fps) = h5::number_attr(&file, "fps").filter(|f| *f > 0.0) {
+                ds.fps = Some(fps);
             }
         }
         let mut ep = Episode {
@@ -148,6 +152,9 @@ pub fn write_new(dir: &Path, ds: &Dataset) -> Result<()> {
         let path = dir.join(format!("episode_{k}.hdf5"));
         let file = h5::create(&path).map_err(h5err(format!("creating {}", path.display())))?;
         h5::write_number_attr(&file, "sim", true)?;
+        if let Some(fps) = ds.fps {
+            h5::write_number_attr(&file, "fps", fps)?;
+        }
         for spec in &ds.features {
             let values = ep.feature(&spec.key).ok_or_else(|| {
                 DataError::bad(

@@ -164,7 +164,12 @@ pub fn read(path: &Path) -> Result<Dataset> {
     Ok(ds)
 }
 
-/// Write a new robomimic file from in-memory episodes (demos renumbered 0..K−1).
+/// Per-step scalars robomimic stores as 1-D datasets.
+const SCALARS: [&str; 2] = ["rewards", "dones"];
+
+/// Write a new robomimic file from in-memory episodes (demos renumbered
+/// 0..K−1), with what robomimic's loaders expect beside the features:
+/// 1-D `rewards` and `dones`, and `next_obs/*`.
 pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
     let file = h5::create(out).map_err(h5err(format!("creating {}", out.display())))?;
     let data = file
@@ -187,8 +192,31 @@ pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
                 Some((g, n)) => (ensure_group(&demo, g)?, n.to_string()),
                 None => (demo.clone(), spec.key.clone()),
             };
-            let one_d = spec.names.as_ref().and_then(|v| v.as_str()) == Some("scalar");
+            // robomimic keeps per-step scalars 1-D: rewards and dones are (N,).
+            let one_d = spec.names.as_ref().and_then(|v| v.as_str()) == Some("scalar")
+                || (spec.dims == 1 && SCALARS.contains(&spec.key.as_str()));
             h5::write_numeric(&group, &name, values, ep.len, spec.dims, &spec.dtype, one_d)?;
+            // `next_obs/<key>`: the observation after each step (robomimic's
+            // IQL, BCQ and CQL read it). The last step's repeats its own: the
+            // state after the final action was not recorded.
+            if let Some(obs) = spec.key.strip_prefix("obs/") {
+                let next_key = format!("next_obs/{obs}");
+                if ds.feature_spec(&next_key).is_none() && ep.len > 0 {
+                    let d = spec.dims;
+                    let mut next = values[d.min(values.len())..].to_vec();
+                    next.extend_from_slice(&values[values.len() - d..]);
+                    let g = ensure_group(&demo, "next_obs")?;
+                    h5::write_numeric(&g, obs, &next, ep.len, d, &spec.dtype, false)?;
+                }
+            }
+        }
+        // `dones`: 1 at the episode's last step (robomimic needs it unless it caches).
+        if ds.feature_spec("dones").is_none() {
+            let mut dones = vec![0f32; ep.len];
+            if let Some(last) = dones.last_mut() {
+                *last = 1.0;
+            }
+            h5::write_numeric(&demo, "dones", &dones, ep.len, 1, "int64", true)?;
         }
         h5::write_number_attr(&demo, "num_samples", ep.len as i64)?;
         h5::write_episode_labels(&demo, ep)?;

@@ -35,7 +35,8 @@ fn memory_dataset() -> Dataset {
             FeatureSpec::new("action", 2),
         ],
     );
-    ds.fps = Some(50.0);
+    // Not ALOHA's 50 Hz default, so that a lost rate shows.
+    ds.fps = Some(20.0);
     for e in 0..4 {
         let len = 3 + e;
         let mut ep = Episode {
@@ -110,6 +111,33 @@ fn new_datasets_round_trip_in_every_format() {
         if format == Format::LeRobot {
             assert_eq!(back.episodes[1].task.as_deref(), Some("task 1"));
         }
+        // LeRobot and ALOHA record the frame rate (ACT's own files carry
+        // none; ours carry `fps`); robomimic has no such field.
+        if format != Format::Robomimic {
+            assert_eq!(back.fps, Some(20.0), "{format}");
+        }
+        if format == Format::Robomimic {
+            robomimic_layout(&out, &input);
+        }
+    }
+}
+
+/// What robomimic's loaders expect beside the features: 1-D `dones` ending
+/// in 1, and `next_obs/*` = the observation one step later (the last
+/// repeated).
+fn robomimic_layout(path: &std::path::Path, input: &Dataset) {
+    let f = hdf5::File::open(path).unwrap();
+    for (i, ep) in input.episodes.iter().enumerate() {
+        let g = f.group(&format!("data/demo_{i}")).unwrap();
+        let dones = g.dataset("dones").unwrap();
+        assert_eq!(dones.shape(), vec![ep.len]);
+        let d: Vec<i64> = dones.read_raw().unwrap();
+        assert_eq!(d.iter().sum::<i64>(), 1);
+        assert_eq!(d[ep.len - 1], 1);
+        let next: Vec<f32> = g.dataset("next_obs/state").unwrap().read_raw().unwrap();
+        let obs = ep.feature("obs/state").unwrap();
+        assert_eq!(&next[..(ep.len - 1) * 3], &obs[3..]);
+        assert_eq!(&next[(ep.len - 1) * 3..], &obs[(ep.len - 1) * 3..]);
     }
 }
 

@@ -153,6 +153,8 @@ pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
             (Format::Robomimic, demo_score_data::keys::NEXT_SUCCESS) => "success".into(),
             (Format::Robomimic, k) => format!("obs/{}", k.trim_start_matches("observation.")),
             (Format::Aloha, demo_score_data::keys::STATE) => "observations/qpos".into(),
+            // ACT's loader reads joint velocities as `observations/qvel`.
+            (Format::Aloha, "observation.velocity") => "observations/qvel".into(),
             (Format::Aloha, "action") => "action".into(),
             (Format::Aloha, k) => format!(
                 "observations/{}",
@@ -169,6 +171,20 @@ pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
             .map(|(k, v)| (rename(&k), v))
             .collect();
     }
+    if format == Format::Robomimic && !ds.attrs.contains_key("env_args") {
+        // robomimic reads the env's name from `data@env_args`; type 2 is its
+        // gym type. It builds the env only for rollouts during training,
+        // which our simulator cannot serve: train with rollouts disabled.
+        let task = ds
+            .episodes
+            .first()
+            .and_then(|e| e.task.clone())
+            .unwrap_or_default();
+        ds.attrs.insert(
+            "env_args".into(),
+            serde_json::json!({"env_name": task, "type": 2, "env_kwargs": {}}).to_string(),
+        );
+    }
     ds.format = format;
     ds
 }
@@ -176,6 +192,35 @@ pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn formats_get_their_trainers_names() {
+        use demo_score_data::{Episode, FeatureSpec};
+        let mut ds = Dataset::new(
+            Format::LeRobot,
+            vec![
+                FeatureSpec::new(demo_score_data::keys::STATE, 2),
+                FeatureSpec::new("observation.velocity", 2),
+            ],
+        );
+        let mut ep = Episode {
+            len: 1,
+            task: Some("gap-reach".into()),
+            ..Default::default()
+        };
+        ep.features
+            .insert(demo_score_data::keys::STATE.into(), vec![0.0; 2]);
+        ep.features
+            .insert("observation.velocity".into(), vec![0.0; 2]);
+        ds.episodes.push(ep);
+        let aloha = for_format(ds.clone(), Format::Aloha);
+        let keys: Vec<&str> = aloha.features.iter().map(|f| f.key.as_str()).collect();
+        assert_eq!(keys, ["observations/qpos", "observations/qvel"]);
+        let rm = for_format(ds, Format::Robomimic);
+        let env: serde_json::Value = serde_json::from_str(&rm.attrs["env_args"]).unwrap();
+        assert_eq!(env["env_name"], "gap-reach");
+        assert_eq!(env["type"], 2);
+    }
 
     #[test]
     fn strategy_counts() {
