@@ -170,6 +170,61 @@ fn lerobot_end_to_end() {
     );
     // Demos lack next.success, so the combination keeps their common features.
     assert_eq!(s["demos_plus_rollouts_written_as"], "common-features");
+    // The curated copy carries its per-frame scores where LeRobot users look.
+    let py =
+        std::env::var("DEMO_SCORE_PYTHON").expect("DEMO_SCORE_PYTHON (set by .cargo/config.toml)");
+    let script = r#"
+import json, sys, pyarrow.parquet as pq
+t = pq.read_table(sys.argv[1] + "/demos/scores/demo_score.parquet")
+meta = json.loads(t.schema.metadata[b"demo_score"])
+d = t.to_pydict()
+print(json.dumps({"columns": t.column_names, "rows": t.num_rows, "meta": meta,
+                  "index_is_arange": d["index"] == list(range(t.num_rows)),
+                  "episodes": sorted(set(d["episode_index"])), "all_kept": all(d["keep"]),
+                  "sources": sorted(set(d["source_episode_index"]))}))
+"#;
+    let o = Command::new(py)
+        .args(["-c", script, out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        sc["columns"],
+        serde_json::json!([
+            "index",
+            "episode_index",
+            "frame_index",
+            "source_episode_index",
+            "step_score",
+            "episode_score",
+            "keep"
+        ])
+    );
+    assert_eq!(sc["rows"].as_u64().unwrap() as usize, kept.num_frames());
+    assert_eq!(sc["index_is_arange"], true);
+    assert_eq!(
+        sc["episodes"].as_array().unwrap().len(),
+        kept.episodes.len()
+    );
+    assert_eq!(sc["all_kept"], true);
+    assert_eq!(sc["meta"]["total_episodes"], s["demos_kept"]);
+    assert_eq!(
+        sc["meta"]["gamma"].as_f64().unwrap() as f32,
+        s["gamma"].as_f64().unwrap() as f32
+    );
+    assert_eq!(sc["meta"]["options"]["hidden"], serde_json::json!([8, 8]));
+    let kept_sources: Vec<i64> = serde_json::from_str::<serde_json::Value>(
+        &std::fs::read_to_string(out.join("scores.json")).unwrap(),
+    )
+    .unwrap()["demos"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|d| d["keep"] == true)
+        .map(|d| d["episode_index"].as_i64().unwrap())
+        .collect();
+    assert_eq!(sc["sources"], serde_json::json!(kept_sources));
     let csv = std::fs::read_to_string(out.join("scores.csv")).unwrap();
     assert!(csv.starts_with(
         "episode_index,length,score,keep,strategy,outside_rollouts,rollout_distance,extrapolated\n"

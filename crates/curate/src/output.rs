@@ -140,6 +140,9 @@ pub fn write_outputs(
                 })?;
                 if demos.source.is_some() {
                     data::write_subset(&[(demos, &kept)], &dataset_target(&dir, demos))?;
+                    if demos.format == Format::LeRobot {
+                        write_lerobot_scores(&dir, demos, &kept, r, cfg)?;
+                    }
                 } else {
                     let mut ds = demos.clone();
                     ds.episodes = kept.iter().map(|&i| demos.episodes[i].clone()).collect();
@@ -203,6 +206,58 @@ pub fn write_outputs(
         write_text(&tmp.join("scores.json"), &(text + "\n"))
     })?;
     Ok(Written { summary })
+}
+
+/// `scores/demo_score.parquet` inside a curated LeRobot copy: one row per
+/// frame of the copy, keyed as the copy numbers them (`index`,
+/// `episode_index`, `frame_index`) and by the source episode, with the step
+/// and episode scores and the keep flag; the file's metadata names the
+/// format, the copy's totals, γ and the options. A LeRobot user joins it to
+/// the dataset by `index` without reading `scores.json`.
+fn write_lerobot_scores(
+    dir: &Path,
+    demos: &Dataset,
+    kept: &[usize],
+    r: &CurateResult,
+    cfg: &CurateConfig,
+) -> Result<(), DataError> {
+    let (mut index, mut episode, mut frame, mut source) = (vec![], vec![], vec![], vec![]);
+    let (mut step, mut score, mut keep) = (vec![], vec![], vec![]);
+    for (k, &i) in kept.iter().enumerate() {
+        for t in 0..demos.episodes[i].len {
+            index.push(index.len() as i64);
+            episode.push(k as i64);
+            frame.push(t as i64);
+            source.push(demos.episodes[i].source_index);
+            step.push(r.step_scores[i][t]);
+            score.push(r.demo_scores[i]);
+            keep.push(r.weights[i][t] > 0.0);
+        }
+    }
+    let meta = serde_json::json!({
+        "format": "demo-score per-frame scores, version 1",
+        "source": demos.source.as_ref().map(|p| p.display().to_string()),
+        "total_episodes": kept.len(),
+        "total_frames": index.len(),
+        "gamma": r.gamma,
+        "options": cfg,
+    });
+    let folder = dir.join("scores");
+    std::fs::create_dir_all(&folder)
+        .map_err(|e| DataError::io(format!("creating {}", folder.display()), e))?;
+    data::table::write_parquet_with_metadata(
+        &folder.join("demo_score.parquet"),
+        vec![
+            ("index", Column::Int64(index)),
+            ("episode_index", Column::Int64(episode)),
+            ("frame_index", Column::Int64(frame)),
+            ("source_episode_index", Column::Int64(source)),
+            ("step_score", Column::Float32(step)),
+            ("episode_score", Column::Float32(score)),
+            ("keep", Column::Bool(keep)),
+        ],
+        &[("demo_score", meta.to_string())],
+    )
 }
 
 fn csv_err(path: &Path) -> impl Fn(csv::Error) -> DataError + '_ {
