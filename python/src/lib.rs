@@ -74,6 +74,12 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
                     Err(_) => v.extract().map_err(|_| get("a list of feature keys"))?,
                 }
             }
+            "rollout_features" => {
+                cfg.rollout_features = match v.extract::<String>() {
+                    Ok(s) => s.split(',').map(str::to_string).collect(),
+                    Err(_) => v.extract().map_err(|_| get("a list of feature keys"))?,
+                }
+            }
             "normalize" => cfg.normalize = v.extract().map_err(|_| get("a bool"))?,
             "classifier" => {
                 cfg.classifier = match v.extract::<String>().map_err(|_| get("a string"))?.as_str()
@@ -132,7 +138,7 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
             _ => {
                 return Err(bad_option(
                     &key,
-                    "unknown; the options are curate's flags with '_' for '-': features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads",
+                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads",
                 ))
             }
         }

@@ -59,6 +59,11 @@ pub struct CurateOptions {
     /// Feature keys concatenated as classifier input (default: the format's state key).
     #[arg(long, value_delimiter = ',')]
     pub features: Vec<String>,
+    /// The same features' keys in the rollouts, where they are named
+    /// differently there (e.g. robomimic demos with --features obs/state and
+    /// LeRobot rollouts with --rollout-features observation.state).
+    #[arg(long, value_delimiter = ',')]
+    pub rollout_features: Vec<String>,
     /// Standardise inputs with mean/std of the training rollouts.
     #[arg(long)]
     pub normalize: bool,
@@ -172,6 +177,7 @@ impl CurateOptions {
         };
         let cfg = CurateConfig {
             features: self.features.clone(),
+            rollout_features: self.rollout_features.clone(),
             normalize: self.normalize,
             classifier: match self.classifier {
                 ClassifierArg::Step => ClassifierKind::Step,

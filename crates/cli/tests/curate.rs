@@ -567,3 +567,100 @@ fn report_shows_still_frames_of_lerobot_videos() {
         "{html}"
     );
 }
+
+/// robomimic demos and LeRobot rollouts (as `lerobot-eval` records them):
+/// the features are named per source, and `demos_plus_rollouts/` is a new
+/// robomimic file with the rollouts' features renamed to the demos' keys.
+#[test]
+fn mixed_formats_name_features_per_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos_ds, sets) = generate(&SyntheticConfig::two_strategies(3));
+    let mut demos_rm = demos_ds.clone();
+    for ep in &mut demos_rm.episodes {
+        let s = ep.features.remove("observation.state").unwrap();
+        ep.features
+            .insert("actions".into(), s.iter().map(|v| v * 0.5).collect());
+        ep.features.insert("obs/state".into(), s);
+    }
+    demos_rm.features = vec![
+        FeatureSpec::new("actions", 4),
+        FeatureSpec::new("obs/state", 4),
+    ];
+    let demos = dir.path().join("demos.hdf5");
+    data::write_new(&demos_rm, Format::Robomimic, &demos).unwrap();
+    let mut rollouts = Vec::new();
+    for (c, mut s) in sets.into_iter().enumerate() {
+        for ep in &mut s.episodes {
+            let a: Vec<f32> = ep.features["observation.state"]
+                .iter()
+                .map(|v| v * 0.5)
+                .collect();
+            ep.features.insert("action".into(), a);
+        }
+        s.features.push(FeatureSpec::new("action", 4));
+        let p = dir.path().join(format!("rollouts_{c}"));
+        data::write_new(&with_next_success(s), Format::LeRobot, &p).unwrap();
+        rollouts.push(p);
+    }
+    // Without names: the formats' defaults differ, and the error says how to name them.
+    let out = dir.path().join("curated");
+    let o = run(&curate_args(&demos, &rollouts, &out, &[]));
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--rollout-features") && err.contains("lerobot"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    let o = run(&curate_args(
+        &demos,
+        &rollouts,
+        &out,
+        &[
+            "--features",
+            "obs/state",
+            "--rollout-features",
+            "observation.state",
+            "--json",
+        ],
+    ));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        s["demos_per_strategy"]["unreliable"]["keep_rate"]
+            .as_f64()
+            .unwrap()
+            <= 0.1,
+        "{s}"
+    );
+    assert_eq!(s["demos_plus_rollouts_written_as"], "common-features");
+    let both = data::open(
+        &out.join("demos_plus_rollouts/demos.hdf5"),
+        &ReadOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(both.format, Format::Robomimic);
+    assert_eq!(
+        both.episodes.len() as u64,
+        s["demos_kept"].as_u64().unwrap() + s["successful_rollouts_kept"].as_u64().unwrap()
+    );
+    let keys: Vec<&str> = both.features.iter().map(|f| f.key.as_str()).collect();
+    assert!(
+        keys.contains(&"obs/state") && keys.contains(&"actions"),
+        "{keys:?}"
+    );
+    // Unequal lists are refused before anything is read.
+    let o = run(&curate_args(
+        &demos,
+        &rollouts,
+        &dir.path().join("x"),
+        &[
+            "--features",
+            "obs/state,actions",
+            "--rollout-features",
+            "observation.state",
+        ],
+    ));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("pair up key by key"));
+}

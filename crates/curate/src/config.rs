@@ -1,6 +1,7 @@
 //! Every option of `curate`, with the defaults of the authors' released code
 //! (DESIGN.md §5). The whole struct is recorded in `scores.json`.
 
+use demo_score_data::Dataset;
 use serde::{Deserialize, Serialize};
 
 /// Which classifier scores the states.
@@ -112,6 +113,11 @@ pub struct CurateConfig {
     /// Feature keys concatenated into the classifier input (default: the
     /// format's state key, e.g. `observation.state`).
     pub features: Vec<String>,
+    /// The same features' keys in the rollout sets, where they are named
+    /// differently there (robomimic demos, LeRobot rollouts: `obs/state` vs
+    /// `observation.state`); empty = the same keys as `features`.
+    #[serde(default)]
+    pub rollout_features: Vec<String>,
     /// Standardise each input dim with mean/std fitted on the training rollouts.
     pub normalize: bool,
     /// Step or trajectory classifier.
@@ -159,6 +165,7 @@ impl Default for CurateConfig {
     fn default() -> Self {
         CurateConfig {
             features: Vec::new(),
+            rollout_features: Vec::new(),
             normalize: false,
             classifier: ClassifierKind::Step,
             hidden: vec![8, 8],
@@ -267,7 +274,46 @@ impl CurateConfig {
             "--features",
             || "a feature key is empty".into(),
         )?;
+        check(
+            !self.rollout_features.iter().any(|f| f.is_empty()),
+            "--rollout-features",
+            || "a feature key is empty".into(),
+        )?;
+        check(
+            self.rollout_features.is_empty() || !self.features.is_empty(),
+            "--rollout-features",
+            || "name the demos' features too (--features): the two lists pair up key by key".into(),
+        )?;
+        check(
+            self.rollout_features.is_empty() || self.rollout_features.len() == self.features.len(),
+            "--rollout-features",
+            || {
+                format!(
+                    "{} keys, but --features has {}: the two lists pair up key by key",
+                    self.rollout_features.len(),
+                    self.features.len()
+                )
+            },
+        )?;
         Ok(())
+    }
+
+    /// The demos' feature keys: `features`, else the format's state key.
+    pub fn demo_keys(&self, demos: &Dataset) -> Vec<String> {
+        if self.features.is_empty() {
+            vec![demos.format.default_state_key().to_string()]
+        } else {
+            self.features.clone()
+        }
+    }
+
+    /// A rollout set's feature keys: `rollout_features`, else the demos'.
+    pub fn rollout_keys(&self, demos: &Dataset) -> Vec<String> {
+        if self.rollout_features.is_empty() {
+            self.demo_keys(demos)
+        } else {
+            self.rollout_features.clone()
+        }
     }
 
     /// Training epochs, defaults filled in.

@@ -388,26 +388,37 @@ pub fn curate(
             "--no-cross-val trains on one checkpoint: give exactly one rollout set",
         ));
     }
-    let keys = if cfg.features.is_empty() {
-        vec![demos.format.default_state_key().to_string()]
-    } else {
-        cfg.features.clone()
-    };
+    let keys = cfg.demo_keys(demos);
+    let set_keys = cfg.rollout_keys(demos);
     let all_sets: Vec<&RolloutSet> = train.iter().chain(val).collect();
     for s in &all_sets {
-        check_same_dims(demos, s.data, &keys)?;
+        if s.data.format != demos.format && cfg.features.is_empty() {
+            return Err(bad(
+                s.data,
+                format!(
+                    "these rollouts are {} and the demos {}, whose default features differ ({} vs {}): name them with --features (the demos') and --rollout-features (the rollouts')",
+                    s.data.format,
+                    demos.format,
+                    s.data.format.default_state_key(),
+                    demos.format.default_state_key()
+                ),
+            ));
+        }
+        if set_keys == keys {
+            check_same_dims(demos, s.data, &keys)?;
+        }
     }
     let mut demo_m = StateMatrix::from_dataset(demos, &keys)?;
     let mut set_m: Vec<StateMatrix> = all_sets
         .iter()
-        .map(|s| StateMatrix::from_dataset(s.data, &keys))
+        .map(|s| StateMatrix::from_dataset(s.data, &set_keys))
         .collect::<Result<_, _>>()?;
     for (s, m) in all_sets.iter().zip(&set_m) {
         if m.dims != demo_m.dims {
             return Err(bad(
                 s.data,
                 format!(
-                    "features {keys:?} have {} dims here but {} in the demos",
+                    "features {set_keys:?} have {} dims here but {keys:?} have {} in the demos",
                     m.dims, demo_m.dims
                 ),
             ));

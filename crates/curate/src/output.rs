@@ -30,26 +30,47 @@ fn write_text(path: &Path, text: &str) -> Result<(), DataError> {
 }
 
 /// Demos + successful rollouts in one dataset: a full-fidelity copy when the
-/// sources share format and features, else a new dataset of the numeric
-/// features they have in common. Returns how it was written.
+/// sources share format and features, else a new dataset in the demos'
+/// format of the numeric features they have in common, each rollout feature
+/// renamed to the demos' key it pairs with (`rollout_features` ↔
+/// `features`). Returns how it was written.
 fn write_combined(
     demos: &Dataset,
     parts: &[(&Dataset, Vec<usize>)],
     out: &Path,
+    cfg: &CurateConfig,
 ) -> Result<&'static str, DataError> {
-    let refs: Vec<(&Dataset, &[usize])> = parts.iter().map(|(d, s)| (*d, s.as_slice())).collect();
-    match data::write_subset(&refs, out) {
-        Ok(()) => return Ok("copy"),
-        Err(e) if !e.is_bad_input() => return Err(e),
-        Err(_) => {}
+    let (demo_keys, set_keys) = (cfg.demo_keys(demos), cfg.rollout_keys(demos));
+    let same_names = demo_keys == set_keys;
+    if same_names && parts.iter().all(|(d, _)| d.format == demos.format) {
+        let refs: Vec<(&Dataset, &[usize])> =
+            parts.iter().map(|(d, s)| (*d, s.as_slice())).collect();
+        match data::write_subset(&refs, out) {
+            Ok(()) => return Ok("copy"),
+            Err(e) if !e.is_bad_input() => return Err(e),
+            Err(_) => {}
+        }
     }
+    // A rollout feature's name in the demos: the classifier's pairing
+    // (`rollout_features` ↔ `features`), else the formats' conventions
+    // (LeRobot `action` is robomimic `actions`, and so on).
+    let rename = |k: &str, from: Format| -> String {
+        match set_keys.iter().position(|s| s == k) {
+            Some(i) if !same_names => demo_keys[i].clone(),
+            _ => data::keys::from_lerobot(&data::keys::to_lerobot(k, from), demos.format),
+        }
+    };
+    let is_demos = |d: &Dataset| std::ptr::eq(d, demos);
     let common: Vec<_> = demos
         .features
         .iter()
         .filter(|f| {
-            parts
-                .iter()
-                .all(|(d, _)| d.feature_spec(&f.key).is_some_and(|g| g.dims == f.dims))
+            parts.iter().all(|(d, _)| {
+                is_demos(d)
+                    || d.features
+                        .iter()
+                        .any(|g| rename(&g.key, d.format) == f.key && g.dims == f.dims)
+            })
         })
         .cloned()
         .collect();
@@ -59,6 +80,12 @@ fn write_combined(
     for (d, sel) in parts {
         for &i in sel {
             let mut ep = d.episodes[i].clone();
+            if !is_demos(d) {
+                ep.features = std::mem::take(&mut ep.features)
+                    .into_iter()
+                    .map(|(k, v)| (rename(&k, d.format), v))
+                    .collect();
+            }
             ep.features
                 .retain(|k, _| common.iter().any(|f| &f.key == k));
             ds.episodes.push(ep);
@@ -181,7 +208,7 @@ pub fn write_outputs(
                 })?;
                 let all_from_disk = parts.iter().all(|(d, _)| d.source.is_some());
                 let mode = if all_from_disk {
-                    write_combined(demos, &parts, &dataset_target(&dir, demos))?
+                    write_combined(demos, &parts, &dataset_target(&dir, demos), cfg)?
                 } else {
                     let mut ds = demos.clone();
                     ds.episodes = parts

@@ -145,23 +145,7 @@ pub fn collect(
 /// Rename features to `format`'s conventions (robomimic: `obs/*`, `actions`,
 /// `rewards`; ALOHA: `observations/qpos`, `action`).
 pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
-    let rename = |k: &str| -> String {
-        match (format, k) {
-            (Format::LeRobot, k) => k.to_string(),
-            (Format::Robomimic, "action") => "actions".into(),
-            (Format::Robomimic, demo_score_data::keys::NEXT_REWARD) => "rewards".into(),
-            (Format::Robomimic, demo_score_data::keys::NEXT_SUCCESS) => "success".into(),
-            (Format::Robomimic, k) => format!("obs/{}", k.trim_start_matches("observation.")),
-            (Format::Aloha, demo_score_data::keys::STATE) => "observations/qpos".into(),
-            // ACT's loader reads joint velocities as `observations/qvel`.
-            (Format::Aloha, "observation.velocity") => "observations/qvel".into(),
-            (Format::Aloha, "action") => "action".into(),
-            (Format::Aloha, k) => format!(
-                "observations/{}",
-                k.trim_start_matches("observation.").replace('.', "_")
-            ),
-        }
-    };
+    let rename = |k: &str| demo_score_data::keys::from_lerobot(k, format);
     for f in &mut ds.features {
         f.key = rename(&f.key);
     }
