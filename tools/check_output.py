@@ -3,6 +3,8 @@
 
   check_output.py lerobot PATH   -> JSON: rows, indices, column types (pyarrow)
   check_output.py mask FILE KEY  -> JSON: the filter key's dtype and names (h5py)
+  check_output.py act DIR N      -> JSON: ACT's loader reads (utils.py's get_norm_stats and
+                                    EpisodicDataset.__getitem__, numpy for torch, no cameras)
 """
 import glob
 import json
@@ -54,8 +56,37 @@ def mask(path, key):
         print(json.dumps({"dtype": d.dtype.str, "names": [x.decode() for x in d[:]]}))
 
 
+def act(root, num_episodes):
+    """The reads ACT's utils.py makes, in its order, with numpy for torch."""
+    import h5py
+    import numpy as np
+
+    qpos_all, action_all = [], []
+    for i in range(num_episodes):
+        with h5py.File(os.path.join(root, f"episode_{i}.hdf5"), "r") as f:
+            qpos_all.append(f["/observations/qpos"][()])
+            f["/observations/qvel"][()]
+            action_all.append(f["/action"][()])
+    # get_norm_stats: torch.stack needs every episode to have one length.
+    qpos = np.stack(qpos_all)
+    action = np.stack(action_all)
+    with h5py.File(os.path.join(root, "episode_0.hdf5"), "r") as f:
+        is_sim = bool(f.attrs["sim"])
+        episode_len = f["/action"].shape[0]
+        start_ts = episode_len // 2
+        f["/observations/qpos"][start_ts]
+        f["/observations/qvel"][start_ts]
+        rest = f["/action"][start_ts:]
+    print(json.dumps({
+        "qpos_stack": list(qpos.shape), "action_stack": list(action.shape),
+        "is_sim": is_sim, "actions_after_start": int(rest.shape[0]),
+    }))
+
+
 if __name__ == "__main__":
     if sys.argv[1] == "lerobot":
         lerobot(sys.argv[2])
+    elif sys.argv[1] == "act":
+        act(sys.argv[2], int(sys.argv[3]))
     else:
         mask(sys.argv[2], sys.argv[3])

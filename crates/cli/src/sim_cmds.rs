@@ -73,6 +73,11 @@ pub struct CollectArgs {
     /// Dataset format to write.
     #[arg(long, default_value = "lerobot")]
     pub format: String,
+    /// Make every episode this long by holding its last frame, as ACT
+    /// records its sim episodes (its loader needs one length; ALOHA
+    /// insertion's is 400).
+    #[arg(long)]
+    pub episode_len: Option<usize>,
 }
 
 pub fn collect(a: CollectArgs) -> Result<(), CliError> {
@@ -99,6 +104,10 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
     let ds = collect::collect(&a.task, &counts, a.seed, &|d, _| bar.set_position(d as u64))
         .map_err(CliError::bad_input)?;
     bar.finish_and_clear();
+    let ds = match a.episode_len {
+        Some(n) => collect::pad_to(ds, n).map_err(CliError::bad_input)?,
+        None => ds,
+    };
     let ds = collect::for_format(ds, format);
     data::write_new(&ds, format, &a.out)?;
     let parts: Vec<String> = counts.iter().map(|(n, c)| format!("{n} {c}")).collect();

@@ -142,6 +142,35 @@ pub fn collect(
     Ok(out)
 }
 
+/// Hold each episode's last frame (observations, action, reward, flags)
+/// until it is `len` frames long, as ACT records its sim episodes (the
+/// episode runs its full length after the task is done; ACT's loader stacks
+/// episodes, so they must all have one length). Refuses an episode already
+/// longer than `len`.
+pub fn pad_to(mut ds: Dataset, len: usize) -> Result<Dataset, String> {
+    for ep in &mut ds.episodes {
+        if ep.len > len {
+            return Err(format!(
+                "--episode-len {len}: episode {} already has {} frames",
+                ep.source_index, ep.len
+            ));
+        }
+        if ep.len == 0 {
+            continue;
+        }
+        for spec in &ds.features {
+            if let Some(v) = ep.features.get_mut(&spec.key) {
+                let last = v[v.len() - spec.dims..].to_vec();
+                for _ in ep.len..len {
+                    v.extend_from_slice(&last);
+                }
+            }
+        }
+        ep.len = len;
+    }
+    Ok(ds)
+}
+
 /// Rename features to `format`'s conventions (robomimic: `obs/*`, `actions`,
 /// `rewards`; ALOHA: `observations/qpos`, `action`).
 pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
@@ -176,6 +205,27 @@ pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn padding_holds_the_last_frame() {
+        use demo_score_data::{Episode, FeatureSpec};
+        let mut ds = Dataset::new(Format::LeRobot, vec![FeatureSpec::new("action", 2)]);
+        let mut ep = Episode {
+            len: 2,
+            ..Default::default()
+        };
+        ep.features
+            .insert("action".into(), vec![1.0, 2.0, 3.0, 4.0]);
+        ds.episodes.push(ep);
+        let p = pad_to(ds.clone(), 4).unwrap();
+        assert_eq!(p.episodes[0].len, 4);
+        assert_eq!(
+            p.episodes[0].features["action"],
+            [1.0, 2.0, 3.0, 4.0, 3.0, 4.0, 3.0, 4.0]
+        );
+        p.validate().unwrap();
+        assert!(pad_to(ds, 1).unwrap_err().contains("already has 2 frames"));
+    }
 
     #[test]
     fn formats_get_their_trainers_names() {
