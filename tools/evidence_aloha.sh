@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# The pre-registered ALOHA run of docs/experiments.md (2026-12-15): four
+# mixtures x seeds 0-2 x base, auto-il, demo-score, demo-score-demos and the
+# random and length controls at the cpu scale (72 policies, about 8 min each
+# on 2 cores), then the oracle on seed 0 of each mixture. Resumable: rerun it
+# and finished stages are skipped. Runs niced; the log goes to
+# runs/evidence/log-aloha.txt.
+# Usage: tools/evidence_aloha.sh   (after `make setup` and a release build)
+set -u
+cd "$(dirname "$0")/.."
+mkdir -p runs/evidence
+MIXTURES=even,center100_steep100_off3-50,center100_off2-50_steep100,paper
+nice -n 19 ./target/release/demo-score bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 3 \
+  --methods base,auto-il,demo-score,demo-score-demos,random,length \
+  --out runs/evidence >> runs/evidence/log-aloha.txt 2>&1
+echo "=== aloha 3 seeds done $(date -u)" >> runs/evidence/log-aloha.txt
+nice -n 19 ./target/release/demo-score bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 1 \
+  --methods base,auto-il,demo-score,demo-score-demos,random,length,oracle \
+  --out runs/evidence >> runs/evidence/log-aloha.txt 2>&1
+echo "=== aloha oracle done $(date -u)" >> runs/evidence/log-aloha.txt
