@@ -25,8 +25,13 @@ pub struct CurateArgs {
     #[arg(long)]
     pub val: Option<PathBuf>,
     /// Output folder (replaced atomically if it exists; never one of the inputs).
+    #[arg(long, required_unless_present = "check")]
+    pub out: Option<PathBuf>,
+    /// Before training anything: are the rollouts enough? Print each set's
+    /// outcomes and what to collect more of, check the features, and exit
+    /// (nothing trained, nothing written).
     #[arg(long)]
-    pub out: PathBuf,
+    pub check: bool,
     /// Rollout label = 1 when the episode's final reward is at least R.
     #[arg(long, value_name = "R")]
     pub success_reward: Option<f32>,
@@ -223,7 +228,13 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         labels: a.labels.clone(),
         success_reward: a.success_reward,
     };
-    let inputs = paths.open(Some(&a.out))?;
+    if a.check {
+        return check(&paths, &cfg, a.json);
+    }
+    let Some(out) = a.out.clone() else {
+        return Err(CliError::bad_input("--out: give the output folder"));
+    };
+    let inputs = paths.open(Some(&out))?;
     // Before anything trains: are the rollouts enough?
     let readiness = inputs.readiness();
     if !a.json || a.dry_run {
@@ -274,7 +285,7 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         }
     }
     let written = inputs.write(
-        &a.out,
+        &out,
         &result,
         &cfg,
         &OutputOptions {
@@ -344,10 +355,56 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
                 result.windows_total
             );
         }
-        println!("curated in {elapsed:.1} s; outputs in {}", a.out.display());
+        println!("curated in {elapsed:.1} s; outputs in {}", out.display());
         if a.report {
-            println!("report: {}", a.out.join("report.html").display());
+            println!("report: {}", out.join("report.html").display());
         }
+    }
+    Ok(())
+}
+
+/// `curate --check`: the rollouts' readiness and the features, before
+/// anything trains.
+fn check(paths: &InputPaths, cfg: &CurateConfig, json: bool) -> Result<(), CliError> {
+    let inputs = paths.open(None)?;
+    let (demo_keys, set_keys) = (
+        cfg.demo_keys(&inputs.demos),
+        cfg.rollout_keys(&inputs.demos),
+    );
+    let dims = inputs.demos.feature_dims(&demo_keys)?;
+    for (name, set) in &inputs.sets {
+        let d = set.feature_dims(&set_keys)?;
+        if d != dims {
+            return Err(CliError::bad_input(format!(
+                "{name}: features {set_keys:?} have {d} dims here but {demo_keys:?} have {dims} in the demos"
+            )));
+        }
+    }
+    let readiness = inputs.readiness();
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&readiness)
+                .map_err(|e| CliError::runtime(e.to_string()))?
+        );
+        return Ok(());
+    }
+    println!(
+        "demos: {} episodes; classifier input {} ({dims} dims)",
+        inputs.demos.episodes.len(),
+        demo_keys.join(",")
+    );
+    println!("rollouts per set (held-out last):");
+    for line in readiness.lines() {
+        println!("{line}");
+    }
+    if readiness.advice.is_empty() {
+        println!(
+            "ready: every set has both outcomes, at least {} of each; nothing was trained",
+            demo_score_curate::readiness::FEW_OUTCOMES
+        );
+    } else {
+        println!("not ready yet: collect what the advice names (a candidate learns from its checkpoint's minority outcome); nothing was trained");
     }
     Ok(())
 }

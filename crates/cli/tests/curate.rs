@@ -664,3 +664,56 @@ fn mixed_formats_name_features_per_source() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("pair up key by key"));
 }
+
+/// `curate --check`: readiness and features before anything trains; nothing written.
+#[test]
+fn check_reports_readiness_without_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = write_synthetic(dir.path(), Format::LeRobot, 11);
+    let mut args = vec![
+        "curate".to_string(),
+        "--check".into(),
+        "--demos".into(),
+        demos.display().to_string(),
+    ];
+    for r in &rollouts {
+        args.extend(["--rollouts".into(), r.display().to_string()]);
+    }
+    let before: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    let o = run(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("observation.state (4 dims)"), "{text}");
+    assert_eq!(
+        text.matches(" rollouts, ").count(),
+        rollouts.len(),
+        "{text}"
+    );
+    assert!(
+        text.contains("ready") && text.contains("nothing was trained"),
+        "{text}"
+    );
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        before.len(),
+        "nothing written"
+    );
+    let mut json = args.clone();
+    json.push("--json".into());
+    let o = run(&json);
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["sets"].as_array().unwrap().len(), rollouts.len());
+    // A feature the data lacks is named before anything trains.
+    let mut bad = args.clone();
+    bad.extend(["--features".into(), "observation.nope".into()]);
+    let o = run(&bad);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("observation.nope"));
+    // Without --check, --out is required.
+    let o = run(&args[..1]
+        .iter()
+        .chain(&args[2..])
+        .cloned()
+        .collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(2));
+}
