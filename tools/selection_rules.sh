@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Issue 23's selection-rule comparison with retraining, on the finished
+# gap-reach evidence runs: the same base policy, rollouts and evaluation
+# seeds (hard-linked from runs/evidence), re-curated with each alternative
+# rule, then demo-score-demos retrained and evaluated. The paper's rule
+# (loss) is the evidence run's own demo-score-demos. Resumable.
+# Usage: tools/selection_rules.sh   (after tools/evidence_gap_reach.sh has finished the mixtures)
+set -u
+cd "$(dirname "$0")/.."
+SRC=runs/evidence/gap-reach/quick
+for rule in loss-refit auc; do
+  for m in even default few-unreliable; do
+    for s in 0 1 2 3 4; do
+      from="$SRC/$m/seed$s"
+      to="runs/rules/$rule/gap-reach/quick/$m/seed$s"
+      [ -f "$from/results.json" ] || continue
+      if [ ! -d "$to" ]; then
+        mkdir -p "$to/eval"
+        cp -al "$from/demos" "$from/base" "$from/rollouts" "$to/"
+        cp -al "$from/eval/base.json" "$to/eval/"
+        [ -d "$from/eval/base" ] && cp -al "$from/eval/base" "$to/eval/"
+      fi
+    done
+    nice -n 19 ./target/release/demo-score bench --task gap-reach --scale quick --mixture "$m" --seeds 5 \
+      --methods base,demo-score-demos "--curate-arg=--select=$rule" --out "runs/rules/$rule" \
+      >> runs/rules/log.txt 2>&1
+  done
+done
