@@ -94,6 +94,12 @@ class Curation:
     """Chunk level only: the kept (episode, start, end) policy training windows."""
 
     @property
+    def skill_curves(self) -> pd.DataFrame:
+        """Held-out skill per epoch and candidate: 1 − BCE / the BCE of a constant at the
+        held-out success rate (0 = no better than that constant)."""
+        return 1.0 - self.loss_curves / float(self.signal["constant_bce"])
+
+    @property
     def keep(self) -> np.ndarray:
         """Boolean keep flag per demo, in input order."""
         return self.scores["keep"].to_numpy(dtype=bool)

@@ -103,6 +103,8 @@ def test_arrays_keep_the_reliable_strategy():
     assert len(c.candidates) == 2
     assert list(c.loss_curves.columns) == [x.name for x in c.candidates]
     assert len(c.loss_curves) == 150
+    best = c.candidates[c.chosen.checkpoint]
+    assert np.isclose(c.skill_curves[best.name][best.best_epoch], best.best_held_out_skill)
     assert len(c.step_scores) == 40 and c.step_scores[0].shape == (LEN,)
     # A demo's score is its states' mean probability.
     assert np.isclose(c.step_scores[3].mean(), c.scores["score"][3], atol=1e-5)

@@ -151,8 +151,21 @@ fn lerobot_end_to_end() {
         "score_histogram.svg",
         "loss_curves.png",
         "loss_curves.svg",
+        "skill_curves.csv",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // Skill per candidate and epoch; at each candidate's best epoch it is the recorded skill.
+    let skill = std::fs::read_to_string(out.join("skill_curves.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = skill.lines().map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows[0].len(), 1 + s["candidates"].as_array().unwrap().len());
+    for (k, c) in s["candidates"].as_array().unwrap().iter().enumerate() {
+        let best = c["best_epoch"].as_u64().unwrap() as usize;
+        let v: f64 = rows[best][k + 1].parse().unwrap();
+        assert!(
+            (v - c["best_held_out_skill"].as_f64().unwrap()).abs() < 1e-9,
+            "{v} vs {c}"
+        );
     }
     let kept = data::open(&out.join("demos"), &ReadOptions::default()).unwrap();
     assert_eq!(

@@ -220,7 +220,14 @@ pub fn write_outputs(
                 };
                 summary.demos_plus_rollouts_written_as = Some(mode.into());
             }
-            write_loss_curves_csv(&tmp.join("loss_curves.csv"), r)?;
+            write_loss_curves_csv(&tmp.join("loss_curves.csv"), r, None)?;
+            if r.signal.constant_bce > 0.0 {
+                write_loss_curves_csv(
+                    &tmp.join("skill_curves.csv"),
+                    r,
+                    Some(r.signal.constant_bce),
+                )?;
+            }
         }
         if !opts.dry_run || opts.report {
             write_plots(tmp, demos, r).map_err(|e| DataError::runtime("drawing plots", e))?;
@@ -325,8 +332,14 @@ fn write_scores_csv(path: &Path, demos: &Dataset, r: &CurateResult) -> Result<()
         .map_err(|e| DataError::io(format!("writing {}", path.display()), e))
 }
 
-/// `loss_curves.csv`: held-out loss per epoch (rows) and candidate (columns).
-fn write_loss_curves_csv(path: &Path, r: &CurateResult) -> Result<(), DataError> {
+/// `loss_curves.csv`: held-out loss per epoch (rows) and candidate
+/// (columns); with `constant`, `skill_curves.csv`: 1 − loss / the held-out
+/// BCE of a constant at the held-out success rate (0 = no better than it).
+fn write_loss_curves_csv(
+    path: &Path,
+    r: &CurateResult,
+    constant: Option<f64>,
+) -> Result<(), DataError> {
     let err = csv_err(path);
     let mut w = csv::Writer::from_path(path).map_err(&err)?;
     let mut header = vec!["epoch".to_string()];
@@ -340,11 +353,15 @@ fn write_loss_curves_csv(path: &Path, r: &CurateResult) -> Result<(), DataError>
         .unwrap_or(0);
     for e in 0..epochs {
         let mut row = vec![(e + 1).to_string()];
-        row.extend(
-            r.candidates
-                .iter()
-                .map(|c| c.curve.get(e).map(|v| v.to_string()).unwrap_or_default()),
-        );
+        row.extend(r.candidates.iter().map(|c| {
+            c.curve
+                .get(e)
+                .map(|v| match constant {
+                    Some(k) => (1.0 - v / k).to_string(),
+                    None => v.to_string(),
+                })
+                .unwrap_or_default()
+        }));
         w.write_record(&row).map_err(&err)?;
     }
     w.flush()
