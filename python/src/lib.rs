@@ -15,8 +15,7 @@ use demo_score_curate::job::{InputPaths, Inputs};
 use demo_score_curate::output::OutputOptions;
 use demo_score_curate::signal::Verdict;
 use demo_score_curate::{
-    ClassifierKind, CurateConfig, CurateResult, Level, Progress, ScoresFile, ScoresSummary,
-    Selection, Threshold,
+    ClassifierKind, CurateConfig, CurateResult, Level, Progress, ScoresFile, Selection, Threshold,
 };
 use demo_score_data::keys::STATE;
 use demo_score_data::{DataError, Dataset, Episode, FeatureSpec, Format, Location};
@@ -202,21 +201,15 @@ fn run(
             result.signal.line()
         )));
     }
-    let summary: ScoresSummary = match &out {
+    let file = match &out {
         Some(dir) => {
-            py.detach(|| inputs.write(dir, &result, &cfg, &OutputOptions { dry_run, report }))
-                .map_err(py_err)?
-                .summary
+            let written = py
+                .detach(|| inputs.write(dir, &result, &cfg, &OutputOptions { dry_run, report }))
+                .map_err(py_err)?;
+            ScoresFile::new(&inputs.demos, &result, written.summary)
         }
-        None => ScoresSummary::new(
-            &inputs.demos,
-            &inputs.rollout_sets(),
-            inputs.val_given,
-            &result,
-            &cfg,
-        ),
+        None => inputs.scores(&result, &cfg),
     };
-    let file = ScoresFile::new(&inputs.demos, &result, summary);
     let json = serde_json::to_string(&file)
         .map_err(|e| DemoScoreError::new_err(format!("serialising the scores: {e}")))?;
     let d = PyDict::new(py);

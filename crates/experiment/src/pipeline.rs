@@ -117,11 +117,24 @@ impl Pipeline {
         StageGraph::plan(&self.config, &self.out)
     }
 
-    /// Run every node not already done; returns each method's result.
-    /// `log` receives one line per event (the CLI prints it).
-    pub fn run(&self, log: &dyn Fn(&str)) -> Result<Vec<MethodResult>> {
+    /// This invocation's state: the graph, what `--force` redoes, nothing read yet.
+    fn context<'a>(&'a self, log: &'a dyn Fn(&str)) -> Ctx<'a> {
+        let graph = self.plan();
+        let forced = graph.forced(&self.force);
+        Ctx {
+            p: self,
+            graph,
+            forced,
+            log,
+            timings: BTreeMap::new(),
+            demos: None,
+            rollouts: BTreeMap::new(),
+        }
+    }
+
+    /// A valid config, and a run folder that overlaps none of the inputs.
+    fn check_inputs(&self) -> Result<()> {
         self.config.validate()?;
-        let out = self.out.as_path();
         let mut inputs: Vec<(&str, &Path)> = self
             .config_files
             .iter()
@@ -130,7 +143,15 @@ impl Pipeline {
         if let Some(d) = &self.config.demos {
             inputs.push(("--demos", d));
         }
-        atomic::refuse_overlap("--out", out, &inputs)?;
+        atomic::refuse_overlap("--out", &self.out, &inputs)?;
+        Ok(())
+    }
+
+    /// Run every node not already done; returns each method's result.
+    /// `log` receives one line per event (the CLI prints it).
+    pub fn run(&self, log: &dyn Fn(&str)) -> Result<Vec<MethodResult>> {
+        self.check_inputs()?;
+        let out = self.out.as_path();
         let _lock = atomic::OutputLock::acquire(out)?;
         std::fs::create_dir_all(out)
             .map_err(|e| Error::runtime(format!("creating {}: {e}", out.display())))?;
@@ -140,17 +161,7 @@ impl Pipeline {
                 stale.display()
             ));
         }
-        let graph = self.plan();
-        let forced = graph.forced(&self.force);
-        let mut ctx = Ctx {
-            p: self,
-            graph,
-            forced,
-            log,
-            timings: BTreeMap::new(),
-            demos: None,
-            rollouts: BTreeMap::new(),
-        };
+        let mut ctx = self.context(log);
         let started = Instant::now();
         let nodes = ctx.graph.nodes.clone();
         let mut results = Vec::new();
@@ -174,41 +185,21 @@ impl Pipeline {
     ///
     /// [`run`]: Pipeline::run
     pub fn run_node(&self, id: &str, log: &dyn Fn(&str)) -> Result<Option<Vec<MethodResult>>> {
-        self.config.validate()?;
+        self.check_inputs()?;
         let out = self.out.as_path();
-        let mut inputs: Vec<(&str, &Path)> = self
-            .config_files
-            .iter()
-            .map(|(f, p)| (f.as_str(), p.as_path()))
-            .collect();
-        if let Some(d) = &self.config.demos {
-            inputs.push(("--demos", d));
-        }
-        atomic::refuse_overlap("--out", out, &inputs)?;
         std::fs::create_dir_all(out)
             .map_err(|e| Error::runtime(format!("creating {}: {e}", out.display())))?;
-        let graph = self.plan();
-        let node = graph.node(id).cloned().ok_or_else(|| {
-            let ids: Vec<&str> = graph.nodes.iter().map(|n| n.id.as_str()).collect();
+        let mut ctx = self.context(log);
+        let node = ctx.graph.node(id).cloned().ok_or_else(|| {
+            let ids: Vec<&str> = ctx.graph.nodes.iter().map(|n| n.id.as_str()).collect();
             Error::bad(format!(
                 "--node {id}: no such node in this run's graph (its nodes: {})",
                 ids.join(", ")
             ))
         })?;
-        let forced = graph.forced(&self.force);
-        let ctx = Ctx {
-            p: self,
-            graph,
-            forced,
-            log,
-            timings: BTreeMap::new(),
-            demos: None,
-            rollouts: BTreeMap::new(),
-        };
         for up in &node.after {
-            let upstream = ctx.graph.node(up).cloned();
-            if let Some(u) = upstream {
-                if !is_done(&ctx, &u) {
+            if let Some(u) = ctx.graph.node(up) {
+                if !is_done(&ctx, u) {
                     return Err(Error::bad(format!(
                         "--node {id}: it runs after {up}, which is not done yet"
                     )));
@@ -228,7 +219,6 @@ impl Pipeline {
             }
             _ => None,
         };
-        let mut ctx = ctx;
         if ctx.forced.contains(&node.id) {
             clear(&node)?;
         }

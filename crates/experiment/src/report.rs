@@ -24,22 +24,10 @@ use crate::results::MethodResult;
 pub use demo_score_curate::report::first_pc;
 
 fn project(ds: &Dataset, e: usize, pc: &(Vec<f64>, Vec<f64>)) -> Vec<(f64, f64)> {
-    let Some(x) = ds.episodes[e].feature(STATE) else {
-        return Vec::new();
-    };
-    let d = pc.0.len();
-    x.chunks_exact(d)
-        .enumerate()
-        .map(|(t, r)| {
-            let p: f64 = r
-                .iter()
-                .zip(&pc.0)
-                .zip(&pc.1)
-                .map(|((&v, m), c)| (v as f64 - m) * c)
-                .sum();
-            (t as f64, p)
-        })
-        .collect()
+    match ds.episodes[e].feature(STATE) {
+        Some(x) => demo_score_curate::report::project(x, pc),
+        None => Vec::new(),
+    }
 }
 
 fn by_success(ds: &Dataset, pc: &(Vec<f64>, Vec<f64>)) -> Vec<(String, Vec<plot::Trajectory>)> {

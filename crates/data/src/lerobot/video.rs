@@ -7,7 +7,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use arrow_array::cast::AsArray;
-use arrow_schema::DataType;
+use arrow_array::types::{Float64Type, Int64Type};
+use arrow_array::{ArrowPrimitiveType, RecordBatch};
 
 use super::info::{expand_template, Info, TemplateVar};
 use super::read::{list_parquet, read_parquet};
@@ -76,28 +77,8 @@ pub fn video_clips(root: &Path) -> Result<BTreeMap<i64, Vec<VideoClip>>> {
     let meta_dir = root.join("meta").join("episodes");
     for file in list_parquet(&meta_dir)? {
         let batch = read_parquet(&file)?;
-        let int = |name: &str| -> Result<Vec<i64>> {
-            let col = batch.column_by_name(name).ok_or_else(|| {
-                DataError::bad(Location::file(&file).field(name), "column missing")
-            })?;
-            let col = arrow_cast::cast(col, &DataType::Int64)
-                .map_err(|e| DataError::bad(Location::file(&file).field(name), e.to_string()))?;
-            Ok(col
-                .as_primitive::<arrow_array::types::Int64Type>()
-                .values()
-                .to_vec())
-        };
-        let float = |name: &str| -> Result<Vec<f64>> {
-            let col = batch.column_by_name(name).ok_or_else(|| {
-                DataError::bad(Location::file(&file).field(name), "column missing")
-            })?;
-            let col = arrow_cast::cast(col, &DataType::Float64)
-                .map_err(|e| DataError::bad(Location::file(&file).field(name), e.to_string()))?;
-            Ok(col
-                .as_primitive::<arrow_array::types::Float64Type>()
-                .values()
-                .to_vec())
-        };
+        let int = |name: &str| column::<Int64Type>(&batch, name, &file);
+        let float = |name: &str| column::<Float64Type>(&batch, name, &file);
         let episodes = int("episode_index")?;
         let mut per_key = Vec::new();
         for k in &keys {
@@ -125,4 +106,19 @@ pub fn video_clips(root: &Path) -> Result<BTreeMap<i64, Vec<VideoClip>>> {
         }
     }
     Ok(out)
+}
+
+/// Column `name` of `batch`, cast to `T`, with an error naming the file and field.
+fn column<T: ArrowPrimitiveType>(
+    batch: &RecordBatch,
+    name: &str,
+    file: &Path,
+) -> Result<Vec<T::Native>> {
+    let at = || Location::file(file).field(name);
+    let col = batch
+        .column_by_name(name)
+        .ok_or_else(|| DataError::bad(at(), "column missing"))?;
+    let col =
+        arrow_cast::cast(col, &T::DATA_TYPE).map_err(|e| DataError::bad(at(), e.to_string()))?;
+    Ok(col.as_primitive::<T>().values().to_vec())
 }
