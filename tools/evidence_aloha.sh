@@ -8,13 +8,16 @@
 # Usage: tools/evidence_aloha.sh   (after `make setup` and a release build)
 set -u
 cd "$(dirname "$0")/.."
+# A frozen copy of the binary (DEMO_SCORE_BIN), so that rebuilding during a
+# multi-hour run cannot change the method halfway through.
+BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 mkdir -p runs/evidence
 MIXTURES=even,center100_steep100_off3-50,center100_off2-50_steep100,paper
-nice -n 19 ./target/release/demo-score bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 3 \
+nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 3 \
   --methods base,auto-il,demo-score,demo-score-demos,random,length \
   --out runs/evidence >> runs/evidence/log-aloha.txt 2>&1
 echo "=== aloha 3 seeds done $(date -u)" >> runs/evidence/log-aloha.txt
-nice -n 19 ./target/release/demo-score bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 1 \
+nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 1 \
   --methods base,auto-il,demo-score,demo-score-demos,random,length,oracle \
   --out runs/evidence >> runs/evidence/log-aloha.txt 2>&1
 echo "=== aloha oracle done $(date -u)" >> runs/evidence/log-aloha.txt

@@ -6,9 +6,12 @@
 # Usage: tools/evidence_gap_reach.sh   (after `make setup` and a release build)
 set -u
 cd "$(dirname "$0")/.."
+# A frozen copy of the binary (DEMO_SCORE_BIN), so that rebuilding during a
+# multi-hour run cannot change the method halfway through.
+BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 mkdir -p runs/evidence
 for m in even default few-unreliable mostly-unreliable all-reliable; do
-  nice -n 19 ./target/release/demo-score bench --task gap-reach --scale quick --mixture "$m" --seeds 5 \
+  nice -n 19 "$BIN" bench --task gap-reach --scale quick --mixture "$m" --seeds 5 \
     --methods base,auto-il,rcp,loss-weight,demo-score,demo-score-demos,demo-score-chunk,demo-score-traj,demo-score-no-cv,random,length,oracle \
     --out runs/evidence >> runs/evidence/log.txt 2>&1
   echo "=== $m done $(date -u)" >> runs/evidence/log.txt

@@ -7,6 +7,9 @@
 # Usage: tools/selection_rules.sh   (after tools/evidence_gap_reach.sh has finished the mixtures)
 set -u
 cd "$(dirname "$0")/.."
+# A frozen copy of the binary (DEMO_SCORE_BIN), so that rebuilding during a
+# multi-hour run cannot change the method halfway through.
+BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 SRC=runs/evidence/gap-reach/quick
 for rule in loss-refit auc; do
   for m in even default few-unreliable; do
@@ -21,7 +24,7 @@ for rule in loss-refit auc; do
         [ -d "$from/eval/base" ] && cp -al "$from/eval/base" "$to/eval/"
       fi
     done
-    nice -n 19 ./target/release/demo-score bench --task gap-reach --scale quick --mixture "$m" --seeds 5 \
+    nice -n 19 "$BIN" bench --task gap-reach --scale quick --mixture "$m" --seeds 5 \
       --methods base,demo-score-demos "--curate-arg=--select=$rule" --out "runs/rules/$rule" \
       >> runs/rules/log.txt 2>&1
   done
