@@ -11,7 +11,7 @@ use demo_score_curate::features::StateMatrix;
 use demo_score_curate::mlp::Mlp;
 use demo_score_curate::rng::Rng;
 use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
-use demo_score_curate::{curate, CurateConfig, RolloutSet};
+use demo_score_curate::{curate, CurateConfig, Kernel, RolloutSet};
 use serde::Serialize;
 
 /// The curation benchmark's size (the paper's scale by default).
@@ -33,6 +33,8 @@ pub struct CurateBenchConfig {
     pub threads: usize,
     /// Also run the PyTorch CPU reference.
     pub with_reference: bool,
+    /// The classifier's kernels.
+    pub kernel: Kernel,
 }
 
 impl Default for CurateBenchConfig {
@@ -46,6 +48,7 @@ impl Default for CurateBenchConfig {
             reference_epochs: 300,
             threads: 2,
             with_reference: true,
+            kernel: Kernel::Lanes,
         }
     }
 }
@@ -124,6 +127,7 @@ pub fn run(
     let ccfg = CurateConfig {
         epochs: Some(cfg.epochs),
         threads: cfg.threads,
+        kernel: cfg.kernel,
         ..Default::default()
     };
     log(&format!(

@@ -125,6 +125,10 @@ pub struct CurateOptions {
     /// Worker threads (0 = all cores; capped at the core count).
     #[arg(long, default_value_t = 0, value_parser = crate::args::threads)]
     pub threads: usize,
+    /// The [8, 8] classifier's kernels: 16 states per SIMD lane group, or the
+    /// per-state reference (same results to float rounding, several times slower).
+    #[arg(long, value_enum, default_value_t = KernelArg::Lanes)]
+    pub kernel: KernelArg,
 }
 
 /// `--curate-arg` lists: the curate options alone, parsed as `curate` would.
@@ -159,6 +163,24 @@ pub enum SelectArg {
     Auc,
     /// Lowest held-out BCE after refitting only the output bias (calibration-free).
     LossRefit,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelArg {
+    /// Sixteen states per SIMD lane group (AVX-512, AVX2 or portable).
+    Lanes,
+    /// One state at a time (the reference).
+    PerState,
+}
+
+impl KernelArg {
+    /// The library's value.
+    pub fn kernel(self) -> demo_score_curate::Kernel {
+        match self {
+            KernelArg::Lanes => demo_score_curate::Kernel::Lanes,
+            KernelArg::PerState => demo_score_curate::Kernel::PerState,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -212,6 +234,7 @@ impl CurateOptions {
             traj_batch: 32,
             seed: self.seed,
             threads: self.threads,
+            kernel: self.kernel.kernel(),
         };
         cfg.validate()
             .map_err(|e| CliError::bad_input(e.to_string()))?;

@@ -260,6 +260,9 @@ struct CurateBenchArgs {
     /// Skip the PyTorch reference.
     #[arg(long)]
     no_reference: bool,
+    /// The classifier's kernels.
+    #[arg(long, value_enum, default_value_t = curate::KernelArg::Lanes)]
+    kernel: curate::KernelArg,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -398,6 +401,7 @@ fn bench_curate(a: CurateBenchArgs) -> Result<(), CliError> {
         reference_epochs: a.reference_epochs,
         threads: a.threads,
         with_reference: !a.no_reference,
+        kernel: a.kernel.kernel(),
     };
     let tmp = tempfile::tempdir()
         .map_err(|e| CliError::runtime(format!("creating a temporary folder: {e}")))?;

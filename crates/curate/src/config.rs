@@ -56,6 +56,19 @@ pub enum Selection {
     LossRefit,
 }
 
+/// Which kernels train the [8, 8] step classifier. Both compute the same
+/// training up to float rounding; other shapes always run per state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kernel {
+    /// Sixteen states per SIMD lane group ([`crate::lanes`]), the fast path.
+    #[default]
+    Lanes,
+    /// One state at a time ([`crate::mlp`]): the reference the lane kernels
+    /// are checked and benchmarked against.
+    PerState,
+}
+
 /// The tagged form [`Threshold`] is written in.
 #[derive(Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "kind", content = "value")]
@@ -159,6 +172,9 @@ pub struct CurateConfig {
     pub seed: u64,
     /// Worker threads for training candidates concurrently (0 = all cores).
     pub threads: usize,
+    /// The step classifier's kernels (results agree to float rounding).
+    #[serde(default)]
+    pub kernel: Kernel,
 }
 
 impl Default for CurateConfig {
@@ -185,6 +201,7 @@ impl Default for CurateConfig {
             traj_batch: 32,
             seed: 0,
             threads: 0,
+            kernel: Kernel::Lanes,
         }
     }
 }

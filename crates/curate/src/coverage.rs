@@ -17,6 +17,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::features::{Normalizer, StateMatrix};
+use crate::lanes;
 
 /// At most this many rollout frames are searched (strided over all of them).
 const MAX_REFERENCE: usize = 12_000;
@@ -78,25 +79,22 @@ fn sample(m: &StateMatrix, per_episode: Option<usize>, total: usize) -> (Vec<f32
     (values, episodes)
 }
 
-/// Squared distance from `q` to the nearest row of `refs` whose episode is
-/// not `skip`.
-fn nearest_sq(q: &[f32], refs: &[f32], ref_eps: &[usize], skip: Option<usize>) -> f32 {
-    let d = q.len();
-    let mut best = f32::INFINITY;
-    for (row, &e) in refs.chunks_exact(d).zip(ref_eps) {
-        if Some(e) == skip {
-            continue;
-        }
-        let mut s = 0f32;
-        for (a, b) in row.iter().zip(q) {
-            let x = a - b;
-            s += x * x;
-        }
-        if s < best {
-            best = s;
-        }
-    }
-    best
+/// Distances (not squared) from each of `queries`' rows to the nearest
+/// reference row, skipping each query's own episode where given; in parallel.
+fn nearest(
+    refs: &lanes::Neighbours,
+    queries: &[f32],
+    d: usize,
+    skip: &[Option<usize>],
+) -> Vec<f32> {
+    const CHUNK: usize = 64;
+    let mut out = vec![0f32; skip.len()];
+    out.par_chunks_mut(CHUNK)
+        .zip(queries.par_chunks(CHUNK * d))
+        .zip(skip.par_chunks(CHUNK))
+        .for_each(|((o, q), s)| lanes::nearest_sq(refs, q, s, o));
+    out.iter_mut().for_each(|x| *x = x.sqrt());
+    out
 }
 
 fn median(v: &mut [f32]) -> f32 {
@@ -115,12 +113,10 @@ pub fn coverage(demos: &StateMatrix, rollouts: &StateMatrix) -> Coverage {
     let (mut refs, ref_eps) = sample(rollouts, None, MAX_REFERENCE);
     norm.apply_rows(&mut refs);
     // The yardstick: each sampled rollout frame against the other rollouts.
-    let mut own: Vec<f32> = refs
-        .par_chunks_exact(d)
-        .zip(ref_eps.par_iter())
-        .map(|(q, &e)| nearest_sq(q, &refs, &ref_eps, Some(e)).sqrt())
-        .filter(|x| x.is_finite())
-        .collect();
+    let packed = lanes::Neighbours::new(&refs, d, &ref_eps);
+    let own_eps: Vec<Option<usize>> = ref_eps.iter().map(|&e| Some(e)).collect();
+    let mut own = nearest(&packed, &refs, d, &own_eps);
+    own.retain(|x| x.is_finite());
     own.sort_by(f32::total_cmp);
     let quantile = |q: f32| {
         if own.is_empty() {
@@ -134,10 +130,7 @@ pub fn coverage(demos: &StateMatrix, rollouts: &StateMatrix) -> Coverage {
 
     let (mut qs, q_eps) = sample(demos, Some(FRAMES_PER_DEMO), usize::MAX);
     norm.apply_rows(&mut qs);
-    let dist: Vec<f32> = qs
-        .par_chunks_exact(d)
-        .map(|q| nearest_sq(q, &refs, &ref_eps, None).sqrt())
-        .collect();
+    let dist = nearest(&packed, &qs, d, &vec![None; q_eps.len()]);
     let mut per_demo: Vec<Vec<f32>> = vec![Vec::new(); demos.episodes()];
     for (x, &e) in dist.iter().zip(&q_eps) {
         per_demo[e].push(*x);

@@ -5,10 +5,11 @@ use demo_score_data::{DataError, Dataset, Location};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::config::{ClassifierKind, CurateConfig, Level, Selection, Threshold};
+use crate::config::{ClassifierKind, CurateConfig, Kernel, Level, Selection, Threshold};
 use crate::coverage::{coverage, Coverage};
 use crate::features::{check_same_dims, Normalizer, StateMatrix};
-use crate::mlp::{AdamW, Mlp, Trainer};
+use crate::lanes;
+use crate::mlp::{AdamW, Grads, Mlp, Trainer};
 use crate::rng::Rng;
 use crate::selection::held_out_criterion;
 pub use crate::selection::{auroc, CandidateReport, Progress};
@@ -208,83 +209,265 @@ struct Trained {
     report: CandidateReport,
 }
 
-fn train_candidate(
+/// The held-out rollouts every candidate is scored on after each epoch,
+/// packed once for the lane kernels.
+struct HeldOut<'a> {
+    data: &'a TrainData,
+    packed: Option<lanes::Packed>,
+}
+
+impl HeldOut<'_> {
+    /// (BCE or bias-refit BCE, AUROC where the rule needs it) of `model`.
+    fn criterion(&self, model: &Mlp, cfg: &CurateConfig, buf: &mut [f32]) -> (f64, Option<f64>) {
+        let (states, labels) = (&self.data.states, &self.data.labels);
+        let logits = |buf: &mut [f32]| match &self.packed {
+            Some(p) => lanes::logits(model, p, buf),
+            None => model.logits_per_state(states, buf),
+        };
+        let loss = match (cfg.select, &self.packed) {
+            (Selection::LossRefit, _) => {
+                logits(buf);
+                crate::selection::bias_refit_bce(buf, labels)
+            }
+            (_, Some(p)) => lanes::bce_sum(model, p, labels) / labels.len().max(1) as f64,
+            (_, None) => model.mean_bce_per_state(states, labels),
+        };
+        let auc = (cfg.select == Selection::Auc).then(|| {
+            logits(buf);
+            buf.iter_mut().for_each(|z| *z = crate::mlp::sigmoid(*z));
+            auroc(buf, labels)
+        });
+        (loss, auc)
+    }
+}
+
+/// How a candidate computes its gradients: per state (any shape, and the
+/// reference), or sixteen states at a time (the [8, 8] shape).
+enum Stepper {
+    PerState {
+        trainer: Trainer,
+        x: Vec<f32>,
+        y: Vec<f32>,
+        w: Vec<f32>,
+    },
+    Lanes {
+        batch: lanes::Batch,
+        acc: Box<lanes::Accumulators>,
+        grads: Grads,
+    },
+}
+
+/// One candidate's training, resumable between chunks of epochs so that the
+/// worker threads can take turns on the candidates ([`train_all`]).
+struct CandidateRun<'a> {
     k: usize,
-    name: &str,
-    dims: usize,
-    train: &TrainData,
-    val: &TrainData,
+    name: &'a str,
+    train: &'a TrainData,
+    rng: Rng,
+    model: Mlp,
+    opt: AdamW,
+    stepper: Stepper,
+    order: Vec<u32>,
+    epoch: usize,
+    epochs: usize,
+    /// (criterion loss, AUROC, epoch, model) of the best epoch so far.
+    best: (f64, Option<f64>, usize, Mlp),
+    curve: Vec<f64>,
+    val_buf: Vec<f32>,
+}
+
+impl<'a> CandidateRun<'a> {
+    fn new(
+        k: usize,
+        name: &'a str,
+        dims: usize,
+        train: &'a TrainData,
+        val_len: usize,
+        cfg: &CurateConfig,
+    ) -> Self {
+        let mut rng = Rng::derive(cfg.seed, k as u64 + 1);
+        let model = Mlp::new(dims, &cfg.hidden, &mut rng);
+        let opt = AdamW::new(&model, cfg.lr, cfg.weight_decay);
+        let batch = cfg.batch.max(1);
+        let stepper = if cfg.kernel == Kernel::Lanes && lanes::handles(&model) {
+            Stepper::Lanes {
+                batch: lanes::Batch::new(batch, dims),
+                acc: Box::new(lanes::Accumulators::new(dims)),
+                grads: lanes::grads_for(&model),
+            }
+        } else {
+            Stepper::PerState {
+                trainer: Trainer::new(&model, batch, cfg.dropout),
+                x: vec![0f32; batch * dims],
+                y: vec![0f32; batch],
+                w: vec![0f32; batch],
+            }
+        };
+        let epochs = cfg.epochs();
+        CandidateRun {
+            k,
+            name,
+            train,
+            best: (f64::INFINITY, None, 0, model.clone()),
+            rng,
+            model,
+            opt,
+            stepper,
+            order: (0..train.labels.len() as u32).collect(),
+            epoch: 0,
+            epochs,
+            curve: Vec::with_capacity(epochs),
+            val_buf: vec![0f32; val_len],
+        }
+    }
+
+    fn remaining(&self) -> usize {
+        self.epochs - self.epoch
+    }
+
+    /// Train up to `n` more epochs, each followed by the held-out pass.
+    fn run_epochs(
+        &mut self,
+        n: usize,
+        val: &HeldOut,
+        cfg: &CurateConfig,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) {
+        let dims = self.model.input_dims();
+        let batch = cfg.batch.max(1);
+        let t = self.train;
+        for _ in 0..n.min(self.remaining()) {
+            self.rng.shuffle(&mut self.order);
+            for chunk in self.order.chunks(batch) {
+                match &mut self.stepper {
+                    Stepper::Lanes { batch, acc, grads } => {
+                        batch.fill(
+                            chunk,
+                            &t.states,
+                            &t.labels,
+                            &t.weights,
+                            cfg.dropout,
+                            &mut self.rng,
+                        );
+                        lanes::train_step(&self.model, batch, cfg.dropout, acc, grads);
+                        self.opt.update(&mut self.model, grads);
+                    }
+                    Stepper::PerState { trainer, x, y, w } => {
+                        let b = chunk.len();
+                        for (r, &i) in chunk.iter().enumerate() {
+                            let i = i as usize;
+                            x[r * dims..(r + 1) * dims]
+                                .copy_from_slice(&t.states[i * dims..(i + 1) * dims]);
+                            y[r] = t.labels[i];
+                            w[r] = t.weights[i];
+                        }
+                        trainer.step(&self.model, &x[..b * dims], &y[..b], &w[..b], &mut self.rng);
+                        self.opt.update(&mut self.model, &trainer.grads);
+                    }
+                }
+            }
+            self.epoch += 1;
+            let (loss, auc) = val.criterion(&self.model, cfg, &mut self.val_buf);
+            self.curve.push(loss);
+            // Strictly better only: ties keep the earlier epoch, deterministically.
+            if held_out_criterion(loss, auc) < held_out_criterion(self.best.0, self.best.1) {
+                self.best = (loss, auc, self.epoch, self.model.clone());
+            }
+            progress(Progress {
+                candidate: self.k,
+                epoch: self.epoch,
+                epochs: self.epochs,
+                val_loss: loss,
+            });
+        }
+    }
+
+    fn finish(self) -> Trained {
+        let (best_loss, best_auc, best_epoch, model) = self.best;
+        Trained {
+            model,
+            report: CandidateReport {
+                checkpoint: self.k,
+                name: self.name.to_string(),
+                train_rollouts: self.train.rollouts,
+                train_states: self.train.labels.len(),
+                train_successes: self.train.successes,
+                best_epoch,
+                best_loss,
+                best_auc,
+                curve: self.curve,
+            },
+        }
+    }
+}
+
+/// Epochs a worker trains a candidate before it may switch to another.
+const EPOCHS_PER_TURN: usize = 25;
+
+/// Train every candidate on `threads` workers. Candidates are resumable, so
+/// a worker that finishes a turn takes whichever waiting candidate has the
+/// most epochs left: three candidates on two cores keep both busy to the
+/// end (1.5 candidates' time, not 2). A candidate's arithmetic does not
+/// depend on which worker ran it, so the results are the same for any
+/// thread count.
+fn train_all(
+    mut runs: Vec<CandidateRun>,
+    threads: usize,
+    val: &HeldOut,
     cfg: &CurateConfig,
     progress: &(dyn Fn(Progress) + Sync),
-) -> Trained {
-    let mut rng = Rng::derive(cfg.seed, k as u64 + 1);
-    let mut model = Mlp::new(dims, &cfg.hidden, &mut rng);
-    let mut opt = AdamW::new(&model, cfg.lr, cfg.weight_decay);
-    let batch = cfg.batch.max(1);
-    let mut trainer = Trainer::new(&model, batch, cfg.dropout);
-    let n = train.labels.len();
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    let (mut bx, mut by, mut bw) = (
-        vec![0f32; batch * dims],
-        vec![0f32; batch],
-        vec![0f32; batch],
-    );
-    let epochs = cfg.epochs();
-    // (BCE, AUROC, epoch, model) of the best epoch so far.
-    let mut best = (f64::INFINITY, None, 0usize, model.clone());
-    let mut curve = Vec::with_capacity(epochs);
-    let mut val_probs = vec![0f32; val.labels.len()];
-    for epoch in 0..epochs {
-        rng.shuffle(&mut order);
-        for chunk in order.chunks(batch) {
-            let b = chunk.len();
-            for (r, &i) in chunk.iter().enumerate() {
-                let i = i as usize;
-                bx[r * dims..(r + 1) * dims]
-                    .copy_from_slice(&train.states[i * dims..(i + 1) * dims]);
-                by[r] = train.labels[i];
-                bw[r] = train.weights[i];
-            }
-            trainer.step(&model, &bx[..b * dims], &by[..b], &bw[..b], &mut rng);
-            opt.update(&mut model, &trainer.grads);
+) -> Vec<Trained> {
+    use std::sync::{Condvar, Mutex};
+    let total = runs.len();
+    if threads <= 1 || total <= 1 {
+        for r in &mut runs {
+            let n = r.remaining();
+            r.run_epochs(n, val, cfg, progress);
         }
-        let loss = if cfg.select == Selection::LossRefit {
-            model.logits(&val.states, &mut val_probs);
-            crate::selection::bias_refit_bce(&val_probs, &val.labels)
-        } else {
-            model.mean_bce(&val.states, &val.labels)
-        };
-        curve.push(loss);
-        let auc = (cfg.select == Selection::Auc).then(|| {
-            model.predict(&val.states, &mut val_probs);
-            auroc(&val_probs, &val.labels)
-        });
-        // Strictly better only: ties keep the earlier epoch, deterministically.
-        if held_out_criterion(loss, auc) < held_out_criterion(best.0, best.1) {
-            best = (loss, auc, epoch + 1, model.clone());
+        return runs.into_iter().map(CandidateRun::finish).collect();
+    }
+    struct Queue<'a> {
+        waiting: Vec<CandidateRun<'a>>,
+        done: Vec<CandidateRun<'a>>,
+    }
+    let queue = Mutex::new(Queue {
+        waiting: runs,
+        done: Vec::new(),
+    });
+    let turn_over = Condvar::new();
+    std::thread::scope(|scope| {
+        for _ in 0..threads.min(total) {
+            scope.spawn(|| loop {
+                let mut run = {
+                    let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
+                    loop {
+                        if q.done.len() == total {
+                            return;
+                        }
+                        let most = (0..q.waiting.len()).max_by_key(|&i| {
+                            (q.waiting[i].remaining(), std::cmp::Reverse(q.waiting[i].k))
+                        });
+                        if let Some(i) = most {
+                            break q.waiting.swap_remove(i);
+                        }
+                        // Every unfinished candidate is being trained elsewhere.
+                        q = turn_over.wait(q).unwrap_or_else(|e| e.into_inner());
+                    }
+                };
+                run.run_epochs(EPOCHS_PER_TURN, val, cfg, progress);
+                let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
+                if run.remaining() == 0 {
+                    q.done.push(run);
+                } else {
+                    q.waiting.push(run);
+                }
+                turn_over.notify_all();
+            });
         }
-        progress(Progress {
-            candidate: k,
-            epoch: epoch + 1,
-            epochs,
-            val_loss: loss,
-        });
-    }
-    let (best_loss, best_auc, best_epoch, model) = best;
-    Trained {
-        model,
-        report: CandidateReport {
-            checkpoint: k,
-            name: name.to_string(),
-            train_rollouts: train.rollouts,
-            train_states: n,
-            train_successes: train.successes,
-            best_epoch,
-            best_loss,
-            best_auc,
-            curve,
-        },
-    }
+    });
+    let mut done = queue.into_inner().unwrap_or_else(|e| e.into_inner()).done;
+    done.sort_by_key(|r| r.k);
+    done.into_iter().map(CandidateRun::finish).collect()
 }
 
 impl CandidateReport {
@@ -537,13 +720,17 @@ pub fn curate(
         .num_threads(threads)
         .build()
         .map_err(|e| DataError::runtime("starting worker threads", e))?;
-    let trained: Vec<Trained> = pool.install(|| {
-        cand_data
-            .par_iter()
-            .enumerate()
-            .map(|(k, d)| train_candidate(k, &names[k], dims, d, &val_data, cfg, progress))
-            .collect()
-    });
+    let held_out = HeldOut {
+        data: &val_data,
+        packed: (cfg.kernel == Kernel::Lanes && cfg.hidden == [lanes::H, lanes::H])
+            .then(|| lanes::Packed::from_rows(&val_data.states, dims)),
+    };
+    let runs: Vec<CandidateRun> = cand_data
+        .iter()
+        .enumerate()
+        .map(|(k, d)| CandidateRun::new(k, &names[k], dims, d, val_data.labels.len(), cfg))
+        .collect();
+    let trained = train_all(runs, threads, &held_out, cfg, progress);
     let chosen = trained
         .iter()
         .enumerate()

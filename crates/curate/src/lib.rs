@@ -47,6 +47,7 @@ pub mod coverage;
 pub mod engine;
 pub mod features;
 pub mod job;
+pub mod lanes;
 pub mod mlp;
 pub mod output;
 pub mod readiness;
@@ -59,7 +60,7 @@ pub mod synthetic;
 #[cfg(feature = "trajectory")]
 mod traj;
 
-pub use config::{ClassifierKind, ConfigError, CurateConfig, Level, Selection, Threshold};
+pub use config::{ClassifierKind, ConfigError, CurateConfig, Kernel, Level, Selection, Threshold};
 pub use engine::{
     curate, CandidateReport, CurateResult, Progress, RolloutScore, RolloutSet, Window,
 };

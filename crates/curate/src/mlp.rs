@@ -6,9 +6,14 @@
 //! implementation of the same training. Weights are stored transposed
 //! (`in × out`, row-major) so the inner loops run over the output dimension,
 //! which is contiguous and vectorises.
+//!
+//! These per-state kernels serve any layer sizes; the paper's [8, 8] shape
+//! trains and predicts sixteen states at a time in [`crate::lanes`] (the
+//! per-state [8, 8] kernels stay as its reference: `--kernel per-state`).
 
 use serde::{Deserialize, Serialize};
 
+use crate::lanes;
 use crate::rng::Rng;
 
 /// The step classifier: a small ReLU MLP with a sigmoid output.
@@ -123,6 +128,33 @@ impl Mlp {
 
     /// Success probabilities of `states` (rows of `input_dims()` values).
     pub fn predict(&self, states: &[f32], out: &mut [f32]) {
+        if lanes::handles(self) {
+            lanes::logits_of_rows(self, states, out);
+            out.iter_mut().for_each(|z| *z = sigmoid(*z));
+            return;
+        }
+        self.predict_per_state(states, out);
+    }
+
+    /// Logits of `states` (rows of `input_dims()` values).
+    pub fn logits(&self, states: &[f32], out: &mut [f32]) {
+        if lanes::handles(self) {
+            return lanes::logits_of_rows(self, states, out);
+        }
+        self.logits_per_state(states, out);
+    }
+
+    /// Mean unweighted BCE over `states` with `labels` (soft labels allowed).
+    pub fn mean_bce(&self, states: &[f32], labels: &[f32]) -> f64 {
+        if lanes::handles(self) {
+            let packed = lanes::Packed::from_rows(states, self.input_dims());
+            return lanes::bce_sum(self, &packed, labels) / labels.len().max(1) as f64;
+        }
+        self.mean_bce_per_state(states, labels)
+    }
+
+    /// [`Mlp::predict`] one state at a time (the reference for the lane kernels).
+    pub fn predict_per_state(&self, states: &[f32], out: &mut [f32]) {
         let d = self.input_dims();
         if self.is_h8() {
             for (x, p) in states.chunks_exact(d).zip(out.iter_mut()) {
@@ -137,8 +169,8 @@ impl Mlp {
         }
     }
 
-    /// Logits of `states` (rows of `input_dims()` values).
-    pub fn logits(&self, states: &[f32], out: &mut [f32]) {
+    /// [`Mlp::logits`] one state at a time.
+    pub fn logits_per_state(&self, states: &[f32], out: &mut [f32]) {
         let d = self.input_dims();
         if self.is_h8() {
             for (x, z) in states.chunks_exact(d).zip(out.iter_mut()) {
@@ -153,8 +185,8 @@ impl Mlp {
         }
     }
 
-    /// Mean unweighted BCE over `states` with `labels` (soft labels allowed).
-    pub fn mean_bce(&self, states: &[f32], labels: &[f32]) -> f64 {
+    /// [`Mlp::mean_bce`] one state at a time.
+    pub fn mean_bce_per_state(&self, states: &[f32], labels: &[f32]) -> f64 {
         let d = self.input_dims();
         if self.is_h8() {
             let sum: f64 = states

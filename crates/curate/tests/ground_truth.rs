@@ -376,3 +376,55 @@ fn loss_refit_selection_on_the_ground_truth() {
         );
     }
 }
+
+/// The lane kernels and the per-state reference compute the same training up
+/// to float rounding: the same chosen candidate and epoch, the same keep set,
+/// scores and held-out losses within rounding, on one thread or two.
+#[test]
+fn lane_kernels_reproduce_the_per_state_reference() {
+    use demo_score_curate::Kernel;
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
+    let lanes = curate_sets(&demos, &sets, &fast());
+    let reference = curate_sets(
+        &demos,
+        &sets,
+        &CurateConfig {
+            kernel: Kernel::PerState,
+            ..fast()
+        },
+    );
+    let one_thread = curate_sets(
+        &demos,
+        &sets,
+        &CurateConfig {
+            threads: 1,
+            ..fast()
+        },
+    );
+    assert_eq!(lanes.chosen, reference.chosen);
+    assert_eq!(lanes.demo_keep, reference.demo_keep);
+    for (a, b) in lanes.candidates.iter().zip(&reference.candidates) {
+        assert_eq!(a.best_epoch, b.best_epoch, "{}", a.name);
+        let worst = a
+            .curve
+            .iter()
+            .zip(&b.curve)
+            .map(|(x, y)| (x - y).abs() / y)
+            .fold(0f64, f64::max);
+        assert!(
+            worst < 1e-4,
+            "{}: held-out BCE differs by {worst:e}",
+            a.name
+        );
+    }
+    let worst = lanes
+        .demo_scores
+        .iter()
+        .zip(&reference.demo_scores)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    assert!(worst < 1e-4, "demo scores differ by {worst:e}");
+    // The schedule over threads does not touch the arithmetic.
+    assert_eq!(lanes.demo_scores, one_thread.demo_scores);
+    assert_eq!(lanes.gamma, one_thread.gamma);
+}
