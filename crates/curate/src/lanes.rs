@@ -405,7 +405,16 @@ impl Batch {
             self.y[g] = ZERO;
             self.x.values[g * d..(g + 1) * d].fill(ZERO);
         }
+        // The rows are drawn at random from megabytes of states: ask for each
+        // a few rows ahead, so the loads overlap instead of waiting in turn.
+        const AHEAD: usize = 12;
         for (r, &i) in order.iter().enumerate() {
+            if let Some(&next) = order.get(r + AHEAD) {
+                let next = next as usize;
+                prefetch(&states[next * d..]);
+                prefetch(&labels[next..]);
+                prefetch(&weights[next..]);
+            }
             let i = i as usize;
             let (g, lane) = (r / LANES, r % LANES);
             self.x.set_row(r, &states[i * d..(i + 1) * d]);
@@ -450,6 +459,26 @@ multiversion! {
     /// Per state, bit `8·layer + unit` set where dropout keeps that unit,
     /// from the words the per-state trainer would draw.
     fn fill_keep(keep: &mut [[u32; LANES]], n: usize, dropout: f32, rng: &mut Rng) => fill_keep_body
+}
+
+/// A hint that `data`'s first cache lines will be read soon.
+#[inline(always)]
+fn prefetch(data: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch is only a hint: it never faults and changes no
+    // state; SSE is part of x86-64.
+    #[allow(unsafe_code)]
+    unsafe {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let p = data.as_ptr().cast::<i8>();
+        _mm_prefetch::<_MM_HINT_T0>(p);
+        // A row of states may straddle two lines.
+        if data.len() > 1 {
+            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(60));
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
 }
 
 /// The 16-bit threshold a dropout mask lane is compared with (as in
@@ -669,6 +698,60 @@ multiversion! {
     pub fn nearest_sq(refs: &Neighbours, queries: &[f32], skip: &[Option<usize>], out: &mut [f32]) => nearest_body
 }
 
+#[inline(always)]
+fn fma_loop_body<S: Vector>(iterations: usize) -> f32 {
+    // Twelve independent chains hide the FMA latency (4 cycles × up to 2 ports
+    // needs 8; 12 leaves room); values stay bounded (x ← 0.999·x + 0.001).
+    let bb = std::hint::black_box;
+    let (m, a) = (S::splat(bb(0.999)), S::splat(bb(0.001)));
+    let mut acc = [S::splat(0.0); 12];
+    for (k, v) in acc.iter_mut().enumerate() {
+        // Distinct, opaque starting values in every lane: no chain or half of
+        // one can be merged with another or folded.
+        let mut start = ZERO;
+        for (l, x) in start.iter_mut().enumerate() {
+            *x = bb(1.0 + k as f32 + l as f32 / 16.0);
+        }
+        *v = S::load(&start);
+    }
+    for _ in 0..iterations {
+        for v in acc.iter_mut() {
+            *v = v.fma(m, a);
+        }
+    }
+    let mut out = ZERO;
+    acc.iter()
+        .fold(S::splat(0.0), |s, v| s.add(*v))
+        .store(&mut out);
+    out[0]
+}
+
+multiversion! {
+    /// `iterations` × 12 sixteen-lane FMAs with nothing else in the loop: the
+    /// ceiling these kernels' arithmetic can reach on this core.
+    pub fn fma_loop(iterations: usize) -> f32 => fma_loop_body
+}
+
+/// This machine's FMA peak for the lane kernels, in GFLOP/s (an FMA counts
+/// as two flops), measured on `threads` threads at once for about `seconds`.
+pub fn fma_peak_gflops(threads: usize, seconds: f64) -> f64 {
+    let threads = threads.max(1);
+    // Calibrate one thread's iterations per second, then run all at once.
+    let calibrate = 1_000_000;
+    let t = std::time::Instant::now();
+    std::hint::black_box(fma_loop(std::hint::black_box(calibrate)));
+    let per_s = calibrate as f64 / t.elapsed().as_secs_f64().max(1e-9);
+    let iterations = (per_s * seconds).max(1.0) as usize;
+    let t = std::time::Instant::now();
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| std::hint::black_box(fma_loop(std::hint::black_box(iterations))));
+        }
+    });
+    let flops = (iterations * 12 * LANES * 2 * threads) as f64;
+    flops / t.elapsed().as_secs_f64() / 1e9
+}
+
 /// Whether `model` has the shape these kernels handle.
 pub fn handles(model: &Mlp) -> bool {
     model.sizes.len() == 4 && model.sizes[1] == H && model.sizes[2] == H && model.sizes[3] == 1
@@ -853,5 +936,16 @@ mod tests {
         let mut out = [0f32];
         nearest_sq(&one, &refs[..d], &[Some(3)], &mut out);
         assert_eq!(out[0], f32::INFINITY);
+    }
+
+    #[test]
+    #[ignore = "prints this machine's FMA peak: cargo test --release -p demo-score-curate fma_peak -- --ignored --nocapture"]
+    fn fma_peak() {
+        println!(
+            "{}: one core {:.1} GFLOP/s, two {:.1}",
+            isa().name(),
+            fma_peak_gflops(1, 1.0),
+            fma_peak_gflops(2, 1.0)
+        );
     }
 }
