@@ -11,7 +11,7 @@ use demo_score_curate::features::StateMatrix;
 use demo_score_curate::mlp::Mlp;
 use demo_score_curate::rng::Rng;
 use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
-use demo_score_curate::{curate, CurateConfig, Kernel, RolloutSet};
+use demo_score_curate::{curate, lanes, ClassifierKind, CurateConfig, Kernel, RolloutSet};
 use serde::Serialize;
 
 /// The curation benchmark's size (the paper's scale by default).
@@ -35,6 +35,12 @@ pub struct CurateBenchConfig {
     pub with_reference: bool,
     /// The classifier's kernels.
     pub kernel: Kernel,
+    /// Curations timed (the median is reported).
+    pub repeats: usize,
+    /// Also run the per-state reference kernels once and compare results.
+    pub compare_per_state: bool,
+    /// Also time the trajectory classifier at its defaults.
+    pub trajectory: bool,
 }
 
 impl Default for CurateBenchConfig {
@@ -49,6 +55,9 @@ impl Default for CurateBenchConfig {
             threads: 2,
             with_reference: true,
             kernel: Kernel::Lanes,
+            repeats: 3,
+            compare_per_state: true,
+            trajectory: true,
         }
     }
 }
@@ -62,8 +71,32 @@ pub struct CurateBenchReport {
     pub states: usize,
     /// Epochs trained.
     pub epochs: usize,
-    /// Our whole curation's wall time.
+    /// Our whole curation's wall time (median of `curate_runs`).
     pub curate_seconds: f64,
+    /// Each timed curation.
+    pub curate_runs: Vec<f64>,
+    /// The classifier's arithmetic in the median curation: training passes
+    /// plus every epoch's held-out pass, an FMA counted as two flops.
+    pub gflop: f64,
+    /// `gflop` over the median time.
+    pub gflops: f64,
+    /// This machine's FMA peak on the same threads (`lanes::fma_peak_gflops`).
+    pub peak_gflops: f64,
+    /// The kernels' instruction set.
+    pub isa: String,
+    /// The chosen candidate.
+    pub chosen: usize,
+    /// The per-state reference kernels' time for the same curation.
+    pub per_state_seconds: Option<f64>,
+    /// Whether the reference chose the same candidate and kept the same demos.
+    pub same_as_per_state: Option<bool>,
+    /// Candidates whose best epoch differs between the kernels (a flat
+    /// held-out minimum lets rounding move it), with both held-out BCEs.
+    pub per_state_epochs_moved: Vec<String>,
+    /// Largest difference of a demo score between the two kernels.
+    pub per_state_max_score_diff: Option<f32>,
+    /// The trajectory classifier at its defaults on the same rollouts.
+    pub trajectory_seconds: Option<f64>,
     /// Classifier training throughput (states × epochs / s).
     pub states_trained_per_s: f64,
     /// Scoring throughput.
@@ -87,6 +120,25 @@ pub struct CurateBenchReport {
 fn write_f32(path: &Path, v: &[f32]) -> std::io::Result<()> {
     let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
     std::fs::write(path, bytes)
+}
+
+/// Flops of one state's training pass through the [8, 8] classifier of
+/// `dims` inputs (forward, backward and weight gradients; an FMA is two).
+pub fn train_flops_per_state(dims: usize) -> f64 {
+    let h = 8.0;
+    let d = dims as f64;
+    let forward_fma = d * h + h * h + h;
+    let backward_fma = h + 2.0 * h * h + d * h;
+    let other = 4.0 * h + 6.0; // gates, output delta, hidden deltas
+    2.0 * (forward_fma + backward_fma) + other
+}
+
+/// Flops of one state's held-out pass (forward and BCE, not counting the
+/// exp/log polynomials).
+pub fn held_out_flops_per_state(dims: usize) -> f64 {
+    let h = 8.0;
+    let d = dims as f64;
+    2.0 * (d * h + h * h + h) + 2.0 * h + 4.0
 }
 
 /// Generate the synthetic data under `work`, curate it, run the reference; `log` gets progress lines.
@@ -137,27 +189,109 @@ pub fn run(
         cfg.epochs,
         cfg.threads
     ));
-    let t = Instant::now();
-    let last = std::sync::atomic::AtomicUsize::new(0);
-    let result = curate(&demos, train, val.first(), &ccfg, &|p| {
-        if p.candidate == 0
-            && p.epoch % 500 == 0
-            && last.swap(p.epoch, std::sync::atomic::Ordering::Relaxed) != p.epoch
-        {
-            eprintln!(
-                "[bench curate] candidate 0: epoch {}/{} ({:.0} s)",
-                p.epoch,
-                p.epochs,
-                t.elapsed().as_secs_f64()
-            );
-        }
-    })?;
-    let curate_seconds = t.elapsed().as_secs_f64();
+    let run_once = |kernel: Kernel, classifier: ClassifierKind| {
+        let cfg = CurateConfig {
+            kernel,
+            classifier,
+            epochs: (classifier == ClassifierKind::Step).then_some(ccfg.epochs()),
+            ..ccfg.clone()
+        };
+        let t = Instant::now();
+        let last = std::sync::atomic::AtomicUsize::new(0);
+        let result = curate(&demos, train, val.first(), &cfg, &|p| {
+            if p.candidate == 0
+                && p.epoch % 500 == 0
+                && last.swap(p.epoch, std::sync::atomic::Ordering::Relaxed) != p.epoch
+            {
+                eprintln!(
+                    "[bench curate] candidate 0: epoch {}/{} ({:.0} s)",
+                    p.epoch,
+                    p.epochs,
+                    t.elapsed().as_secs_f64()
+                );
+            }
+        });
+        result.map(|r| (t.elapsed().as_secs_f64(), r))
+    };
+    let mut runs = Vec::new();
+    let mut result = None;
+    for k in 0..cfg.repeats.max(1) {
+        let (secs, r) = run_once(cfg.kernel, ClassifierKind::Step)?;
+        log(&format!("curate run {}: {secs:.2} s", k + 1));
+        runs.push(secs);
+        result = Some(r);
+    }
+    let result = result.ok_or("no curation ran")?;
+    let mut sorted = runs.clone();
+    sorted.sort_by(f64::total_cmp);
+    let curate_seconds = sorted[sorted.len() / 2];
     let trained: usize = result
         .candidates
         .iter()
         .map(|c| c.train_states * cfg.epochs)
         .sum();
+    let held_out_states =
+        sets.last().map_or(0, |s| s.num_frames()) * result.candidates.len() * cfg.epochs;
+    let gflop = (trained as f64 * train_flops_per_state(cfg.dims)
+        + held_out_states as f64 * held_out_flops_per_state(cfg.dims))
+        / 1e9;
+    let peak_gflops = lanes::fma_peak_gflops(cfg.threads, 1.0);
+    log(&format!(
+        "arithmetic: {gflop:.0} GFLOP, {:.1} GFLOP/s; FMA peak on {} threads: {peak_gflops:.0} GFLOP/s",
+        gflop / curate_seconds,
+        cfg.threads
+    ));
+    let (mut per_state_seconds, mut same, mut diff) = (None, None, None);
+    let mut epochs_moved = Vec::new();
+    if cfg.compare_per_state && cfg.kernel == Kernel::Lanes {
+        let (secs, r) = run_once(Kernel::PerState, ClassifierKind::Step)?;
+        log(&format!(
+            "per-state reference kernels: {secs:.1} s; chosen {} vs {}, best epochs {:?} vs {:?}, γ {} vs {}, {} keep flags differ",
+            r.chosen,
+            result.chosen,
+            r.candidates.iter().map(|c| c.best_epoch).collect::<Vec<_>>(),
+            result.candidates.iter().map(|c| c.best_epoch).collect::<Vec<_>>(),
+            r.gamma,
+            result.gamma,
+            r.demo_keep.iter().zip(&result.demo_keep).filter(|(a, b)| a != b).count()
+        ));
+        per_state_seconds = Some(secs);
+        let epochs = |c: &demo_score_curate::CurateResult| {
+            c.candidates
+                .iter()
+                .map(|c| c.best_epoch)
+                .collect::<Vec<_>>()
+        };
+        same = Some(r.chosen == result.chosen && r.demo_keep == result.demo_keep);
+        epochs_moved = epochs(&r)
+            .iter()
+            .zip(epochs(&result))
+            .zip(r.candidates.iter().zip(&result.candidates))
+            .filter(|((a, b), _)| **a != *b)
+            .map(|((a, b), (c, d))| {
+                format!(
+                    "candidate {}: epoch {a} vs {b}, held-out BCE {:.6} vs {:.6}",
+                    c.checkpoint, c.best_loss, d.best_loss
+                )
+            })
+            .collect();
+        diff = Some(
+            r.demo_scores
+                .iter()
+                .zip(&result.demo_scores)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max),
+        );
+    }
+    let trajectory_seconds = if cfg.trajectory {
+        let (secs, _) = run_once(cfg.kernel, ClassifierKind::Trajectory)?;
+        log(&format!(
+            "trajectory classifier at its defaults: {secs:.1} s"
+        ));
+        Some(secs)
+    } else {
+        None
+    };
     log(&format!("curate: {curate_seconds:.1} s"));
 
     // Scoring throughput: every rollout state, repeatedly.
@@ -247,6 +381,17 @@ pub fn run(
         states: big.frames(),
         epochs: cfg.epochs,
         curate_seconds,
+        curate_runs: runs,
+        gflop,
+        gflops: gflop / curate_seconds,
+        peak_gflops,
+        isa: lanes::isa().name().to_string(),
+        chosen: result.chosen,
+        per_state_seconds,
+        same_as_per_state: same,
+        per_state_max_score_diff: diff,
+        per_state_epochs_moved: epochs_moved,
+        trajectory_seconds,
         states_trained_per_s: trained as f64 / curate_seconds,
         scoring_states_per_s: scoring,
         reference_seconds_measured: measured,
@@ -262,19 +407,50 @@ pub fn run(
 /// The report as a table.
 pub fn format_report(r: &CurateBenchReport) -> String {
     let mut s = format!(
-        "Demo-SCORE curation: {} rollouts ({} states), {} epochs, {} threads\n",
-        r.rollouts, r.states, r.epochs, r.threads
+        "Demo-SCORE curation: {} rollouts ({} states), {} epochs, {} threads, {} kernels\n",
+        r.rollouts, r.states, r.epochs, r.threads, r.isa
     );
+    let runs: Vec<String> = r.curate_runs.iter().map(|x| format!("{x:.1}")).collect();
     s += &format!(
-        "demo-score curate (train 3 candidates + cross-val + γ + scoring): {:.1} s\n",
-        r.curate_seconds
+        "demo-score curate (train 3 candidates + cross-val + γ + scoring): {:.1} s (median of {} runs: {} s)\n",
+        r.curate_seconds,
+        r.curate_runs.len(),
+        runs.join(", ")
     );
     s += &format!(
         "  states trained: {:.2} M/s   scoring: {:.1} M states/s\n",
         r.states_trained_per_s / 1e6,
         r.scoring_states_per_s / 1e6
     );
-    s += &format!("  demos kept {} / {}\n", r.demos_kept, r.demos_total);
+    s += &format!(
+        "  arithmetic: {:.0} GFLOP at {:.1} GFLOP/s = {:.0}% of this machine's FMA peak ({:.0} GFLOP/s on {} threads)\n",
+        r.gflop,
+        r.gflops,
+        100.0 * r.gflops / r.peak_gflops.max(1e-9),
+        r.peak_gflops,
+        r.threads
+    );
+    s += &format!(
+        "  demos kept {} / {}, chosen candidate {}\n",
+        r.demos_kept, r.demos_total, r.chosen
+    );
+    if let (Some(t), Some(same), Some(d)) = (
+        r.per_state_seconds,
+        r.same_as_per_state,
+        r.per_state_max_score_diff,
+    ) {
+        s += &format!(
+            "per-state reference kernels: {t:.1} s ({:.1}x slower); same chosen candidate and keep set: {}; largest demo-score difference {d:.1e}\n",
+            t / r.curate_seconds,
+            if same { "yes" } else { "NO" }
+        );
+        for m in &r.per_state_epochs_moved {
+            s += &format!("  best epoch moved by rounding: {m}\n");
+        }
+    }
+    if let Some(t) = r.trajectory_seconds {
+        s += &format!("trajectory classifier at its defaults (300 epochs): {t:.1} s\n");
+    }
     if let (Some(m), Some(e), Some(f)) = (
         r.reference_seconds_measured,
         r.reference_epochs,
@@ -304,10 +480,15 @@ mod tests {
             dims: 4,
             epochs: 3,
             with_reference: false,
+            repeats: 1,
             ..Default::default()
         };
         let r = run(&cfg, dir.path(), &mut |_| {}).unwrap();
         assert_eq!(r.states, 4 * 12 * 20);
+        assert_eq!(r.same_as_per_state, Some(true));
+        assert!(r.trajectory_seconds.is_some());
+        assert!(r.gflops > 0.0 && r.peak_gflops > r.gflops);
+        assert!(format_report(&r).contains("of this machine's FMA peak"));
         assert!(r.states_trained_per_s > 0.0 && r.scoring_states_per_s > 0.0);
         assert!(r.speedup.is_none());
     }

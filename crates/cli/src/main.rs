@@ -263,6 +263,15 @@ struct CurateBenchArgs {
     /// The classifier's kernels.
     #[arg(long, value_enum, default_value_t = curate::KernelArg::Lanes)]
     kernel: curate::KernelArg,
+    /// Curations timed; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Skip the per-state reference kernels' run (and the check that it agrees).
+    #[arg(long)]
+    no_compare: bool,
+    /// Skip timing the trajectory classifier.
+    #[arg(long)]
+    no_trajectory: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -402,6 +411,9 @@ fn bench_curate(a: CurateBenchArgs) -> Result<(), CliError> {
         threads: a.threads,
         with_reference: !a.no_reference,
         kernel: a.kernel.kernel(),
+        repeats: a.repeats,
+        compare_per_state: !a.no_compare,
+        trajectory: !a.no_trajectory,
     };
     let tmp = tempfile::tempdir()
         .map_err(|e| CliError::runtime(format!("creating a temporary folder: {e}")))?;
