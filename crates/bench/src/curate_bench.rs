@@ -19,6 +19,8 @@ use serde::Serialize;
 pub struct CurateBenchConfig {
     /// Synthetic rollouts per checkpoint.
     pub rollouts_per_checkpoint: usize,
+    /// Demos (60% of a reliable strategy, 40% of an unreliable one).
+    pub demos: usize,
     /// Checkpoints (the last cross-validates).
     pub checkpoints: usize,
     /// States per rollout.
@@ -47,6 +49,7 @@ impl Default for CurateBenchConfig {
     fn default() -> Self {
         CurateBenchConfig {
             rollouts_per_checkpoint: 100,
+            demos: 100,
             checkpoints: 4,
             steps: 400,
             dims: 14,
@@ -115,6 +118,112 @@ pub struct CurateBenchReport {
     pub demos_kept: usize,
     /// Demos scored.
     pub demos_total: usize,
+    /// This process's peak resident memory at the end (VmHWM), MB.
+    pub peak_rss_mb: f64,
+}
+
+/// One size of `bench curate --scale`, measured in its own process.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScaleRow {
+    /// Demos.
+    pub demos: usize,
+    /// Rollouts per checkpoint (4 checkpoints).
+    pub rollouts_per_checkpoint: usize,
+    /// Frames per episode.
+    pub steps: usize,
+    /// Rollout frames in all.
+    pub rollout_frames: usize,
+    /// Whole curation, seconds.
+    pub seconds: f64,
+    /// Peak resident memory of the process, MB.
+    pub peak_rss_mb: f64,
+}
+
+/// The sizes `--scale` runs: the default, then 5× and 20× the demos with
+/// 2.5× and 5× the rollouts (up to 2,000 demos × 400 frames, 4 × 500 rollouts).
+pub const SCALE_SIZES: [(usize, usize); 3] = [(100, 100), (500, 250), (2000, 500)];
+
+/// Run each of [`SCALE_SIZES`] as `exe bench curate ... --json` in its own
+/// process (so each peak memory is that size's alone).
+pub fn scale(
+    exe: &Path,
+    base: &CurateBenchConfig,
+    log: &mut dyn FnMut(&str),
+) -> Result<Vec<ScaleRow>, Box<dyn std::error::Error>> {
+    let mut rows = Vec::new();
+    for (demos, rollouts) in SCALE_SIZES {
+        log(&format!(
+            "size: {demos} demos, 4 × {rollouts} rollouts × {} frames",
+            base.steps
+        ));
+        let out = Command::new(exe)
+            .args([
+                "bench",
+                "curate",
+                "--json",
+                "--repeats",
+                "1",
+                "--no-reference",
+                "--no-compare",
+                "--no-trajectory",
+            ])
+            .args(["--demos", &demos.to_string()])
+            .args(["--rollouts-per-checkpoint", &rollouts.to_string()])
+            .args([
+                "--steps",
+                &base.steps.to_string(),
+                "--dims",
+                &base.dims.to_string(),
+            ])
+            .args([
+                "--epochs",
+                &base.epochs.to_string(),
+                "--threads",
+                &base.threads.to_string(),
+            ])
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .map_err(|e| format!("running {}: {e}", exe.display()))?;
+        if !out.status.success() {
+            return Err(format!("bench curate at {demos} demos failed ({})", out.status).into());
+        }
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+        let num = |k: &str| {
+            r[k].as_f64()
+                .ok_or_else(|| format!("the child's report has no {k}"))
+        };
+        rows.push(ScaleRow {
+            demos,
+            rollouts_per_checkpoint: rollouts,
+            steps: base.steps,
+            rollout_frames: 4 * rollouts * base.steps,
+            seconds: num("curate_seconds")?,
+            peak_rss_mb: num("peak_rss_mb")?,
+        });
+    }
+    Ok(rows)
+}
+
+/// The scaling table, with each size's time and memory per million rollout frames.
+pub fn format_scale(rows: &[ScaleRow]) -> String {
+    let mut s = String::from(
+        "| demos × frames | rollouts | rollout frames | curation s | peak RSS MB | s per M rollout frames | MB per M rollout frames |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let m = r.rollout_frames as f64 / 1e6;
+        s += &format!(
+            "| {} × {} | 4 × {} | {} | {:.1} | {:.0} | {:.1} | {:.0} |\n",
+            r.demos,
+            r.steps,
+            r.rollouts_per_checkpoint,
+            r.rollout_frames,
+            r.seconds,
+            r.peak_rss_mb,
+            r.seconds / m,
+            r.peak_rss_mb / m
+        );
+    }
+    s
 }
 
 fn write_f32(path: &Path, v: &[f32]) -> std::io::Result<()> {
@@ -151,12 +260,12 @@ pub fn run(
         strategies: vec![
             Strategy {
                 name: "reliable".into(),
-                demos: 60,
+                demos: cfg.demos * 3 / 5,
                 success_rate: 0.9,
             },
             Strategy {
                 name: "unreliable".into(),
-                demos: 40,
+                demos: cfg.demos - cfg.demos * 3 / 5,
                 success_rate: 0.2,
             },
         ],
@@ -401,6 +510,7 @@ pub fn run(
         threads: cfg.threads,
         demos_kept: result.demo_keep.iter().filter(|&&k| k).count(),
         demos_total: result.demo_keep.len(),
+        peak_rss_mb: crate::policy_bench::peak_rss_mb(),
     })
 }
 

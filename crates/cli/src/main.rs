@@ -242,6 +242,13 @@ struct CurateBenchArgs {
     /// Rollouts per checkpoint (4 checkpoints).
     #[arg(long, default_value_t = 100)]
     rollouts_per_checkpoint: usize,
+    /// Demos (60% reliable, 40% unreliable).
+    #[arg(long, default_value_t = 100)]
+    demos: usize,
+    /// Time and peak memory at three sizes (each in its own process), up to
+    /// 2,000 demos and 4 × 500 rollouts.
+    #[arg(long)]
+    scale: bool,
     /// States per rollout.
     #[arg(long, default_value_t = 400)]
     steps: usize,
@@ -403,6 +410,7 @@ fn bench_curate(a: CurateBenchArgs) -> Result<(), CliError> {
     use demo_score_bench::curate_bench as cb;
     let cfg = cb::CurateBenchConfig {
         rollouts_per_checkpoint: a.rollouts_per_checkpoint,
+        demos: a.demos,
         checkpoints: 4,
         steps: a.steps,
         dims: a.dims,
@@ -415,6 +423,15 @@ fn bench_curate(a: CurateBenchArgs) -> Result<(), CliError> {
         compare_per_state: !a.no_compare,
         trajectory: !a.no_trajectory,
     };
+    if a.scale {
+        let exe = std::env::current_exe()
+            .map_err(|e| CliError::runtime(format!("locating this executable: {e}")))?;
+        let rows = cb::scale(&exe, &cfg, &mut |line| {
+            eprintln!("[bench curate --scale] {line}")
+        })
+        .map_err(|e| CliError::runtime(e.to_string()))?;
+        return print_report(a.json, &rows, |r: &Vec<cb::ScaleRow>| cb::format_scale(r));
+    }
     let tmp = tempfile::tempdir()
         .map_err(|e| CliError::runtime(format!("creating a temporary folder: {e}")))?;
     let report = cb::run(&cfg, tmp.path(), &mut |line| {
