@@ -218,13 +218,39 @@ fn trajectory_classifier_separates_strategies() {
     let by_auc = CurateConfig {
         select: Selection::Auc,
         epochs: Some(20),
-        ..cfg
+        ..cfg.clone()
     };
     let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
     let r = curate_sets(&demos, &sets, &by_auc);
     let c = &r.candidates[r.chosen];
     assert!(c.best_auc.is_some_and(|a| a > 0.5), "{:?}", c.best_auc);
     assert_eq!(c.best_loss, c.curve[c.best_epoch - 1]);
+    // Candidates train on parallel threads; the result does not depend on how many.
+    let short = CurateConfig {
+        epochs: Some(8),
+        ..cfg
+    };
+    let two = curate_sets(
+        &demos,
+        &sets,
+        &CurateConfig {
+            threads: 2,
+            ..short.clone()
+        },
+    );
+    let one = curate_sets(
+        &demos,
+        &sets,
+        &CurateConfig {
+            threads: 1,
+            ..short
+        },
+    );
+    assert_eq!(one.demo_scores, two.demo_scores);
+    let curves = |r: &demo_score_curate::CurateResult| -> Vec<Vec<f64>> {
+        r.candidates.iter().map(|c| c.curve.clone()).collect()
+    };
+    assert_eq!(curves(&one), curves(&two));
 }
 
 #[test]
