@@ -3,7 +3,8 @@
 //! Performance benchmarks that print their figures beside a reference: the
 //! I/O benchmark ([`io`]) against pyarrow, curation ([`curate_bench`]) and
 //! policies ([`policy_bench`]) against PyTorch, the simulator
-//! ([`sim_bench`]). Nothing here is run by `cargo test` except tiny smoke
+//! ([`sim_bench`]), and evaluation with batched inference against one call
+//! per episode ([`eval_bench`]). Nothing here is run by `cargo test` except tiny smoke
 //! configurations; the curation experiments over mixtures are
 //! `demo-score-experiment`'s, not this crate's.
 //!
@@ -18,6 +19,7 @@
 #![warn(missing_docs)]
 
 pub mod curate_bench;
+pub mod eval_bench;
 pub mod io;
 pub mod policy_bench;
 pub mod python;

@@ -89,6 +89,8 @@ enum BenchCommand {
     Sim(SimBenchArgs),
     /// Policy training steps/s, peak memory and inference latency, beside PyTorch.
     Policy(PolicyBenchArgs),
+    /// Evaluation episodes/s with batched inference, beside one call per episode and step.
+    Eval(EvalBenchArgs),
     /// Render a curation benchmark's results (over seeds, keep rates, score vs length) as Markdown and HTML.
     Render(RenderArgs),
 }
@@ -285,6 +287,28 @@ struct CurateBenchArgs {
 }
 
 #[derive(Args)]
+struct EvalBenchArgs {
+    /// Simulated task.
+    #[arg(long, default_value = "aloha-insertion")]
+    task: String,
+    /// Policy class.
+    #[arg(long, default_value = "diffusion")]
+    policy: String,
+    /// Its preset.
+    #[arg(long, default_value = "resmlp")]
+    preset: String,
+    /// Episodes per mode.
+    #[arg(long, default_value_t = 40)]
+    episodes: usize,
+    /// Training steps for the checkpoint evaluated.
+    #[arg(long, default_value_t = 200)]
+    train_steps: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
 struct SimBenchArgs {
     /// Simulated task.
     #[arg(long, default_value = "gap-reach")]
@@ -298,6 +322,27 @@ struct SimBenchArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+}
+
+fn bench_eval(a: EvalBenchArgs) -> Result<(), CliError> {
+    use demo_score_bench::eval_bench as eb;
+    let cfg = eb::EvalBenchConfig {
+        task: a.task,
+        policy: a.policy,
+        preset: a.preset,
+        episodes: a.episodes,
+        train_steps: a.train_steps,
+        ..Default::default()
+    };
+    let tmp = tempfile::tempdir()
+        .map_err(|e| CliError::runtime(format!("creating a temporary folder: {e}")))?;
+    let rows = eb::run(&cfg, tmp.path(), &mut |line| {
+        eprintln!("[bench eval] {line}")
+    })
+    .map_err(CliError::bad_input)?;
+    print_report(a.json, &rows, |r: &Vec<eb::EvalBenchRow>| {
+        eb::format_report(&cfg, r)
+    })
 }
 
 fn bench_sim(a: SimBenchArgs) -> Result<(), CliError> {
@@ -393,6 +438,7 @@ fn main() -> ExitCode {
             Some(BenchCommand::Curate(a)) => bench_curate(a),
             Some(BenchCommand::Sim(a)) => bench_sim(a),
             Some(BenchCommand::Policy(a)) => bench_policy(a),
+            Some(BenchCommand::Eval(a)) => bench_eval(a),
             Some(BenchCommand::Render(a)) => bench_render(a),
             None => pipeline::bench(&b.mixtures),
         },

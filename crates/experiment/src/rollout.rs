@@ -7,7 +7,7 @@ use demo_score_data::Dataset;
 use demo_score_sim::runner::{self, EpisodePlan};
 use serde::{Deserialize, Serialize};
 
-use demo_score_policy::{Actor, Loaded};
+use demo_score_policy::{Actor, BatchActor, Loaded};
 
 /// A policy checkpoint as a simulator policy: feeds it the env's observation
 /// features named by the checkpoint's `obs_keys`, in that order.
@@ -57,14 +57,81 @@ impl demo_score_sim::Policy for SimActor {
     }
 }
 
+/// A checkpoint acting in a batch of episodes at once (one network call per
+/// step for every episode that needs a chunk).
+pub struct BatchSimActor {
+    /// The loaded checkpoint, acting for every slot.
+    pub actor: BatchActor,
+    /// Index into the env's observation features, per policy input key.
+    pub features: Vec<usize>,
+}
+
+impl runner::BatchPolicy for BatchSimActor {
+    fn reset(&mut self, slot: usize, seed: u64) {
+        self.actor.reset(slot, seed);
+    }
+    fn act(
+        &mut self,
+        active: &[usize],
+        observations: &[&demo_score_sim::Observation],
+        actions: &mut [Vec<f32>],
+    ) {
+        let flat: Vec<Vec<f32>> = observations
+            .iter()
+            .map(|obs| {
+                self.features
+                    .iter()
+                    .flat_map(|&i| obs.0[i].iter().copied())
+                    .collect()
+            })
+            .collect();
+        self.actor.act(active, &flat, actions);
+    }
+}
+
+/// Episodes per batch: the episodes shared evenly over the cores, at most this many.
+pub const MAX_BATCH: usize = 64;
+
 /// Roll out the checkpoint in `dir` on `task` for `episodes` episodes with
-/// seeds `seed..seed+episodes`, in parallel (one LibTorch thread per worker).
+/// seeds `seed..seed+episodes`, in parallel (one LibTorch thread per worker),
+/// each worker stepping a batch of episodes with one network call per step.
 pub fn rollouts(
     dir: &Path,
     task: &str,
     episodes: usize,
     seed: u64,
     checkpoint_label: &str,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Dataset, String> {
+    rollouts_with(
+        dir,
+        task,
+        episodes,
+        seed,
+        checkpoint_label,
+        Inference::Batched,
+        progress,
+    )
+}
+
+/// How [`rollouts_with`] calls the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Inference {
+    /// Each worker steps a batch of episodes: one network call per step.
+    Batched,
+    /// One episode at a time per worker, one call per episode and step (the
+    /// reference `bench eval` measures batching against).
+    OneAtATime,
+}
+
+/// [`rollouts`], with the policy called as `inference` says.
+pub fn rollouts_with(
+    dir: &Path,
+    task: &str,
+    episodes: usize,
+    seed: u64,
+    checkpoint_label: &str,
+    inference: Inference,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Dataset, String> {
     let env = demo_score_sim::try_make_env(task)?;
@@ -87,25 +154,55 @@ pub fn rollouts(
             strategy: None,
         })
         .collect();
-    let make = |p: &EpisodePlan| -> (
-        Box<dyn demo_score_sim::Env>,
-        Box<dyn demo_score_sim::Policy>,
-    ) {
-        let policy = Loaded::load(dir).expect("loaded once above");
-        (
-            demo_score_sim::make_env(task).expect("checked above"),
-            Box::new(SimActor {
-                actor: Actor::new(policy, p.seed),
-                features: idx.clone(),
-            }),
-        )
+    if inference == Inference::OneAtATime {
+        let make = |p: &EpisodePlan| -> (
+            Box<dyn demo_score_sim::Env>,
+            Box<dyn demo_score_sim::Policy>,
+        ) {
+            let policy = Loaded::load(dir).expect("loaded once above");
+            (
+                demo_score_sim::make_env(task).expect("checked above"),
+                Box::new(SimActor {
+                    actor: Actor::new(policy, p.seed),
+                    features: idx.clone(),
+                }),
+            )
+        };
+        let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress);
+        label(&mut ds, task, checkpoint_label);
+        return Ok(ds);
+    }
+    let workers = runner::workers().max(1);
+    let batch = episodes.div_ceil(workers).clamp(1, MAX_BATCH);
+    let make_env = |_: &EpisodePlan| -> Box<dyn demo_score_sim::Env> {
+        demo_score_sim::make_env(task).expect("checked above")
     };
-    let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress);
+    let make_policy = |group: &[EpisodePlan]| -> Box<dyn runner::BatchPolicy> {
+        let policy = Loaded::load(dir).expect("loaded once above");
+        let salts: Vec<u64> = group.iter().map(|p| p.seed).collect();
+        Box::new(BatchSimActor {
+            actor: BatchActor::new(policy, &salts),
+            features: idx.clone(),
+        })
+    };
+    let mut ds = runner::run_batched(
+        runner::features(&spec),
+        spec.fps,
+        &plans,
+        batch,
+        &make_env,
+        &make_policy,
+        progress,
+    );
+    label(&mut ds, task, checkpoint_label);
+    Ok(ds)
+}
+
+fn label(ds: &mut Dataset, task: &str, checkpoint_label: &str) {
     for ep in &mut ds.episodes {
         ep.checkpoint = Some(checkpoint_label.to_string());
         ep.task = Some(task.to_string());
     }
-    Ok(ds)
 }
 
 /// A success rate with its 90% Wilson score interval.

@@ -371,11 +371,11 @@ impl ActModel {
     }
 
     /// Predicted chunks (B, chunk·A) at inference.
-    pub fn sample(&self, obs: &Tensor, rng: &mut Rng) -> Tensor {
+    pub fn sample(&self, obs: &Tensor, noise: &mut dyn crate::rng::Noise) -> Tensor {
         let b = obs.size()[0];
         let l = self.cfg.latent_dim;
         let z = if self.cfg.sample_latent {
-            Tensor::from_slice(&rng.normals((b * l) as usize)).view([b, l])
+            Tensor::from_slice(&noise.draw(b as usize, l as usize)).view([b, l])
         } else {
             Tensor::zeros([b, l], (Kind::Float, tch::Device::Cpu))
         }

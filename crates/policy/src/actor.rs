@@ -1,18 +1,21 @@
-//! A checkpoint acting step by step, simulator-agnostic (`demo-score-bench`
-//! adapts it to `demo_score_sim::Policy`).
+//! A checkpoint acting step by step, in one episode ([`Actor`]) or in many at
+//! once ([`BatchActor`]), simulator-agnostic (`demo-score-experiment` adapts
+//! them to `demo_score_sim`'s policies).
 
 use std::collections::VecDeque;
 
 use crate::config::PolicyConfig;
 use crate::model::{CheckpointMeta, Loaded};
-use crate::rng::Rng;
+use crate::rng::{PerEpisode, Rng};
 
-/// Keeps the observation history and executes `action_horizon` actions of
-/// each sampled chunk (those starting at the current step: index To − 1 of a
-/// diffusion chunk, 0 of an ACT chunk), or, with ACT's temporal ensembling,
-/// predicts every step and averages the chunks that cover it.
-pub struct Actor {
-    policy: Loaded,
+/// One episode's acting state: the observation history, the actions queued
+/// from the last chunk (or, with ACT's temporal ensembling, the chunks that
+/// cover the coming steps) and the episode's sampling noise. It executes
+/// `action_horizon` actions of each sampled chunk (those starting at the
+/// current step: index To − 1 of a diffusion chunk, 0 of an ACT chunk).
+/// [`Actor`] drives one episode; [`BatchActor`] drives many with one network
+/// call per step for every episode that needs a chunk.
+struct Slot {
     history: VecDeque<Vec<f32>>,
     queue: VecDeque<Vec<f32>>,
     /// The chunk being executed (coherent sampling compares the next with it).
@@ -24,11 +27,16 @@ pub struct Actor {
     seed_salt: u64,
 }
 
-impl Actor {
-    /// Act with `policy`; `seed_salt` separates this actor's sampling noise from others'.
-    pub fn new(policy: Loaded, seed_salt: u64) -> Actor {
-        Actor {
-            policy,
+fn ensemble_coeff(meta: &CheckpointMeta) -> Option<f64> {
+    match &meta.config {
+        PolicyConfig::Act(c) => c.temporal_ensemble_coeff,
+        PolicyConfig::Diffusion(_) => None,
+    }
+}
+
+impl Slot {
+    fn new(seed_salt: u64) -> Slot {
+        Slot {
             history: VecDeque::new(),
             queue: VecDeque::new(),
             last_chunk: None,
@@ -39,8 +47,7 @@ impl Actor {
         }
     }
 
-    /// Start an episode; the sampling noise of the episode follows from `seed`.
-    pub fn reset(&mut self, seed: u64) {
+    fn reset(&mut self, seed: u64) {
         self.history.clear();
         self.queue.clear();
         self.last_chunk = None;
@@ -49,16 +56,8 @@ impl Actor {
         self.rng = crate::rng::seeded(seed ^ self.seed_salt.rotate_left(17));
     }
 
-    fn ensemble_coeff(&self) -> Option<f64> {
-        match &self.policy.meta.config {
-            PolicyConfig::Act(c) => c.temporal_ensemble_coeff,
-            PolicyConfig::Diffusion(_) => None,
-        }
-    }
-
-    /// `obs`: the observation features concatenated (unnormalised).
-    pub fn act(&mut self, obs: &[f32], action: &mut [f32]) {
-        let meta = &self.policy.meta;
+    /// Record this step's observation (the features concatenated, unnormalised).
+    fn observe(&mut self, meta: &CheckpointMeta, obs: &[f32]) {
         let mut o: Vec<f32> = obs.iter().take(meta.shapes.obs_dims).copied().collect();
         meta.obs_norm.normalize(&mut o);
         if meta.success_flag {
@@ -75,13 +74,28 @@ impl Actor {
                 self.history.pop_front();
             }
         }
+    }
+
+    /// The chunks this step needs sampled: (observation history, how many).
+    fn request(&self, meta: &CheckpointMeta) -> Option<(Vec<f32>, usize)> {
+        let hist = || self.history.iter().flatten().copied().collect::<Vec<f32>>();
+        if ensemble_coeff(meta).is_some() {
+            return Some((hist(), 1));
+        }
+        if !self.queue.is_empty() {
+            return None;
+        }
+        let k = meta.config.coherent_samples();
+        let many = self.last_chunk.is_some() && k > 1;
+        Some((hist(), if many { k } else { 1 }))
+    }
+
+    /// Take the sampled chunks for this step's request.
+    fn receive(&mut self, meta: &CheckpointMeta, mut sampled: Vec<Vec<f32>>) {
         let a = meta.shapes.action_dims;
-        let horizon = meta.config.pred_horizon();
-        let start = to - 1;
-        if let Some(coeff) = self.ensemble_coeff() {
-            let hist: Vec<f32> = self.history.iter().flatten().copied().collect();
-            let chunk = self.policy.sample(&hist, &mut self.rng);
-            self.chunks.push_back((self.step, chunk));
+        if ensemble_coeff(meta).is_some() {
+            let horizon = meta.config.pred_horizon();
+            self.chunks.push_back((self.step, sampled.swap_remove(0)));
             while self
                 .chunks
                 .front()
@@ -89,6 +103,25 @@ impl Actor {
             {
                 self.chunks.pop_front();
             }
+            return;
+        }
+        let executed = meta.config.action_horizon();
+        let chunk = match self.last_chunk.take() {
+            Some(prev) if sampled.len() > 1 => most_coherent(sampled, &prev, executed, a),
+            _ => sampled.into_iter().next().unwrap_or_default(),
+        };
+        let (start, horizon) = (meta.config.obs_horizon() - 1, meta.config.pred_horizon());
+        let end = (start + executed).min(horizon);
+        for k in start..end.min(chunk.len() / a.max(1)) {
+            self.queue.push_back(chunk[k * a..(k + 1) * a].to_vec());
+        }
+        self.last_chunk = Some(chunk);
+    }
+
+    /// This step's action.
+    fn emit(&mut self, meta: &CheckpointMeta, action: &mut [f32]) {
+        let a = meta.shapes.action_dims;
+        if let Some(coeff) = ensemble_coeff(meta) {
             let mut acc = vec![0f64; a];
             let mut total = 0f64;
             for (i, (t, chunk)) in self.chunks.iter().enumerate() {
@@ -102,31 +135,112 @@ impl Actor {
             for (dst, s) in action.iter_mut().zip(acc) {
                 *dst = (s / total) as f32;
             }
-        } else {
-            if self.queue.is_empty() {
-                let hist: Vec<f32> = self.history.iter().flatten().copied().collect();
-                let executed = meta.config.action_horizon();
-                let k = meta.config.coherent_samples();
-                let chunk = match self.last_chunk.take() {
-                    Some(prev) if k > 1 => {
-                        let candidates = self.policy.sample_many(&hist, k, &mut self.rng);
-                        most_coherent(candidates, &prev, executed, a)
-                    }
-                    _ => self.policy.sample(&hist, &mut self.rng),
-                };
-                let end = (start + executed).min(horizon);
-                for k in start..end {
-                    self.queue.push_back(chunk[k * a..(k + 1) * a].to_vec());
-                }
-                self.last_chunk = Some(chunk);
-            }
-            if let Some(next) = self.queue.pop_front() {
-                for (dst, v) in action.iter_mut().zip(next) {
-                    *dst = v;
-                }
+        } else if let Some(next) = self.queue.pop_front() {
+            for (dst, v) in action.iter_mut().zip(next) {
+                *dst = v;
             }
         }
         self.step += 1;
+    }
+}
+
+/// A checkpoint acting in one episode at a time.
+pub struct Actor {
+    policy: Loaded,
+    slot: Slot,
+}
+
+impl Actor {
+    /// Act with `policy`; `seed_salt` separates this actor's sampling noise from others'.
+    pub fn new(policy: Loaded, seed_salt: u64) -> Actor {
+        Actor {
+            policy,
+            slot: Slot::new(seed_salt),
+        }
+    }
+
+    /// Start an episode; the sampling noise of the episode follows from `seed`.
+    pub fn reset(&mut self, seed: u64) {
+        self.slot.reset(seed);
+    }
+
+    /// `obs`: the observation features concatenated (unnormalised).
+    pub fn act(&mut self, obs: &[f32], action: &mut [f32]) {
+        let meta = &self.policy.meta;
+        self.slot.observe(meta, obs);
+        if let Some((hist, k)) = self.slot.request(meta) {
+            let sampled = self.policy.sample_many(&hist, k, &mut self.slot.rng);
+            self.slot.receive(meta, sampled);
+        }
+        self.slot.emit(meta, action);
+    }
+
+    /// The checkpoint's metadata.
+    pub fn meta(&self) -> &CheckpointMeta {
+        &self.policy.meta
+    }
+}
+
+/// A checkpoint acting in several episodes at once: each step, one network
+/// call samples the chunks of every episode that needs one. Each episode
+/// keeps its own history and noise (its rows of the batch draw from its own
+/// generator), so it acts as an [`Actor`] with the same seeds would, up to
+/// LibTorch's rounding for a different batch size.
+pub struct BatchActor {
+    policy: Loaded,
+    slots: Vec<Slot>,
+}
+
+impl BatchActor {
+    /// `slots` episodes at once; slot `i`'s noise is salted with `seed_salts[i]`.
+    pub fn new(policy: Loaded, seed_salts: &[u64]) -> BatchActor {
+        BatchActor {
+            policy,
+            slots: seed_salts.iter().map(|&s| Slot::new(s)).collect(),
+        }
+    }
+
+    /// Start slot `i`'s episode with `seed`.
+    pub fn reset(&mut self, i: usize, seed: u64) {
+        if let Some(s) = self.slots.get_mut(i) {
+            s.reset(seed);
+        }
+    }
+
+    /// One step for the slots in `active`: `obs[j]` is slot `active[j]`'s
+    /// observation (features concatenated), `actions[j]` receives its action.
+    pub fn act(&mut self, active: &[usize], obs: &[Vec<f32>], actions: &mut [Vec<f32>]) {
+        let meta = &self.policy.meta;
+        let mut requests: Vec<(usize, Vec<f32>, usize)> = Vec::new();
+        for (&i, o) in active.iter().zip(obs) {
+            let slot = &mut self.slots[i];
+            slot.observe(meta, o);
+            if let Some((hist, k)) = slot.request(meta) {
+                requests.push((i, hist, k));
+            }
+        }
+        if !requests.is_empty() {
+            let rows: Vec<(&[f32], usize)> = requests
+                .iter()
+                .map(|(_, h, k)| (h.as_slice(), *k))
+                .collect();
+            // Each requesting slot's generator, in request order (slots ascend).
+            let mut wanted = requests.iter().map(|r| (r.0, r.2)).peekable();
+            let mut groups = Vec::new();
+            for (i, slot) in self.slots.iter_mut().enumerate() {
+                if wanted.peek().is_some_and(|w| w.0 == i) {
+                    let (_, k) = wanted.next().unwrap_or((i, 1));
+                    groups.push((&mut slot.rng, k));
+                }
+            }
+            let sampled = self.policy.sample_rows(&rows, &mut PerEpisode(groups));
+            for ((i, _, _), chunks) in requests.iter().zip(sampled) {
+                self.slots[*i].receive(meta, chunks);
+            }
+        }
+        for (&i, a) in active.iter().zip(actions.iter_mut()) {
+            self.slots[i].emit(meta, a);
+        }
     }
 
     /// The checkpoint's metadata.

@@ -6,7 +6,7 @@ use tch::{Kind, Tensor};
 
 use crate::config::{Denoiser, DiffusionConfig, Prediction};
 use crate::embedding::timestep_embedding;
-use crate::rng::{NormalTensor, Rng};
+use crate::rng::{Noise, NormalTensor, Rng};
 use crate::schedule::{alphas_cumprod, ddim_timesteps};
 use crate::unet::ConditionalUnet1d;
 
@@ -238,11 +238,11 @@ impl DiffusionModel {
     }
 
     /// DDIM-sample normalised chunks (B, H·A) given `cond` (B, C).
-    pub fn sample(&self, cond: &Tensor, rng: &mut Rng) -> Tensor {
+    pub fn sample(&self, cond: &Tensor, noise: &mut dyn Noise) -> Tensor {
         let b = cond.size()[0];
         let dev = cond.device();
         let c = &self.cfg;
-        let mut x = Tensor::from_slice(&rng.normals(b as usize * self.chunk))
+        let mut x = Tensor::from_slice(&noise.draw(b as usize, self.chunk))
             .view([b, self.chunk as i64])
             .to_device(dev);
         let steps = ddim_timesteps(c.train_timesteps, c.inference_steps);

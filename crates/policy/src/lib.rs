@@ -45,7 +45,7 @@ pub mod schedule;
 pub mod train;
 pub mod unet;
 
-pub use actor::Actor;
+pub use actor::{Actor, BatchActor};
 pub use config::{
     ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, Prediction, UnetConfig,
 };

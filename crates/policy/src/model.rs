@@ -73,10 +73,10 @@ impl Model {
     }
 
     /// Normalised action chunks (B, H·A) for observations (B, To·C).
-    pub fn sample(&self, obs: &Tensor, rng: &mut Rng) -> Tensor {
+    pub fn sample(&self, obs: &Tensor, noise: &mut dyn crate::rng::Noise) -> Tensor {
         match self {
-            Model::Diffusion(m) => m.sample(obs, rng),
-            Model::Act(m) => m.sample(obs, rng),
+            Model::Diffusion(m) => m.sample(obs, noise),
+            Model::Act(m) => m.sample(obs, noise),
         }
     }
 }
@@ -177,19 +177,41 @@ impl Loaded {
     /// `k` chunks for the same observation history, drawn in one batch.
     pub fn sample_many(&self, obs_history: &[f32], k: usize, rng: &mut Rng) -> Vec<Vec<f32>> {
         let k = k.max(1);
-        let cond = Tensor::from_slice(obs_history)
-            .view([1, -1])
-            .repeat([k as i64, 1])
+        self.sample_rows(&[(obs_history, k)], rng).swap_remove(0)
+    }
+
+    /// For each `(history, k)`, `k` chunks for that observation history: one
+    /// network call for all of them, the noise for each group of rows from
+    /// `noise` in order (several episodes batched: [`crate::rng::PerEpisode`]).
+    pub fn sample_rows(
+        &self,
+        requests: &[(&[f32], usize)],
+        noise: &mut dyn crate::rng::Noise,
+    ) -> Vec<Vec<Vec<f32>>> {
+        let rows: usize = requests.iter().map(|r| r.1).sum();
+        if rows == 0 {
+            return requests.iter().map(|_| Vec::new()).collect();
+        }
+        let mut flat_cond = Vec::new();
+        for (hist, k) in requests {
+            for _ in 0..*k {
+                flat_cond.extend_from_slice(hist);
+            }
+        }
+        let cond = Tensor::from_slice(&flat_cond)
+            .view([rows as i64, -1])
             .to_device(self.device);
-        let x = self.model.sample(&cond, rng).to_device(Device::Cpu);
+        let x = self.model.sample(&cond, noise).to_device(Device::Cpu);
         let n = self.meta.config.pred_horizon() * self.meta.shapes.action_dims;
-        let flat = Vec::<f32>::try_from(x.view([-1])).unwrap_or_else(|_| vec![0.0; n * k]);
-        flat.chunks(n)
-            .map(|c| {
-                let mut out = c.to_vec();
-                self.meta.action_norm.unnormalize(&mut out);
-                out
-            })
+        let flat = Vec::<f32>::try_from(x.view([-1])).unwrap_or_else(|_| vec![0.0; n * rows]);
+        let mut chunks = flat.chunks(n).map(|c| {
+            let mut out = c.to_vec();
+            self.meta.action_norm.unnormalize(&mut out);
+            out
+        });
+        requests
+            .iter()
+            .map(|(_, k)| chunks.by_ref().take(*k).collect())
             .collect()
     }
 }

@@ -42,6 +42,36 @@ impl NormalTensor for Rng {
     }
 }
 
+/// Where a sampling call's noise comes from. A batch that stacks several
+/// episodes' observations draws each episode's rows from that episode's own
+/// generator ([`PerEpisode`]), so an episode gets the same noise batched as
+/// alone.
+pub trait Noise {
+    /// `rows × per_row` standard normals, row-major.
+    fn draw(&mut self, rows: usize, per_row: usize) -> Vec<f32>;
+}
+
+impl Noise for Rng {
+    fn draw(&mut self, rows: usize, per_row: usize) -> Vec<f32> {
+        self.normals(rows * per_row)
+    }
+}
+
+/// Consecutive row groups, each from its own generator: `(generator, rows)`.
+pub struct PerEpisode<'a>(pub Vec<(&'a mut Rng, usize)>);
+
+impl Noise for PerEpisode<'_> {
+    fn draw(&mut self, rows: usize, per_row: usize) -> Vec<f32> {
+        let mut out = Vec::with_capacity(rows * per_row);
+        for (rng, k) in &mut self.0 {
+            out.extend(rng.normals(*k * per_row));
+        }
+        // A caller that miscounted gets zeros rather than a panic in a rollout.
+        out.resize(rows * per_row, 0.0);
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::NormalTensor;
