@@ -356,3 +356,52 @@ fn node_runs_one_stage_after_its_upstream_nodes() {
         "the stage lock is released"
     );
 }
+
+/// A curation that keeps no demos does not stop the run: the method is
+/// recorded untrained, its evaluation all failures, and the other methods
+/// finish (a benchmark over seeds must not lose every other result to it).
+#[test]
+fn a_curation_that_keeps_nothing_is_recorded_not_fatal() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"demo-score\"]\n[curate]\nepochs = 5\nthreshold = 1.0\n",
+    )
+    .unwrap();
+    let o = bin()
+        .args([
+            "pipeline",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("nothing to train"), "{err}");
+    let r = read(&out.join("results.json"));
+    let rows = r["results"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    for row in &rows[1..] {
+        assert_eq!(row["train_episodes"], 0, "{row}");
+        assert_eq!(row["success"]["successes"], 0, "{row}");
+        assert_eq!(row["success"]["episodes"], 6, "{row}");
+    }
+    // A rerun finds every stage done.
+    let again = bin()
+        .args([
+            "pipeline",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(again.status.success());
+    assert!(!String::from_utf8_lossy(&again.stderr).contains("nothing to train"));
+}

@@ -41,6 +41,11 @@ pub struct TrainRecord {
     pub rollouts_used: usize,
     /// Training wall time.
     pub seconds: f64,
+    /// Why no policy was trained (a curation that kept no demos): the
+    /// evaluation then counts every episode as a failure, which is what a
+    /// user following the method would get.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub untrained: Option<String>,
 }
 
 /// What the evaluation node writes (`eval/<method>.json`).
@@ -288,7 +293,9 @@ fn is_done(ctx: &Ctx, node: &StageNode) -> bool {
         Job::CollectDemos { .. } | Job::RollOut { .. } => node.outputs[0].exists(),
         Job::TrainBase { .. } | Job::Train { .. } => {
             let run = &node.outputs[0];
-            saved_checkpoints(run).last() == Some(&cfg.steps) && run.join(TRAIN_RECORD).is_file()
+            let record = run.join(TRAIN_RECORD);
+            let untrained = read_json::<TrainRecord>(&record).is_ok_and(|r| r.untrained.is_some());
+            record.is_file() && (untrained || saved_checkpoints(run).last() == Some(&cfg.steps))
         }
         Job::Curate { .. } => node.outputs[0].join("scores.json").is_file(),
         Job::Evaluate { .. } => node.outputs[0].is_file(),
@@ -480,6 +487,7 @@ impl Ctx<'_> {
                 demos_kept_per_strategy: crate::training_sets::kept_per_strategy(&demos, None),
                 rollouts_used: 0,
                 seconds,
+                untrained: None,
             },
         )
     }
@@ -752,10 +760,7 @@ impl Ctx<'_> {
                     dir.join("demos_plus_rollouts")
                 };
                 if !train_path.exists() {
-                    return Err(Error::runtime(format!(
-                        "{m}: Demo-SCORE kept no demos; see {}",
-                        dir.join("scores.json").display()
-                    )));
+                    return self.record_untrained(m, &run, s, dir);
                 }
                 let ds = data::open(&train_path, &ReadOptions::default())?;
                 let kept = s.summary.kept_per_strategy();
@@ -774,10 +779,7 @@ impl Ctx<'_> {
                     .ok_or_else(|| Error::runtime("curation missing"))?;
                 let kept_path = dir.join("demos");
                 if !kept_path.exists() {
-                    return Err(Error::runtime(format!(
-                        "{m}: Demo-SCORE kept no demos; see {}",
-                        dir.join("scores.json").display()
-                    )));
+                    return self.record_untrained(m, &run, s, dir);
                 }
                 let kept_demos = data::open(&kept_path, &ReadOptions::default())?;
                 let mut kept_scores: Vec<f32> =
@@ -842,6 +844,38 @@ impl Ctx<'_> {
                 demos_kept_per_strategy: kept,
                 rollouts_used,
                 seconds,
+                untrained: None,
+            },
+        )
+    }
+
+    /// A curation that kept no demos leaves nothing to train: record that,
+    /// so the benchmark carries on and counts the method's evaluation as all
+    /// failures instead of stopping every other method and seed.
+    fn record_untrained(
+        &mut self,
+        m: Method,
+        run: &Path,
+        s: &ScoresFile,
+        dir: &Path,
+    ) -> Result<()> {
+        let why = format!(
+            "Demo-SCORE kept no demos (see {})",
+            dir.join("scores.json").display()
+        );
+        (self.log)(&format!(
+            "{m}: {why}: nothing to train; its evaluation counts every episode as a failure"
+        ));
+        std::fs::create_dir_all(run)
+            .map_err(|e| Error::runtime(format!("creating {}: {e}", run.display())))?;
+        write_json(
+            &run.join(TRAIN_RECORD),
+            &TrainRecord {
+                train_episodes: 0,
+                demos_kept_per_strategy: s.summary.kept_per_strategy(),
+                rollouts_used: 0,
+                seconds: 0.0,
+                untrained: Some(why),
             },
         )
     }
@@ -849,6 +883,20 @@ impl Ctx<'_> {
     fn evaluate(&mut self, m: Method, episodes: usize, seed: u64) -> Result<()> {
         let t = Instant::now();
         let run = self.path(&StageGraph::run_id(m));
+        let record: Option<TrainRecord> = read_json(&run.join(TRAIN_RECORD)).ok();
+        if let Some(why) = record.and_then(|r| r.untrained) {
+            (self.log)(&format!("{m}: success 0.0% ({why}: no policy)"));
+            return write_json(
+                &self.path(&format!("eval/{m}.json")),
+                &EvalRecord {
+                    method: m,
+                    success: wilson90(0, episodes),
+                    seconds: 0.0,
+                    interval: "90% Wilson score".into(),
+                    outcomes: vec![false; episodes],
+                },
+            );
+        }
         let dir = checkpoint_path(&run, None).map_err(Error::runtime)?;
         let ds = rollouts(&dir, &self.cfg().task, episodes, seed, "eval", &|_, _| {})
             .map_err(Error::runtime)?;
