@@ -276,6 +276,13 @@ def main():
                     s.mul_(d).add_(p, alpha=1 - d)
 
     model.train()
+    # The model's arithmetic per training step (matmuls, convolutions,
+    # attention; forward and backward), counted by PyTorch itself. The Rust
+    # networks have the same shapes, so the count serves both sides.
+    from torch.utils.flop_counter import FlopCounterMode
+    with FlopCounterMode(display=False) as counter:
+        step(0)
+    flops = counter.get_total_flops()
     for i in range(a.warmup):
         step(i)
     t0 = time.perf_counter()
@@ -295,6 +302,7 @@ def main():
         "steps_per_s": a.steps / train_s,
         "infer_ms_per_chunk": 1000 * infer_s / a.infer,
         "peak_rss_mb": peak_mb(),
+        "train_flops_per_step": flops,
         "torch": torch.__version__,
     }))
 

@@ -67,6 +67,57 @@ pub struct Measurement {
     pub infer_ms_per_chunk: f64,
     /// Peak resident memory of the process (MB).
     pub peak_rss_mb: f64,
+    /// The model's flops per training step (matmuls, convolutions,
+    /// attention, forward and backward), as PyTorch's FlopCounterMode counts
+    /// them on the reference twin (reference side only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_flops_per_step: Option<f64>,
+    /// LibTorch's matmul rate at the network's main shape on the same
+    /// threads, GFLOP/s (ours only): the ceiling for this kind of work.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matmul_peak_gflops: Option<f64>,
+}
+
+fn max_of(a: Option<f64>, b: Option<f64>) -> Option<f64> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(x.max(y)),
+        (x, y) => x.or(y),
+    }
+}
+
+/// The main matmul of `name`'s training step, (M × K) · (K × N): the batch
+/// (× tokens for ACT) by the network's width.
+pub fn main_shape(name: &str) -> (i64, i64, i64) {
+    match name {
+        "diffusion-mlp-cpu" => (256, 256, 256),
+        // The U-Net's middle level: 1024 channels over 4 positions, 5-tap
+        // convolutions as matmuls.
+        "diffusion-unet-paper" => (256 * 4, 1024 * 5, 1024),
+        "act-cpu" => (64 * 18, 64, 256),
+        "act-paper" => (64 * 102, 512, 3200),
+        _ => (256, 256, 256),
+    }
+}
+
+/// LibTorch's float matmul rate for (m × k) · (k × n), GFLOP/s, best of a
+/// few timed bursts of about 0.2 s.
+pub fn matmul_peak_gflops(m: i64, k: i64, n: i64) -> f64 {
+    let a = tch::Tensor::rand([m, k], (tch::Kind::Float, tch::Device::Cpu));
+    let b = tch::Tensor::rand([k, n], (tch::Kind::Float, tch::Device::Cpu));
+    let flops = 2.0 * (m * k * n) as f64;
+    let _ = a.matmul(&b);
+    let t = Instant::now();
+    let _ = a.matmul(&b);
+    let reps = ((0.2 / t.elapsed().as_secs_f64().max(1e-6)) as usize).clamp(1, 10_000);
+    let mut best = 0f64;
+    for _ in 0..3 {
+        let t = Instant::now();
+        for _ in 0..reps {
+            let _ = a.matmul(&b);
+        }
+        best = best.max(flops * reps as f64 / t.elapsed().as_secs_f64() / 1e9);
+    }
+    best
 }
 
 fn synthetic(frames_per_episode: usize, episodes: usize) -> Dataset {
@@ -151,6 +202,11 @@ pub fn measure(
         steps_per_s,
         infer_ms_per_chunk: 1000.0 * t.elapsed().as_secs_f64() / infer.max(1) as f64,
         peak_rss_mb: peak_rss_mb(),
+        train_flops_per_step: None,
+        matmul_peak_gflops: Some({
+            let (m, k, n) = main_shape(name);
+            matmul_peak_gflops(m, k, n)
+        }),
     })
 }
 
@@ -169,6 +225,10 @@ pub struct Row {
     pub train_speedup: Option<f64>,
     /// reference / ours latency.
     pub infer_speedup: Option<f64>,
+    /// Our training GFLOP/s (the reference's flop count × our steps/s).
+    pub gflops: Option<f64>,
+    /// The reference's training GFLOP/s.
+    pub reference_gflops: Option<f64>,
 }
 
 fn run_json(cmd: &mut Command, what: &str) -> Result<Measurement, String> {
@@ -216,10 +276,12 @@ pub fn run(
         let best = |a: Option<Measurement>, b: Measurement| match a {
             Some(a) if a.steps_per_s >= b.steps_per_s => Some(Measurement {
                 infer_ms_per_chunk: a.infer_ms_per_chunk.min(b.infer_ms_per_chunk),
+                matmul_peak_gflops: max_of(a.matmul_peak_gflops, b.matmul_peak_gflops),
                 ..a
             }),
             Some(a) => Some(Measurement {
                 infer_ms_per_chunk: a.infer_ms_per_chunk.min(b.infer_ms_per_chunk),
+                matmul_peak_gflops: max_of(a.matmul_peak_gflops, b.matmul_peak_gflops),
                 ..b
             }),
             None => Some(b),
@@ -260,7 +322,12 @@ pub fn run(
             }
         }
         let ours = ours.ok_or_else(|| format!("{name}: no measurement"))?;
+        let flops = reference.as_ref().and_then(|r| r.train_flops_per_step);
         rows.push(Row {
+            gflops: flops.map(|f| f * ours.steps_per_s / 1e9),
+            reference_gflops: flops
+                .zip(reference.as_ref())
+                .map(|(f, r)| f * r.steps_per_s / 1e9),
             network: name.clone(),
             steps,
             train_speedup: reference.as_ref().map(|r| ours.steps_per_s / r.steps_per_s),
@@ -302,6 +369,31 @@ pub fn format_report(rows: &[Row], threads: usize) -> String {
             x(r.infer_speedup),
         ));
     }
+    s.push_str(
+        "\ntraining arithmetic (flops per step counted by PyTorch's FlopCounterMode on the twin network) beside LibTorch's matmul at the network's main shape\n\n\
+         | network | GFLOP per step | GFLOP/s ours | GFLOP/s PyTorch | main matmul (M × K × N) | its GFLOP/s | ours, % of it |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let flops = r.reference.as_ref().and_then(|m| m.train_flops_per_step);
+        let peak = r.ours.matmul_peak_gflops;
+        let (m, k, n) = main_shape(&r.network);
+        let g = |v: Option<f64>| v.map(|v| format!("{v:.1}")).unwrap_or_else(|| "–".into());
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {m} × {k} × {n} | {} | {} |\n",
+            r.network,
+            flops
+                .map(|f| format!("{:.3}", f / 1e9))
+                .unwrap_or_else(|| "– (needs the reference)".into()),
+            g(r.gflops),
+            g(r.reference_gflops),
+            g(peak),
+            r.gflops
+                .zip(peak)
+                .map(|(a, p)| format!("{:.0}%", 100.0 * a / p.max(1e-9)))
+                .unwrap_or_else(|| "–".into()),
+        ));
+    }
     s
 }
 
@@ -315,6 +407,7 @@ mod tests {
         let m = measure("act-cpu", 2, 1, 2).unwrap();
         assert!(m.steps_per_s > 0.0 && m.infer_ms_per_chunk > 0.0);
         assert!(m.parameters > 10_000 && m.peak_rss_mb > 1.0);
+        assert!(m.matmul_peak_gflops.is_some_and(|g| g > 0.0));
         assert!(network("resnet").is_err());
     }
 }
