@@ -222,3 +222,92 @@ pub fn format_report(r: &SimBenchReport) -> String {
     }
     s
 }
+
+/// `bench sim --env`: one environment's steps through the bridge beside the
+/// same environment's own loop in Python.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BridgeReport {
+    /// The environment.
+    pub env: String,
+    /// Steps timed on each side.
+    pub steps: usize,
+    /// Steps/s driven from demo-score through the worker.
+    pub bridge_steps_per_s: f64,
+    /// Steps/s of the env's own loop in the worker's Python.
+    pub python_steps_per_s: f64,
+    /// Extra time per step, as a fraction of the env's own step time.
+    pub overhead: f64,
+}
+
+/// Time `steps` zero-action steps of `env` both ways (resetting when done).
+/// The bridge side runs on a worker thread, as rollouts do (so the worker
+/// and its thread share a core).
+pub fn bridge(env: &str, steps: usize) -> Result<BridgeReport, String> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .map_err(|e| e.to_string())?;
+    pool.install(|| bridge_on_this_thread(env, steps))
+}
+
+fn bridge_on_this_thread(env: &str, steps: usize) -> Result<BridgeReport, String> {
+    use demo_score_sim::python_env;
+    let mut e = demo_score_sim::try_make_env(env)?;
+    let spec = e.spec();
+    let zero = vec![0f32; spec.action_dims];
+    let mut run = |n: usize| -> Result<f64, String> {
+        e.reset(0);
+        let t = std::time::Instant::now();
+        for i in 0..n {
+            if e.step(&zero).done {
+                e.reset(i as u64 + 1);
+            }
+        }
+        if let Some(f) = e.failure() {
+            return Err(format!("{env}: {f}"));
+        }
+        Ok(t.elapsed().as_secs_f64())
+    };
+    run(steps.min(200))?; // warm-up
+    let bridged = run(steps)?;
+    let out = std::process::Command::new(python_env::interpreter())
+        .arg(python_env::worker_script())
+        .args([
+            "--bench",
+            env,
+            &steps.to_string(),
+            &python_env::config(env).to_string(),
+        ])
+        .output()
+        .map_err(|e| format!("running the Python reference loop: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "the Python reference loop failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| format!("the Python reference loop printed no JSON ({e})"))?;
+    let python = v["seconds"]
+        .as_f64()
+        .ok_or("the Python reference loop printed no seconds")?;
+    Ok(BridgeReport {
+        env: env.to_string(),
+        steps,
+        bridge_steps_per_s: steps as f64 / bridged,
+        python_steps_per_s: steps as f64 / python,
+        overhead: bridged / python - 1.0,
+    })
+}
+
+/// The bridge report as a few lines.
+pub fn format_bridge(r: &BridgeReport) -> String {
+    format!(
+        "{}: {} steps\n  through the bridge: {:.0} steps/s\n  the env's own loop in Python: {:.0} steps/s\n  bridge overhead: {:+.1}% of the env's own step time\n",
+        r.env,
+        r.steps,
+        r.bridge_steps_per_s,
+        r.python_steps_per_s,
+        100.0 * r.overhead
+    )
+}

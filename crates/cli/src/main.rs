@@ -319,6 +319,16 @@ struct SimBenchArgs {
     /// Action noise levels σ.
     #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.2,0.3")]
     noise: Vec<f32>,
+    /// Instead: a Python environment's steps/s through the bridge beside its
+    /// own loop in Python (`gym:ID` or `python:MODULE:FACTORY`).
+    #[arg(long)]
+    env: Option<String>,
+    /// With --env: steps timed on each side.
+    #[arg(long, default_value_t = 5000)]
+    steps: usize,
+    /// With --env: how to read it (a JSON file, as for `eval --env-config`).
+    #[arg(long)]
+    env_config: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -346,6 +356,12 @@ fn bench_eval(a: EvalBenchArgs) -> Result<(), CliError> {
 }
 
 fn bench_sim(a: SimBenchArgs) -> Result<(), CliError> {
+    if let Some(env) = &a.env {
+        use demo_score_bench::sim_bench;
+        policy_cmds::env_config(env, a.env_config.as_deref())?;
+        let r = sim_bench::bridge(env, a.steps).map_err(CliError::bad_input)?;
+        return print_report(a.json, &r, sim_bench::format_bridge);
+    }
     let r = demo_score_bench::sim_bench::run(&a.task, a.episodes, &a.noise)
         .map_err(CliError::bad_input)?;
     if a.json {

@@ -242,9 +242,16 @@ pub struct RolloutArgs {
     /// A checkpoint step, or `last`.
     #[arg(long, default_value = "last")]
     pub checkpoint: String,
-    /// Simulated task to roll out in.
-    #[arg(long)]
+    /// Simulated task to roll out in: a built-in one (`demo-score tasks`), or your
+    /// own Python environment, `gym:ID` (e.g. `gym:gym_aloha/AlohaInsertion-v0`)
+    /// or `python:MODULE:FACTORY`, stepped in worker processes.
+    #[arg(long, visible_alias = "env")]
     pub task: String,
+    /// For a Python environment: a JSON file saying how to read it
+    /// (`observation` key map, `success_key` or `success_reward`, `max_steps`,
+    /// `fps`, constructor `kwargs`; see tools/gym_worker.py).
+    #[arg(long)]
+    pub env_config: Option<PathBuf>,
     /// Rollouts.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
@@ -291,8 +298,33 @@ fn roll_out_checkpoint(
     Ok((label, ds))
 }
 
+/// Hand `--env-config` to the Python bridge before any environment is made.
+pub fn env_config(task: &str, file: Option<&Path>) -> Result<(), CliError> {
+    let Some(file) = file else {
+        return Ok(());
+    };
+    let text = std::fs::read_to_string(file)
+        .map_err(|e| CliError::bad_input(format!("{}: {e}", file.display())))?;
+    let value: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| CliError::bad_input(format!("{}: not JSON: {e}", file.display())))?;
+    if !value.is_object() {
+        return Err(CliError::bad_input(format!(
+            "{}: expected a JSON object",
+            file.display()
+        )));
+    }
+    if !demo_score_sim::python_env::is_python_task(task) {
+        return Err(CliError::bad_input(format!(
+            "--env-config is for Python environments (gym:ID, python:MODULE:FACTORY), not {task}"
+        )));
+    }
+    demo_score_sim::python_env::set_config(task, value);
+    Ok(())
+}
+
 pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
     data::atomic::refuse_overlap("--out", &a.out, &[("--run", a.run.as_path())])?;
+    env_config(&a.task, a.env_config.as_deref())?;
     let (label, ds) = roll_out_checkpoint(
         &a.run,
         &a.checkpoint,
@@ -324,9 +356,16 @@ pub struct EvalArgs {
     /// A checkpoint step, or `last`.
     #[arg(long, default_value = "last")]
     pub checkpoint: String,
-    /// Simulated task to evaluate in.
-    #[arg(long)]
+    /// Simulated task to evaluate in: a built-in one (`demo-score tasks`), or your
+    /// own Python environment, `gym:ID` (e.g. `gym:gym_aloha/AlohaInsertion-v0`)
+    /// or `python:MODULE:FACTORY`, stepped in worker processes.
+    #[arg(long, visible_alias = "env")]
     pub task: String,
+    /// For a Python environment: a JSON file saying how to read it
+    /// (`observation` key map, `success_key` or `success_reward`, `max_steps`,
+    /// `fps`, constructor `kwargs`; see tools/gym_worker.py).
+    #[arg(long)]
+    pub env_config: Option<PathBuf>,
     /// Evaluation episodes.
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
@@ -339,6 +378,7 @@ pub struct EvalArgs {
 }
 
 pub fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
+    env_config(&a.task, a.env_config.as_deref())?;
     let (label, ds) =
         roll_out_checkpoint(&a.run, &a.checkpoint, &a.task, a.episodes, a.seed, "eval")?;
     let ok = ds

@@ -161,21 +161,25 @@ pub fn rollouts_with(
         ) {
             let policy = Loaded::load(dir).expect("loaded once above");
             (
-                demo_score_sim::make_env(task).expect("checked above"),
+                demo_score_sim::try_make_env(task).unwrap_or_else(|e| {
+                    Box::new(demo_score_sim::python_env::FailedEnv::new(spec.clone(), e))
+                }),
                 Box::new(SimActor {
                     actor: Actor::new(policy, p.seed),
                     features: idx.clone(),
                 }),
             )
         };
-        let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress);
+        let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress)?;
         label(&mut ds, task, checkpoint_label);
         return Ok(ds);
     }
     let workers = runner::workers().max(1);
     let batch = episodes.div_ceil(workers).clamp(1, MAX_BATCH);
     let make_env = |_: &EpisodePlan| -> Box<dyn demo_score_sim::Env> {
-        demo_score_sim::make_env(task).expect("checked above")
+        demo_score_sim::try_make_env(task).unwrap_or_else(|e| {
+            Box::new(demo_score_sim::python_env::FailedEnv::new(spec.clone(), e))
+        })
     };
     let make_policy = |group: &[EpisodePlan]| -> Box<dyn runner::BatchPolicy> {
         let policy = Loaded::load(dir).expect("loaded once above");
@@ -193,7 +197,7 @@ pub fn rollouts_with(
         &make_env,
         &make_policy,
         progress,
-    );
+    )?;
     label(&mut ds, task, checkpoint_label);
     Ok(ds)
 }

@@ -11,7 +11,9 @@
 //!
 //! Tasks: [`gap_reach`], a fast pure-Rust task for tests and the quick demo,
 //! and [`aloha`], gym-aloha's bimanual peg insertion on MuJoCo 3.3.7, with the
-//! scripted insertion demonstrator and its strategies in [`aloha_script`].
+//! scripted insertion demonstrator and its strategies in [`aloha_script`];
+//! and any Python gymnasium environment, `gym:ID` or `python:MODULE:FACTORY`,
+//! through worker processes ([`python_env`]).
 //!
 //! ```
 //! use demo_score_sim::{make_env, make_script, Env, Policy};
@@ -40,6 +42,7 @@ pub mod aloha;
 pub mod aloha_script;
 pub mod collect;
 pub mod gap_reach;
+pub mod python_env;
 pub mod rng;
 pub mod runner;
 
@@ -86,6 +89,11 @@ pub trait Env: Send {
     fn reset(&mut self, seed: u64) -> Observation;
     /// Apply one action.
     fn step(&mut self, action: &[f32]) -> Step;
+    /// Why the environment could not go on (a Python environment's exception
+    /// or a dead worker), once it happened; the episode then ends there.
+    fn failure(&self) -> Option<String> {
+        None
+    }
 }
 
 /// Anything that chooses actions: a scripted strategy or a learned policy.
@@ -154,6 +162,7 @@ pub fn try_make_env(task: &str) -> Result<Box<dyn Env>, String> {
     match task {
         gap_reach::NAME => Ok(Box::new(gap_reach::GapReach::new())),
         aloha::NAME => Ok(Box::new(aloha::AlohaInsertion::new()?)),
+        t if python_env::is_python_task(t) => Ok(Box::new(python_env::PyEnv::make(t)?)),
         other => Err(format!(
             "unknown task {other:?}; `demo-score tasks` lists them"
         )),

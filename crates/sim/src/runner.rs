@@ -125,24 +125,33 @@ pub fn run_batched(
     make_env: &MakeEnv,
     make_policy: &MakeBatchPolicy,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Dataset {
+) -> Result<Dataset, String> {
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let batches: Vec<Vec<Episode>> = plans
+    let batches: Vec<(Vec<Episode>, Vec<String>)> = plans
         .par_chunks(batch.max(1))
-        .map(|group| {
+        .enumerate()
+        .map(|(k, group)| {
             let mut envs: Vec<Box<dyn Env>> = group.iter().map(make_env).collect();
             let mut policy = make_policy(group);
             let spec = envs.first().map(|e| e.spec());
             let Some(spec) = spec else {
-                return Vec::new();
+                return (Vec::new(), Vec::new());
             };
+            let start = k * batch.max(1);
+            let mut failures = Vec::new();
             let mut obs: Vec<crate::Observation> = Vec::with_capacity(group.len());
             for (i, (env, plan)) in envs.iter_mut().zip(group).enumerate() {
                 obs.push(env.reset(plan.seed));
                 policy.reset(i, plan.seed);
             }
             let mut recs: Vec<Recorder> = group.iter().map(|_| Recorder::new(&spec)).collect();
-            let mut active: Vec<usize> = (0..group.len()).collect();
+            let mut active: Vec<usize> = Vec::with_capacity(group.len());
+            for (i, env) in envs.iter().enumerate() {
+                match env.failure() {
+                    Some(f) => failures.push(failed_episode(&spec, start + i, group[i].seed, &f)),
+                    None => active.push(i),
+                }
+            }
             let mut actions = vec![vec![0f32; spec.action_dims]; group.len()];
             for _ in 0..spec.max_steps {
                 if active.is_empty() {
@@ -153,6 +162,10 @@ pub fn run_batched(
                 let mut still = Vec::with_capacity(active.len());
                 for (j, &i) in active.iter().enumerate() {
                     let step = envs[i].step(&actions[j]);
+                    if let Some(f) = envs[i].failure() {
+                        failures.push(failed_episode(&spec, start + i, group[i].seed, &f));
+                        continue;
+                    }
                     recs[i].record(&obs[i], &actions[j], &step);
                     if !step.done {
                         still.push(i);
@@ -175,16 +188,20 @@ pub fn run_batched(
                     + episodes.len(),
                 plans.len(),
             );
-            episodes
+            (episodes, failures)
         })
         .collect();
+    let failures: Vec<String> = batches.iter().flat_map(|b| b.1.clone()).collect();
+    if !failures.is_empty() {
+        return Err(failures_message(plans.len(), &failures));
+    }
     let mut ds = Dataset::new(Format::LeRobot, task_features);
     ds.fps = Some(fps);
-    ds.episodes = batches.into_iter().flatten().collect();
+    ds.episodes = batches.into_iter().flat_map(|b| b.0).collect();
     for (i, ep) in ds.episodes.iter_mut().enumerate() {
         ep.source_index = i as i64;
     }
-    ds
+    Ok(ds)
 }
 
 /// Run `plans` in parallel; `make` builds an environment and a policy for each
@@ -195,9 +212,9 @@ pub fn run(
     plans: &[EpisodePlan],
     make: &MakeEpisode,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Dataset {
+) -> Result<Dataset, String> {
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let episodes: Vec<Episode> = plans
+    let played: Vec<(Episode, Option<String>)> = plans
         .par_iter()
         .enumerate()
         .map(|(i, plan)| {
@@ -209,13 +226,32 @@ pub fn run(
                 done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
                 plans.len(),
             );
-            ep
+            let failure = env
+                .failure()
+                .map(|f| failed_episode(&env.spec(), i, plan.seed, &f));
+            (ep, failure)
         })
         .collect();
+    let failures: Vec<String> = played.iter().filter_map(|p| p.1.clone()).collect();
+    if !failures.is_empty() {
+        return Err(failures_message(plans.len(), &failures));
+    }
     let mut ds = Dataset::new(Format::LeRobot, task_features);
     ds.fps = Some(fps);
-    ds.episodes = episodes;
-    ds
+    ds.episodes = played.into_iter().map(|p| p.0).collect();
+    Ok(ds)
+}
+
+fn failed_episode(spec: &crate::EnvSpec, episode: usize, seed: u64, why: &str) -> String {
+    format!("env {}, episode {episode} (seed {seed}): {why}", spec.name)
+}
+
+fn failures_message(total: usize, failures: &[String]) -> String {
+    format!(
+        "{} of {total} episodes failed (the others ran to the end):\n{}",
+        failures.len(),
+        failures.join("\n")
+    )
 }
 
 /// The features a rollout of an environment with this spec records.

@@ -1,0 +1,494 @@
+//! The user's own Python simulator as an [`Env`]: `gym:ID` (a gymnasium
+//! registration, e.g. `gym:gym_aloha/AlohaInsertion-v0`) or
+//! `python:MODULE:FACTORY` (a function returning a gymnasium-style env).
+//!
+//! demo-score's policies act in Rust; the environments live in Python worker
+//! processes (`tools/gym_worker.py`), one per worker thread, each hosting the
+//! environments its thread steps. They talk over the worker's stdin/stdout
+//! in length-prefixed binary frames (the protocol is in the worker's
+//! docstring): a step costs one small write and one small read, no JSON and
+//! no pickling.
+//!
+//! An exception in the environment, or a worker that dies, fails only the
+//! episodes on that worker: [`Env::failure`] carries the Python traceback, and
+//! the runner names the environment, the episode and its seed.
+
+use std::collections::{HashMap, HashSet};
+use std::io::{BufReader, Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::sync::{Arc, Mutex, OnceLock};
+
+use crate::{Env, EnvSpec, Observation, Step};
+
+/// Whether `task` names a Python environment rather than a built-in task.
+pub fn is_python_task(task: &str) -> bool {
+    task.starts_with("gym:") || task.starts_with("python:")
+}
+
+/// The interpreter the workers run: `$DEMO_SCORE_PYTHON`, else the project
+/// venv's (`make setup`), else `python3`.
+pub fn interpreter() -> PathBuf {
+    if let Some(p) = std::env::var_os("DEMO_SCORE_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    if venv.exists() {
+        return venv;
+    }
+    PathBuf::from("python3")
+}
+
+/// The worker script: `$DEMO_SCORE_GYM_WORKER`, else the repository's.
+pub fn worker_script() -> PathBuf {
+    if let Some(p) = std::env::var_os("DEMO_SCORE_GYM_WORKER") {
+        return PathBuf::from(p);
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tools/gym_worker.py")
+}
+
+/// Feature keys and task names live for the whole process (the spec's
+/// fields are `&'static str`); each distinct one is stored once.
+fn intern(s: &str) -> &'static str {
+    static NAMES: OnceLock<Mutex<HashSet<&'static str>>> = OnceLock::new();
+    let mut names = NAMES
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if let Some(&n) = names.get(s) {
+        return n;
+    }
+    let leaked: &'static str = Box::leak(s.to_string().into_boxed_str());
+    names.insert(leaked);
+    leaked
+}
+
+/// One worker process and its pipes.
+struct Worker {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+    /// A request failed at the pipe: the process is gone or going.
+    dead: bool,
+    /// The core it is pinned to (its driving thread is pinned there while it
+    /// holds environments).
+    core: Option<usize>,
+}
+
+/// Pinning a worker and its driving thread to one core. Measured with
+/// `bench sim --env` on gym-aloha's insertion (2 cores): 22–29% added to the
+/// env's own step time with the two free to run on either core (each request
+/// wakes the other process on the other core), 3.6% on one core.
+#[cfg(target_os = "linux")]
+mod affinity {
+    use std::cell::RefCell;
+
+    fn get() -> Option<libc::cpu_set_t> {
+        // SAFETY: cpu_set_t is plain data; the kernel fills at most its size.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            (libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0)
+                .then_some(set)
+        }
+    }
+
+    fn set(pid: libc::pid_t, mask: &libc::cpu_set_t) {
+        // SAFETY: a valid set of the right size; failure only leaves affinity as it was.
+        unsafe {
+            libc::sched_setaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), mask);
+        }
+    }
+
+    fn one(core: usize) -> libc::cpu_set_t {
+        // SAFETY: CPU_ZERO/CPU_SET write within the set.
+        unsafe {
+            let mut s: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_ZERO(&mut s);
+            libc::CPU_SET(core, &mut s);
+            s
+        }
+    }
+
+    /// The core a new worker of this thread goes to: the worker threads
+    /// (rayon's) take the allowed cores in turn; other threads are not pinned.
+    pub fn core_for_this_thread() -> Option<usize> {
+        let index = rayon::current_thread_index()?;
+        let allowed = get()?;
+        // SAFETY: CPU_ISSET reads within the set.
+        let cores: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| unsafe { libc::CPU_ISSET(c, &allowed) })
+            .collect();
+        (!cores.is_empty()).then(|| cores[index % cores.len()])
+    }
+
+    /// Pin the worker process `pid` to `core`.
+    pub fn pin_process(pid: u32, core: usize) {
+        set(pid as libc::pid_t, &one(core));
+    }
+
+    thread_local! {
+        /// (environments holding this thread pinned, the mask to restore).
+        static HELD: RefCell<(usize, Option<libc::cpu_set_t>)> = const { RefCell::new((0, None)) };
+    }
+
+    /// Pin this thread to `core` until as many [`release`]s.
+    pub fn hold(core: usize) {
+        HELD.with(|h| {
+            let mut h = h.borrow_mut();
+            if h.0 == 0 {
+                h.1 = get();
+                set(0, &one(core));
+            }
+            h.0 += 1;
+        });
+    }
+
+    /// Undo one [`hold`]; the last restores the thread's own mask.
+    pub fn release() {
+        HELD.with(|h| {
+            let mut h = h.borrow_mut();
+            h.0 = h.0.saturating_sub(1);
+            if h.0 == 0 {
+                if let Some(mask) = h.1.take() {
+                    set(0, &mask);
+                }
+            }
+        });
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+mod affinity {
+    pub fn core_for_this_thread() -> Option<usize> {
+        None
+    }
+    pub fn pin_process(_pid: u32, _core: usize) {}
+    pub fn hold(_core: usize) {}
+    pub fn release() {}
+}
+
+impl Worker {
+    fn spawn() -> Result<Worker, String> {
+        let (python, script) = (interpreter(), worker_script());
+        let mut child = Command::new(&python)
+            .arg(&script)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| format!("starting {} {}: {e}", python.display(), script.display()))?;
+        let stdin = child.stdin.take().ok_or("the worker has no stdin")?;
+        let stdout = BufReader::new(child.stdout.take().ok_or("the worker has no stdout")?);
+        let core = affinity::core_for_this_thread();
+        if let Some(c) = core {
+            affinity::pin_process(child.id(), c);
+        }
+        Ok(Worker {
+            child,
+            stdin,
+            stdout,
+            dead: false,
+            core,
+        })
+    }
+
+    /// Send one request and read its reply: (tag, body), or the worker's error.
+    fn call(&mut self, request: &[u8]) -> Result<(u8, Vec<u8>), String> {
+        // One write per frame: one system call per request.
+        let mut frame = Vec::with_capacity(4 + request.len());
+        frame.extend_from_slice(&(request.len() as u32).to_le_bytes());
+        frame.extend_from_slice(request);
+        self.stdin
+            .write_all(&frame)
+            .and_then(|_| self.stdin.flush())
+            .map_err(|e| self.died(e))?;
+        let mut head = [0u8; 4];
+        self.stdout
+            .read_exact(&mut head)
+            .map_err(|e| self.died(e))?;
+        let mut body = vec![0u8; u32::from_le_bytes(head) as usize];
+        self.stdout
+            .read_exact(&mut body)
+            .map_err(|e| self.died(e))?;
+        match body.first() {
+            Some(b'E') => Err(String::from_utf8_lossy(&body[1..]).trim_end().to_string()),
+            Some(&tag) => Ok((tag, body[1..].to_vec())),
+            None => Err("the worker sent an empty reply".into()),
+        }
+    }
+
+    fn died(&mut self, e: std::io::Error) -> String {
+        self.dead = true;
+        let status = self
+            .child
+            .try_wait()
+            .ok()
+            .flatten()
+            .map_or_else(|| "still running".to_string(), |s| s.to_string());
+        format!("the Python worker stopped answering ({e}; process: {status})")
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        if self.dead {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+            return;
+        }
+        let _ = self.stdin.write_all(&1u32.to_le_bytes());
+        let _ = self.stdin.write_all(b"X");
+        let _ = self.stdin.flush();
+        let _ = self.child.wait();
+    }
+}
+
+thread_local! {
+    /// This thread's worker, started on first use.
+    static WORKER: std::cell::RefCell<Option<Arc<Mutex<Worker>>>> = const { std::cell::RefCell::new(None) };
+}
+
+fn thread_worker() -> Result<Arc<Mutex<Worker>>, String> {
+    WORKER.with(|w| {
+        let mut w = w.borrow_mut();
+        // A worker that died is replaced for the environments made after it.
+        let alive = w
+            .as_ref()
+            .is_some_and(|x| x.lock().map(|x| !x.dead).unwrap_or(false));
+        if !alive {
+            *w = Some(Arc::new(Mutex::new(Worker::spawn()?)));
+        }
+        w.clone().ok_or_else(|| "no worker".to_string())
+    })
+}
+
+/// A Python environment hosted by this thread's worker.
+pub struct PyEnv {
+    worker: Arc<Mutex<Worker>>,
+    /// The thread it was made on holds its core pinned while it lives.
+    pinned: Option<std::thread::ThreadId>,
+    id: u32,
+    spec: EnvSpec,
+    failure: Option<String>,
+    zeros: Observation,
+}
+
+#[derive(serde::Deserialize)]
+struct WorkerSpec {
+    env_id: u32,
+    observation: Vec<(String, usize)>,
+    action_dims: usize,
+    max_steps: usize,
+    fps: f64,
+}
+
+/// The per-task settings `make` passes to the worker (see `tools/gym_worker.py`):
+/// set with [`set_config`] before environments are made.
+fn configs() -> &'static Mutex<HashMap<String, serde_json::Value>> {
+    static CONFIGS: OnceLock<Mutex<HashMap<String, serde_json::Value>>> = OnceLock::new();
+    CONFIGS.get_or_init(Default::default)
+}
+
+/// How the worker reads `task`'s observations and success (a JSON object:
+/// `observation`, `success_key`, `success_reward`, `max_steps`, `fps`, `kwargs`).
+pub fn set_config(task: &str, config: serde_json::Value) {
+    configs()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(task.to_string(), config);
+}
+
+/// `task`'s config as [`set_config`] left it (`null` if none).
+pub fn config(task: &str) -> serde_json::Value {
+    configs()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .get(task)
+        .cloned()
+        .unwrap_or(serde_json::Value::Null)
+}
+
+impl PyEnv {
+    /// Make `task` in this thread's worker.
+    pub fn make(task: &str) -> Result<PyEnv, String> {
+        let worker = thread_worker()?;
+        let config = config(task);
+        let request = serde_json::json!({"env": task, "config": config}).to_string();
+        let mut frame = b"M".to_vec();
+        frame.extend_from_slice(request.as_bytes());
+        let (tag, body) = worker
+            .lock()
+            .map_err(|_| "the worker's lock is poisoned".to_string())?
+            .call(&frame)
+            .map_err(|e| format!("making {task}: {e}"))?;
+        if tag != b'K' {
+            return Err(format!("making {task}: unexpected reply {:?}", tag as char));
+        }
+        let s: WorkerSpec = serde_json::from_slice(&body)
+            .map_err(|e| format!("making {task}: unreadable spec ({e})"))?;
+        let spec = EnvSpec {
+            name: intern(task),
+            observation: s.observation.iter().map(|(k, d)| (intern(k), *d)).collect(),
+            action_dims: s.action_dims,
+            max_steps: s.max_steps,
+            fps: s.fps,
+        };
+        let zeros = Observation(
+            spec.observation
+                .iter()
+                .map(|(_, d)| vec![0.0; *d])
+                .collect(),
+        );
+        let core = worker.lock().ok().and_then(|w| w.core);
+        if let Some(c) = core {
+            affinity::hold(c);
+        }
+        Ok(PyEnv {
+            worker,
+            pinned: core.map(|_| std::thread::current().id()),
+            id: s.env_id,
+            spec,
+            failure: None,
+            zeros,
+        })
+    }
+
+    fn split(&self, flat: &[u8]) -> Observation {
+        let values: Vec<f32> = flat
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        let mut out = Vec::with_capacity(self.spec.observation.len());
+        let mut at = 0;
+        for (_, d) in &self.spec.observation {
+            out.push(
+                values
+                    .get(at..at + d)
+                    .map_or_else(|| vec![0.0; *d], <[f32]>::to_vec),
+            );
+            at += d;
+        }
+        Observation(out)
+    }
+
+    fn call(&mut self, frame: &[u8]) -> Option<(u8, Vec<u8>)> {
+        if self.failure.is_some() {
+            return None;
+        }
+        let reply = match self.worker.lock() {
+            Ok(mut w) => w.call(frame),
+            Err(_) => Err("the worker's lock is poisoned".into()),
+        };
+        match reply {
+            Ok(r) => Some(r),
+            Err(e) => {
+                self.failure = Some(e);
+                None
+            }
+        }
+    }
+}
+
+impl Drop for PyEnv {
+    fn drop(&mut self) {
+        // The worker outlives its environments: free this one there.
+        let mut frame = b"D".to_vec();
+        frame.extend_from_slice(&self.id.to_le_bytes());
+        if let Ok(mut w) = self.worker.lock() {
+            if !w.dead {
+                let _ = w.call(&frame);
+            }
+        }
+        if self.pinned == Some(std::thread::current().id()) {
+            affinity::release();
+        }
+    }
+}
+
+impl Env for PyEnv {
+    fn spec(&self) -> EnvSpec {
+        self.spec.clone()
+    }
+
+    fn reset(&mut self, seed: u64) -> Observation {
+        let mut frame = b"R".to_vec();
+        frame.extend_from_slice(&self.id.to_le_bytes());
+        frame.extend_from_slice(&seed.to_le_bytes());
+        match self.call(&frame) {
+            Some((b'O', body)) => self.split(&body),
+            _ => self.zeros.clone(),
+        }
+    }
+
+    fn step(&mut self, action: &[f32]) -> Step {
+        let mut frame = Vec::with_capacity(5 + 4 * action.len());
+        frame.push(b'S');
+        frame.extend_from_slice(&self.id.to_le_bytes());
+        for a in action {
+            frame.extend_from_slice(&a.to_le_bytes());
+        }
+        match self.call(&frame) {
+            Some((b'T', body)) if body.len() >= 6 => Step {
+                reward: f32::from_le_bytes([body[0], body[1], body[2], body[3]]),
+                done: body[4] != 0,
+                success: body[5] != 0,
+                observation: self.split(&body[6..]),
+            },
+            _ => {
+                if self.failure.is_none() {
+                    self.failure = Some("the worker sent a malformed step reply".into());
+                }
+                Step {
+                    observation: self.zeros.clone(),
+                    reward: 0.0,
+                    done: true,
+                    success: false,
+                }
+            }
+        }
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.failure.clone()
+    }
+}
+
+/// An environment that could not be made: it fails at once, naming why, so
+/// the runner reports that episode instead of panicking.
+pub struct FailedEnv {
+    spec: EnvSpec,
+    why: String,
+}
+
+impl FailedEnv {
+    /// An env of `spec`'s shape that fails with `why`.
+    pub fn new(spec: EnvSpec, why: String) -> FailedEnv {
+        FailedEnv { spec, why }
+    }
+}
+
+impl Env for FailedEnv {
+    fn spec(&self) -> EnvSpec {
+        self.spec.clone()
+    }
+    fn reset(&mut self, _seed: u64) -> Observation {
+        Observation(
+            self.spec
+                .observation
+                .iter()
+                .map(|(_, d)| vec![0.0; *d])
+                .collect(),
+        )
+    }
+    fn step(&mut self, _action: &[f32]) -> Step {
+        Step {
+            observation: self.reset(0),
+            reward: 0.0,
+            done: true,
+            success: false,
+        }
+    }
+    fn failure(&self) -> Option<String> {
+        Some(self.why.clone())
+    }
+}

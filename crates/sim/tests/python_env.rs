@@ -1,0 +1,104 @@
+//! The gymnasium bridge with the project's own test environment
+//! (`tools/gym_envs/reach.py`, hosted by `tools/gym_worker.py` in the
+//! project venv's Python, `make setup`).
+
+use demo_score_sim::python_env::set_config;
+use demo_score_sim::runner::{self, EpisodePlan};
+use demo_score_sim::{try_make_env, Env, Observation, Policy};
+
+/// Heads for the goal: action = (goal − pos) / 0.1, clipped by the env.
+struct Homing;
+
+impl Policy for Homing {
+    fn reset(&mut self, _seed: u64) {}
+    fn act(&mut self, obs: &Observation, action: &mut [f32]) {
+        // gymnasium's Dict space orders its keys: goal, then pos.
+        let (goal, pos) = (&obs.0[0], &obs.0[1]);
+        for k in 0..2 {
+            action[k] = (goal[k] - pos[k]) / 0.1;
+        }
+    }
+}
+
+fn plans(n: u64) -> Vec<EpisodePlan> {
+    (0..n)
+        .map(|seed| EpisodePlan {
+            seed,
+            strategy: None,
+        })
+        .collect()
+}
+
+fn run(task: &str, n: u64) -> Result<demo_score_data::Dataset, String> {
+    let spec = try_make_env(task)?.spec();
+    let make = |_: &EpisodePlan| -> (Box<dyn Env>, Box<dyn Policy>) {
+        (try_make_env(task).unwrap(), Box::new(Homing))
+    };
+    runner::run(
+        runner::features(&spec),
+        spec.fps,
+        &plans(n),
+        &make,
+        &|_, _| {},
+    )
+}
+
+#[test]
+fn a_python_env_reports_its_spec_and_steps_like_a_built_in_task() {
+    let task = "python:gym_envs.reach:make";
+    let mut env = try_make_env(task).unwrap();
+    let spec = env.spec();
+    assert_eq!(
+        spec.observation,
+        [("observation.goal", 2), ("observation.pos", 2)]
+    );
+    assert_eq!(spec.action_dims, 2);
+    assert_eq!(spec.fps, 10.0);
+    // The seed decides the episode, as for the built-in tasks.
+    let a = env.reset(5);
+    let b = try_make_env(task).unwrap().reset(5);
+    assert_eq!(a, b);
+    assert_ne!(a, env.reset(6));
+    let ds = run(task, 6).unwrap();
+    assert_eq!(ds.episodes.len(), 6);
+    for ep in &ds.episodes {
+        assert_eq!(
+            ep.success,
+            Some(1.0),
+            "the homing policy reaches every goal"
+        );
+        assert!(ep.len < 40);
+        assert_eq!(ep.features["observation.pos"].len(), 2 * ep.len);
+    }
+}
+
+#[test]
+fn an_env_exception_names_the_env_episode_and_seed_and_the_others_finish() {
+    let task = "python:gym_envs.reach:make?fail";
+    set_config(task, serde_json::json!({"kwargs": {"fail_at_step": 3}}));
+    let err = run(task, 3).unwrap_err();
+    assert!(err.contains("3 of 3 episodes failed"), "{err}");
+    assert!(err.contains("episode 1 (seed 1)"), "{err}");
+    assert!(
+        err.contains("RuntimeError: Reach failed on purpose at step 3"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_killed_worker_fails_its_episodes_clearly() {
+    let task = "python:gym_envs.reach:make?exit";
+    set_config(task, serde_json::json!({"kwargs": {"exit_at_step": 2}}));
+    let mut env = try_make_env(task).unwrap();
+    env.reset(0);
+    env.step(&[0.0, 0.0]);
+    let step = env.step(&[0.0, 0.0]);
+    assert!(step.done);
+    let why = env.failure().unwrap();
+    assert!(why.contains("stopped answering"), "{why}");
+    // The next environment made on this thread gets a fresh worker.
+    assert!(try_make_env("python:gym_envs.reach:make")
+        .unwrap()
+        .failure()
+        .is_none());
+}

@@ -1,0 +1,1 @@
+"""Small gymnasium environments of the project's own, for the bridge's tests."""
