@@ -367,7 +367,7 @@ fn a_curation_that_keeps_nothing_is_recorded_not_fatal() {
     let config = dir.path().join("run.toml");
     std::fs::write(
         &config,
-        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"demo-score\"]\n[curate]\nepochs = 5\nthreshold = 1.0\n",
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"demo-score\", \"random\", \"length\"]\n[curate]\nepochs = 5\nthreshold = 1.0\n",
     )
     .unwrap();
     let o = bin()
@@ -385,7 +385,8 @@ fn a_curation_that_keeps_nothing_is_recorded_not_fatal() {
     assert!(err.contains("nothing to train"), "{err}");
     let r = read(&out.join("results.json"));
     let rows = r["results"].as_array().unwrap();
-    assert_eq!(rows.len(), 3);
+    // The controls sized by the curation (random, length) draw no demos either.
+    assert_eq!(rows.len(), 5);
     for row in &rows[1..] {
         assert_eq!(row["train_episodes"], 0, "{row}");
         assert_eq!(row["success"]["successes"], 0, "{row}");

@@ -760,7 +760,11 @@ impl Ctx<'_> {
                     dir.join("demos_plus_rollouts")
                 };
                 if !train_path.exists() {
-                    return self.record_untrained(m, &run, s, dir);
+                    let why = format!(
+                        "Demo-SCORE kept no demos (see {})",
+                        dir.join("scores.json").display()
+                    );
+                    return self.record_untrained(m, &run, why, s.summary.kept_per_strategy());
                 }
                 let ds = data::open(&train_path, &ReadOptions::default())?;
                 let kept = s.summary.kept_per_strategy();
@@ -779,7 +783,11 @@ impl Ctx<'_> {
                     .ok_or_else(|| Error::runtime("curation missing"))?;
                 let kept_path = dir.join("demos");
                 if !kept_path.exists() {
-                    return self.record_untrained(m, &run, s, dir);
+                    let why = format!(
+                        "Demo-SCORE kept no demos (see {})",
+                        dir.join("scores.json").display()
+                    );
+                    return self.record_untrained(m, &run, why, s.summary.kept_per_strategy());
                 }
                 let kept_demos = data::open(&kept_path, &ReadOptions::default())?;
                 let mut kept_scores: Vec<f32> =
@@ -835,6 +843,16 @@ impl Ctx<'_> {
                 (ds, weights, s.summary.kept_per_strategy(), n, false)
             }
         };
+        // A control sized by a curation that kept nothing (random, length) has
+        // nothing to train either.
+        let empty = ds.episodes.is_empty()
+            || weights
+                .as_ref()
+                .is_some_and(|w| w.iter().flatten().all(|&x| x == 0.0));
+        if empty {
+            let why = format!("{m}'s training set is empty");
+            return self.record_untrained(m, &run, why, kept);
+        }
         let req = self.request(ckpts, flag, if flag { None } else { init })?;
         let seconds = self.train_run(&ds, &req, &run, weights.as_deref(), m.name())?;
         write_json(
@@ -856,13 +874,9 @@ impl Ctx<'_> {
         &mut self,
         m: Method,
         run: &Path,
-        s: &ScoresFile,
-        dir: &Path,
+        why: String,
+        kept: BTreeMap<String, (usize, usize)>,
     ) -> Result<()> {
-        let why = format!(
-            "Demo-SCORE kept no demos (see {})",
-            dir.join("scores.json").display()
-        );
         (self.log)(&format!(
             "{m}: {why}: nothing to train; its evaluation counts every episode as a failure"
         ));
@@ -872,7 +886,7 @@ impl Ctx<'_> {
             &run.join(TRAIN_RECORD),
             &TrainRecord {
                 train_episodes: 0,
-                demos_kept_per_strategy: s.summary.kept_per_strategy(),
+                demos_kept_per_strategy: kept,
                 rollouts_used: 0,
                 seconds: 0.0,
                 untrained: Some(why),
