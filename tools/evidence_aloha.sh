@@ -3,21 +3,22 @@
 # mixtures x seeds 0-2 x base, auto-il, demo-score, demo-score-demos and the
 # random and length controls at the cpu scale (72 policies, about 8 min each
 # on 2 cores), then the oracle on seed 0 of each mixture. Resumable: rerun it
-# and finished stages are skipped. Runs niced; the log goes to
-# runs/evidence/log-aloha.txt.
+# and finished stages are skipped, and a run whose committed records
+# (evidence/.../seedS/run.json) show it finished is skipped whole, on any
+# machine. Runs niced; the log goes to runs/evidence-log-aloha.txt.
 # Usage: tools/evidence_aloha.sh   (after `make setup` and a release build)
 set -u
 cd "$(dirname "$0")/.."
 # A frozen copy of the binary (DEMO_SCORE_BIN), so that rebuilding during a
 # multi-hour run cannot change the method halfway through.
 BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
-mkdir -p runs/evidence
+mkdir -p runs evidence
 MIXTURES=even,center100_steep100_off3-50,center100_off2-50_steep100,paper
 nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 3 \
   --methods base,auto-il,demo-score,demo-score-demos,random,length \
-  --out runs/evidence >> runs/evidence/log-aloha.txt 2>&1
-echo "=== aloha 3 seeds done $(date -u)" >> runs/evidence/log-aloha.txt
+  --out evidence >> runs/evidence-log-aloha.txt 2>&1
+echo "=== aloha 3 seeds done $(date -u)" >> runs/evidence-log-aloha.txt
 nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 1 \
   --methods base,auto-il,demo-score,demo-score-demos,random,length,oracle \
-  --out runs/evidence >> runs/evidence/log-aloha.txt 2>&1
-echo "=== aloha oracle done $(date -u)" >> runs/evidence/log-aloha.txt
+  --out evidence >> runs/evidence-log-aloha.txt 2>&1
+echo "=== aloha oracle done $(date -u)" >> runs/evidence-log-aloha.txt

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 23's selection-rule comparison with retraining, on the finished
 # gap-reach evidence runs: the same base policy, rollouts and evaluation
-# seeds (hard-linked from runs/evidence), re-curated with each alternative
+# seeds (hard-linked from evidence/, which must still hold the stage files), re-curated with each alternative
 # rule, then demo-score-demos retrained and evaluated. The paper's rule
 # (loss) is the evidence run's own demo-score-demos. Resumable.
 # Usage: tools/selection_rules.sh   (after tools/evidence_gap_reach.sh has finished the mixtures)
@@ -10,13 +10,13 @@ cd "$(dirname "$0")/.."
 # A frozen copy of the binary (DEMO_SCORE_BIN), so that rebuilding during a
 # multi-hour run cannot change the method halfway through.
 BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
-SRC=runs/evidence/gap-reach/quick
+SRC=evidence/gap-reach/quick
 for rule in loss-refit auc; do
   for m in even default few-unreliable; do
     for s in 0 1 2 3 4; do
       from="$SRC/$m/seed$s"
       to="runs/rules/$rule/gap-reach/quick/$m/seed$s"
-      [ -f "$from/results.json" ] || continue
+      { [ -f "$from/results.json" ] && [ -d "$from/base" ]; } || continue
       if [ ! -d "$to" ]; then
         mkdir -p "$to/eval"
         cp -al "$from/demos" "$from/base" "$from/rollouts" "$to/"

@@ -382,7 +382,17 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
             r.seed,
             r.pipeline.out.display()
         ));
-        for result in r.pipeline.run(log)? {
+        let results = match finished(&r.pipeline) {
+            Some(results) => {
+                log(&format!(
+                    "[bench] {}/seed{}: finished earlier (run.json records this config and every method), skipped",
+                    r.mixture, r.seed
+                ));
+                results
+            }
+            None => r.pipeline.run(log)?,
+        };
+        for result in results {
             rows.push(BenchRow {
                 mixture: r.mixture.clone(),
                 seed: r.seed,
@@ -394,6 +404,27 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
         write_aggregate(&root, b, &rows)?;
     }
     write_aggregate(&root, b, &rows)
+}
+
+/// The results of a run that an earlier invocation finished: its `run.json`
+/// records the same config and a result for every method asked for. Such a
+/// run is skipped whole, so a benchmark resumes from its small records alone
+/// (`run.json`, `results.json`) after its stage files are gone, e.g. on a new
+/// machine where only those records were kept.
+fn finished(p: &Pipeline) -> Option<Vec<MethodResult>> {
+    let record: crate::pipeline::RunRecord =
+        crate::results::read_json(&p.out.join("run.json")).ok()?;
+    if !p.out.join("results.json").is_file() {
+        return None;
+    }
+    let mut recorded = record.config.clone();
+    recorded.methods = p.config.methods.clone();
+    let every_method = p
+        .config
+        .methods
+        .iter()
+        .all(|m| record.results.iter().any(|r| r.method == *m));
+    (recorded == p.config && every_method).then_some(record.results)
 }
 
 /// This invocation's rows plus the earlier invocations' (other mixture ×
@@ -534,6 +565,74 @@ mod tests {
             ],
             "this invocation's (even, 0) is not read back; the earlier one is"
         );
+    }
+
+    #[test]
+    fn a_run_recorded_whole_is_skipped_and_any_difference_reruns_it() {
+        let out = tempfile::tempdir().unwrap();
+        let b = BenchConfig {
+            task: "gap-reach".into(),
+            mixtures: vec!["even".into()],
+            methods: Some(vec![Method::Base, Method::Random]),
+            scale: ScaleName::Smoke,
+            seeds: 1,
+            out: out.path().to_path_buf(),
+            policy: None,
+            policy_config: None,
+            curate: CurateConfig::default(),
+            curate_note: String::new(),
+            config_files: vec![],
+        };
+        let p = runs(&b).unwrap().remove(0).pipeline;
+        let result = |method| MethodResult {
+            method,
+            success: crate::rollout::wilson90(3, 10),
+            train_episodes: 10,
+            demos_kept_per_strategy: Default::default(),
+            rollouts_used: 0,
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+        };
+        let record = |config: PipelineConfig, methods: &[Method]| crate::pipeline::RunRecord {
+            config,
+            versions: crate::pipeline::Versions {
+                demo_score: "test".into(),
+                libtorch: "test".into(),
+            },
+            seeds: crate::pipeline::Seeds {
+                demos: 0,
+                training: 0,
+                rollouts: String::new(),
+                evaluation: 0,
+            },
+            rollouts_per_checkpoint: vec![],
+            timings_seconds_this_invocation: Default::default(),
+            wall_seconds_this_invocation: 0.0,
+            warnings: vec![],
+            score_length_correlation: Default::default(),
+            results: methods.iter().map(|m| result(*m)).collect(),
+        };
+        std::fs::create_dir_all(&p.out).unwrap();
+        let write = |r: &crate::pipeline::RunRecord| {
+            write_json(&p.out.join("run.json"), r).unwrap();
+        };
+        // Recorded with more methods, in another order: finished.
+        let mut cfg = p.config.clone();
+        cfg.methods = vec![Method::Random, Method::Base, Method::Length];
+        write(&record(cfg.clone(), &[Method::Random, Method::Base, Method::Length]));
+        assert!(finished(&p).is_none(), "no results.json: not finished");
+        std::fs::write(p.out.join("results.json"), "{}").unwrap();
+        let got = finished(&p).expect("finished");
+        assert_eq!(got.len(), 3);
+        // A method it lacks, or any other difference of config: rerun.
+        write(&record(cfg.clone(), &[Method::Base]));
+        assert!(finished(&p).is_none());
+        let mut other = cfg.clone();
+        other.steps += 1;
+        write(&record(other, &[Method::Random, Method::Base, Method::Length]));
+        assert!(finished(&p).is_none());
+        std::fs::write(p.out.join("run.json"), "not json").unwrap();
+        assert!(finished(&p).is_none());
     }
 
     #[test]
