@@ -276,7 +276,7 @@ fn bridge_on_this_thread(env: &str, steps: usize) -> Result<BridgeReport, String
             "--bench",
             env,
             &steps.to_string(),
-            &python_env::config(env).to_string(),
+            &serde_json::to_string(&python_env::config(env)).map_err(|e| e.to_string())?,
         ])
         .output()
         .map_err(|e| format!("running the Python reference loop: {e}"))?;

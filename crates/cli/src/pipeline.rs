@@ -32,9 +32,14 @@ pub struct PipelineArgs {
     /// Redo these stages and everything downstream of them.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub force: Vec<Stage>,
-    /// Simulated task: gap-reach or aloha-insertion.
-    #[arg(long)]
+    /// Simulated task: a built-in one (gap-reach, aloha-insertion) or your
+    /// own Python environment, gym:ID or python:MODULE:FACTORY (with --demos).
+    #[arg(long, visible_alias = "env")]
     pub task: Option<String>,
+    /// For a Python environment: a JSON file saying how to read it (as for
+    /// `eval --env-config`); replaces the config's `[env]` table.
+    #[arg(long)]
+    pub env_config: Option<PathBuf>,
     /// Existing demos (any format) instead of collecting --mixture.
     #[arg(long)]
     pub demos: Option<PathBuf>,
@@ -138,6 +143,12 @@ impl PipelineArgs {
         if let Some(p) = &self.policy_config {
             c.policy_config = Some(read_policy_config(p)?);
         }
+        if let Some(p) = &self.env_config {
+            c.env = Some(
+                demo_score_sim::python_env::EnvConfig::from_json_file(p)
+                    .map_err(CliError::bad_input)?,
+            );
+        }
         if let Some(pc) = &c.policy_config {
             c.policy = pc.name().into();
             c.preset = "custom".into();
@@ -168,6 +179,11 @@ impl PipelineArgs {
             self.policy_config
                 .iter()
                 .map(|p| ("--policy-config".to_string(), p.clone())),
+        );
+        v.extend(
+            self.env_config
+                .iter()
+                .map(|p| ("--env-config".to_string(), p.clone())),
         );
         v
     }

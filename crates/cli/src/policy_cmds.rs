@@ -303,22 +303,14 @@ pub fn env_config(task: &str, file: Option<&Path>) -> Result<(), CliError> {
     let Some(file) = file else {
         return Ok(());
     };
-    let text = std::fs::read_to_string(file)
-        .map_err(|e| CliError::bad_input(format!("{}: {e}", file.display())))?;
-    let value: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| CliError::bad_input(format!("{}: not JSON: {e}", file.display())))?;
-    if !value.is_object() {
-        return Err(CliError::bad_input(format!(
-            "{}: expected a JSON object",
-            file.display()
-        )));
-    }
+    let config =
+        demo_score_sim::python_env::EnvConfig::from_json_file(file).map_err(CliError::bad_input)?;
     if !demo_score_sim::python_env::is_python_task(task) {
         return Err(CliError::bad_input(format!(
             "--env-config is for Python environments (gym:ID, python:MODULE:FACTORY), not {task}"
         )));
     }
-    demo_score_sim::python_env::set_config(task, value);
+    demo_score_sim::python_env::set_config(task, config);
     Ok(())
 }
 

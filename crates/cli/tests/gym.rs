@@ -117,3 +117,134 @@ fn eval_runs_in_a_python_env_and_names_a_failing_episode() {
     ]);
     assert!(!o.status.success());
 }
+
+/// Demos of the reach env by a homing expert (the env's own dynamics:
+/// pos += 0.1 · clip(action), success within 0.1 of the goal).
+fn homing_demos(n: usize) -> Dataset {
+    let mut ds = Dataset::new(
+        Format::LeRobot,
+        vec![
+            FeatureSpec::new("observation.goal", 2),
+            FeatureSpec::new("observation.pos", 2),
+            FeatureSpec::new("action", 2),
+        ],
+    );
+    let mut rng = demo_score_data::rng::Xoshiro256pp::new(3);
+    for e in 0..n {
+        let mut u = || rng.uniform() * 2.0 - 1.0;
+        let goal = [u(), u()];
+        let mut pos = [u(), u()];
+        let (mut g, mut p, mut a) = (vec![], vec![], vec![]);
+        for _ in 0..40 {
+            let act: Vec<f32> = (0..2)
+                .map(|k| ((goal[k] - pos[k]) / 0.1).clamp(-1.0, 1.0))
+                .collect();
+            g.extend_from_slice(&goal);
+            p.extend_from_slice(&pos);
+            a.extend_from_slice(&act);
+            for k in 0..2 {
+                pos[k] += 0.1 * act[k];
+            }
+            if ((pos[0] - goal[0]).powi(2) + (pos[1] - goal[1]).powi(2)).sqrt() < 0.1 {
+                break;
+            }
+        }
+        ds.episodes.push(Episode {
+            source_index: e as i64,
+            len: g.len() / 2,
+            features: BTreeMap::from([
+                ("observation.goal".to_string(), g),
+                ("observation.pos".to_string(), p),
+                ("action".to_string(), a),
+            ]),
+            ..Default::default()
+        });
+    }
+    ds
+}
+
+#[test]
+fn the_pipeline_runs_in_a_python_env_with_the_users_demos() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    demo_score_data::write_new(
+        &homing_demos(30),
+        Format::LeRobot,
+        dir.path().join("demos").as_path(),
+    )
+    .unwrap();
+    std::fs::write(p("reach.json"), r#"{"max_steps": 40, "fps": 10}"#).unwrap();
+    let env = "python:gym_envs.reach:make";
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "pipeline",
+            "--env",
+            env,
+            "--obs",
+            "observation.goal,observation.pos",
+            "--steps",
+            "1000",
+            "--checkpoints",
+            "2",
+            "--rollouts",
+            "16",
+            "--eval-episodes",
+            "10",
+            "--methods",
+            "base,demo-score-demos,random",
+        ];
+        args.extend_from_slice(extra);
+        demo_score(&args)
+    };
+    let o = run(&[
+        "--demos",
+        &p("demos"),
+        "--env-config",
+        &p("reach.json"),
+        "--out",
+        &p("run"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("run/run.json")).unwrap()).unwrap();
+    assert_eq!(record["config"]["task"], env);
+    assert_eq!(record["config"]["env"]["max_steps"], 40, "{record}");
+    let methods: Vec<&str> = record["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(methods, ["base", "demo-score-demos", "random"]);
+    // The rollouts ran in the Python env, 40 steps at most each.
+    let rollouts = demo_score_data::open(
+        &dir.path().join("run/rollouts/step_0001000"),
+        &demo_score_data::ReadOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(rollouts.episodes.len(), 16);
+    assert!(rollouts.episodes.iter().all(|e| e.len <= 40));
+
+    // Without demos, or with a misspelt config field, it refuses before running.
+    let o = run(&["--out", &p("nodemos")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("give its demos"),
+        "{err}"
+    );
+    std::fs::write(p("typo.json"), r#"{"max_step": 30}"#).unwrap();
+    let o = run(&[
+        "--demos",
+        &p("demos"),
+        "--env-config",
+        &p("typo.json"),
+        "--out",
+        &p("typo"),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("typo.json") && err.contains("max_step"),
+        "{err}"
+    );
+}

@@ -619,7 +619,10 @@ mod tests {
         // Recorded with more methods, in another order: finished.
         let mut cfg = p.config.clone();
         cfg.methods = vec![Method::Random, Method::Base, Method::Length];
-        write(&record(cfg.clone(), &[Method::Random, Method::Base, Method::Length]));
+        write(&record(
+            cfg.clone(),
+            &[Method::Random, Method::Base, Method::Length],
+        ));
         assert!(finished(&p).is_none(), "no results.json: not finished");
         std::fs::write(p.out.join("results.json"), "{}").unwrap();
         let got = finished(&p).expect("finished");
@@ -629,7 +632,10 @@ mod tests {
         assert!(finished(&p).is_none());
         let mut other = cfg.clone();
         other.steps += 1;
-        write(&record(other, &[Method::Random, Method::Base, Method::Length]));
+        write(&record(
+            other,
+            &[Method::Random, Method::Base, Method::Length],
+        ));
         assert!(finished(&p).is_none());
         std::fs::write(p.out.join("run.json"), "not json").unwrap();
         assert!(finished(&p).is_none());

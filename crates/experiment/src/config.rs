@@ -14,8 +14,14 @@ use crate::method::{Method, Retrain};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
-    /// The simulated task (`demo-score tasks` lists them).
+    /// The simulated task: a built-in one (`demo-score tasks` lists them) or
+    /// your own Python environment, `gym:ID` or `python:MODULE:FACTORY`
+    /// (then `demos` are yours and `env` says how to read it).
     pub task: String,
+    /// For a Python environment: how to read its observations and success
+    /// (the `[env]` table; the fields of `eval --env-config`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub env: Option<demo_score_sim::python_env::EnvConfig>,
     /// Existing demos (any format); when absent, `mixture` is collected.
     pub demos: Option<PathBuf>,
     /// Scripted demos to collect: `NAME=COUNT,...`.
@@ -49,6 +55,8 @@ pub struct PipelineConfig {
     pub threads: usize,
     /// Policy input features (default: the task's; ALOHA adds the peg and
     /// socket poses, `observation.environment_state`, to the joint state).
+    /// Given, they are also what curation's classifiers read, unless
+    /// `[curate]` names its own `features`.
     pub obs: Vec<String>,
     /// Override the preset's batch size.
     pub batch: Option<usize>,
@@ -62,6 +70,7 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             task: "gap-reach".into(),
+            env: None,
             demos: None,
             mixture: "wide=40,wide-loop=30,narrow=30".into(),
             policy: "diffusion".into(),
@@ -145,6 +154,31 @@ impl PipelineConfig {
         if self.methods.is_empty() {
             return bad("methods: give at least one".into());
         }
+        let python = demo_score_sim::python_env::is_python_task(&self.task);
+        if let Some(env) = &self.env {
+            if !python {
+                return bad(format!(
+                    "env: is for Python environments (gym:ID, python:MODULE:FACTORY), not task {}",
+                    self.task
+                ));
+            }
+            env.validate()
+                .map_err(|e| Error::bad(format!("env: {e}")))?;
+        }
+        if python && self.demos.is_none() {
+            return bad(format!(
+                "task {} is your own Python environment: give its demos (`demos`, --demos DIR); \
+                 scripted demos can be collected only for the built-in tasks",
+                self.task
+            ));
+        }
+        if python && self.methods.contains(&Method::Oracle) {
+            return bad(format!(
+                "methods: oracle needs the strategy labels of a built-in task's scripted demos, \
+                 which task {} has not",
+                self.task
+            ));
+        }
         if let Some(lr) = self.lr {
             if !(lr > 0.0 && lr.is_finite()) {
                 return bad(format!("lr must be positive, got {lr}"));
@@ -169,9 +203,18 @@ impl PipelineConfig {
     }
 
     /// The curation config every variant starts from, seeded by the run.
+    /// Its classifiers read the policy's `obs` features when those are given
+    /// and `[curate]` names none (a dataset without `observation.state` has
+    /// nothing else to read by default).
     pub fn curate_config(&self) -> CurateConfig {
+        let features = if self.curate.features.is_empty() {
+            self.obs.clone()
+        } else {
+            self.curate.features.clone()
+        };
         CurateConfig {
             seed: self.seed,
+            features,
             ..self.curate.clone()
         }
     }

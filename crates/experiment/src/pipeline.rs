@@ -124,6 +124,10 @@ impl Pipeline {
 
     /// This invocation's state: the graph, what `--force` redoes, nothing read yet.
     fn context<'a>(&'a self, log: &'a dyn Fn(&str)) -> Ctx<'a> {
+        // A Python environment's workers read its config when they make it.
+        if let Some(env) = &self.config.env {
+            demo_score_sim::python_env::set_config(&self.config.task, env.clone());
+        }
         let graph = self.plan();
         let forced = graph.forced(&self.force);
         Ctx {

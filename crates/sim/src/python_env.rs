@@ -282,30 +282,91 @@ struct WorkerSpec {
     fps: f64,
 }
 
+/// How the worker reads a Python environment (`--env-config FILE.json`, or a
+/// pipeline config's `[env]` table). Every field is optional; unknown fields
+/// are refused, so a misspelt one is an error, not a silent default.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    /// The observation entries to read, each to the feature key it becomes
+    /// (`{"agent_pos": "observation.state"}`). Default: an array observation
+    /// is `observation.state`, a dict's entry `k` is `observation.k`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub observation: Option<std::collections::BTreeMap<String, String>>,
+    /// The `info` entry that says success (default: `is_success`, then `success`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub success_key: Option<String>,
+    /// Count a step whose reward is at least this as success, instead of `info`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub success_reward: Option<f64>,
+    /// Episode length in steps (default: the env's `max_episode_steps`, else 1000).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_steps: Option<usize>,
+    /// Control rate recorded in datasets (default: the env's `render_fps`, else 50).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fps: Option<f64>,
+    /// Keyword arguments of the env's constructor (`gym.make` or the factory).
+    #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
+    pub kwargs: serde_json::Map<String, serde_json::Value>,
+}
+
+impl EnvConfig {
+    /// Check the fields against each other.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.success_key.is_some() && self.success_reward.is_some() {
+            return Err("give success_key or success_reward, not both".into());
+        }
+        if self.max_steps == Some(0) {
+            return Err("max_steps must be positive".into());
+        }
+        if let Some(f) = self.fps {
+            if !(f > 0.0 && f.is_finite()) {
+                return Err(format!("fps must be positive, got {f}"));
+            }
+        }
+        if let Some(r) = self.success_reward {
+            if !r.is_finite() {
+                return Err(format!("success_reward must be finite, got {r}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Read a JSON file (bad input names the file and the field).
+    pub fn from_json_file(path: &std::path::Path) -> Result<EnvConfig, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let c: EnvConfig =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        c.validate()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(c)
+    }
+}
+
 /// The per-task settings `make` passes to the worker (see `tools/gym_worker.py`):
 /// set with [`set_config`] before environments are made.
-fn configs() -> &'static Mutex<HashMap<String, serde_json::Value>> {
-    static CONFIGS: OnceLock<Mutex<HashMap<String, serde_json::Value>>> = OnceLock::new();
+fn configs() -> &'static Mutex<HashMap<String, EnvConfig>> {
+    static CONFIGS: OnceLock<Mutex<HashMap<String, EnvConfig>>> = OnceLock::new();
     CONFIGS.get_or_init(Default::default)
 }
 
-/// How the worker reads `task`'s observations and success (a JSON object:
-/// `observation`, `success_key`, `success_reward`, `max_steps`, `fps`, `kwargs`).
-pub fn set_config(task: &str, config: serde_json::Value) {
+/// How the worker reads `task`'s observations and success, for every
+/// environment of `task` made after this.
+pub fn set_config(task: &str, config: EnvConfig) {
     configs()
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .insert(task.to_string(), config);
 }
 
-/// `task`'s config as [`set_config`] left it (`null` if none).
-pub fn config(task: &str) -> serde_json::Value {
+/// `task`'s config as [`set_config`] left it (the defaults if none).
+pub fn config(task: &str) -> EnvConfig {
     configs()
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .get(task)
         .cloned()
-        .unwrap_or(serde_json::Value::Null)
+        .unwrap_or_default()
 }
 
 impl PyEnv {

@@ -2,7 +2,7 @@
 //! (`tools/gym_envs/reach.py`, hosted by `tools/gym_worker.py` in the
 //! project venv's Python, `make setup`).
 
-use demo_score_sim::python_env::set_config;
+use demo_score_sim::python_env::{set_config, EnvConfig};
 use demo_score_sim::runner::{self, EpisodePlan};
 use demo_score_sim::{try_make_env, Env, Observation, Policy};
 
@@ -17,6 +17,14 @@ impl Policy for Homing {
         for k in 0..2 {
             action[k] = (goal[k] - pos[k]) / 0.1;
         }
+    }
+}
+
+/// A config that only passes constructor arguments.
+fn kwargs(v: serde_json::Value) -> EnvConfig {
+    EnvConfig {
+        kwargs: v.as_object().cloned().unwrap_or_default(),
+        ..Default::default()
     }
 }
 
@@ -75,7 +83,7 @@ fn a_python_env_reports_its_spec_and_steps_like_a_built_in_task() {
 #[test]
 fn an_env_exception_names_the_env_episode_and_seed_and_the_others_finish() {
     let task = "python:gym_envs.reach:make?fail";
-    set_config(task, serde_json::json!({"kwargs": {"fail_at_step": 3}}));
+    set_config(task, kwargs(serde_json::json!({"fail_at_step": 3})));
     let err = run(task, 3).unwrap_err();
     assert!(err.contains("3 of 3 episodes failed"), "{err}");
     assert!(err.contains("episode 1 (seed 1)"), "{err}");
@@ -88,7 +96,7 @@ fn an_env_exception_names_the_env_episode_and_seed_and_the_others_finish() {
 #[test]
 fn a_killed_worker_fails_its_episodes_clearly() {
     let task = "python:gym_envs.reach:make?exit";
-    set_config(task, serde_json::json!({"kwargs": {"exit_at_step": 2}}));
+    set_config(task, kwargs(serde_json::json!({"exit_at_step": 2})));
     let mut env = try_make_env(task).unwrap();
     env.reset(0);
     env.step(&[0.0, 0.0]);
