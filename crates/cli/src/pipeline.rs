@@ -269,9 +269,20 @@ pub fn print_summary(out: &Path, results: &[MethodResult]) {
 /// `demo-score bench` without a subcommand: the pipeline over mixtures × seeds.
 #[derive(Args, Debug)]
 pub struct MixtureBenchArgs {
-    /// The simulated task.
-    #[arg(long, default_value = "gap-reach")]
+    /// The simulated task: a built-in one, or your own Python environment
+    /// (gym:ID, python:MODULE:FACTORY; with --demos).
+    #[arg(long, default_value = "gap-reach", visible_alias = "env")]
     pub task: String,
+    /// For a Python environment: a JSON file saying how to read it (as for `eval --env-config`).
+    #[arg(long)]
+    pub env_config: Option<PathBuf>,
+    /// Your own demo datasets, comma-separated, instead of --mixture: each is
+    /// benchmarked like a mixture, its runs named by its folder.
+    #[arg(long, value_delimiter = ',', conflicts_with = "mixture")]
+    pub demos: Vec<PathBuf>,
+    /// Policy (and curation) input feature keys, comma-separated (default: the task's).
+    #[arg(long, value_delimiter = ',')]
+    pub obs: Vec<String>,
     /// Mixtures, comma-separated: a named one (even, few-unreliable,
     /// mostly-unreliable, all-reliable, default; ALOHA adds paper) or counts
     /// such as wide40_loop30_narrow30 or center100_off2-50_off3-50.
@@ -330,6 +341,17 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         }
         None => None,
     };
+    let env = match &a.env_config {
+        Some(p) => {
+            demo_score_data::atomic::refuse_overlap("--out", &a.out, &[("--env-config", p)])?;
+            config_files.push(("--env-config".to_string(), p.clone()));
+            Some(
+                demo_score_sim::python_env::EnvConfig::from_json_file(p)
+                    .map_err(CliError::bad_input)?,
+            )
+        }
+        None => None,
+    };
     let b = BenchConfig {
         task: a.task.clone(),
         mixtures: a.mixture.clone(),
@@ -342,6 +364,9 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         curate: crate::curate::config_from_flags(&a.curate)?,
         curate_note: a.curate.join(" "),
         config_files,
+        demos: a.demos.clone(),
+        env,
+        obs: a.obs.clone(),
     };
     if a.plan {
         let plan = bench::plan(&b)?;

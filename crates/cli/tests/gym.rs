@@ -225,6 +225,45 @@ fn the_pipeline_runs_in_a_python_env_with_the_users_demos() {
     assert_eq!(rollouts.episodes.len(), 16);
     assert!(rollouts.episodes.iter().all(|e| e.len <= 40));
 
+    // bench over the same demos in the same env: one run per seed, named by
+    // the demos' folder, under a folder named after the env.
+    let o = demo_score(&[
+        "bench",
+        "--env",
+        env,
+        "--env-config",
+        &p("reach.json"),
+        "--demos",
+        &p("demos"),
+        "--obs",
+        "observation.goal,observation.pos",
+        "--scale",
+        "smoke",
+        "--seeds",
+        "2",
+        "--methods",
+        "base,random",
+        "--out",
+        &p("bench"),
+        "--plan",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let plan: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let runs: Vec<&str> = plan["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["run"].as_str().unwrap())
+        .collect();
+    assert_eq!(runs, ["demos/seed0", "demos/seed1"]);
+    assert!(
+        plan["root"]
+            .as_str()
+            .unwrap()
+            .ends_with("bench/python-gym_envs.reach-make/smoke"),
+        "{plan}"
+    );
+
     // Without demos, or with a misspelt config field, it refuses before running.
     let o = run(&["--out", &p("nodemos")]);
     let err = String::from_utf8_lossy(&o.stderr);

@@ -3,6 +3,11 @@
 //! the benchmark resumes like the pipeline), aggregated into
 //! `results.{md,csv,json}` beside them.
 //!
+//! Instead of scripted mixtures, `--demos DIR[,DIR]` benchmarks your own
+//! datasets (each run named by its folder), on a built-in task or on your own
+//! Python environment (`--env gym:ID | python:MODULE:FACTORY`, which gets the
+//! non-ALOHA budgets of each scale).
+//!
 //! Mixture names: a named mixture of the task (`even`, `few-unreliable`,
 //! `mostly-unreliable`, `all-reliable`, `default`; ALOHA adds `paper`) or tokens joined by `_`,
 //! each a strategy (or its short name) followed by a count, e.g.
@@ -51,6 +56,13 @@ pub struct BenchConfig {
     pub curate_note: String,
     /// Files the config was read from, which `out` must not overlap.
     pub config_files: Vec<(String, PathBuf)>,
+    /// Your own demo datasets, each benchmarked as a "mixture" named by its
+    /// folder, instead of collecting `mixtures` (needed for a Python env).
+    pub demos: Vec<PathBuf>,
+    /// For a Python environment as `task`: how to read it.
+    pub env: Option<demo_score_sim::python_env::EnvConfig>,
+    /// Policy (and curation) input features; empty: the task's default.
+    pub obs: Vec<String>,
 }
 
 /// The benchmark scales.
@@ -273,13 +285,40 @@ pub fn runs(b: &BenchConfig) -> Result<Vec<BenchRun>> {
         (false, ScaleName::Paper) => "paper",
         (false, _) => "cpu",
     };
-    let root = b.out.join(&b.task).join(b.scale.name());
+    let root = root(b);
+    // (name, scripted mixture, the user's demos)
+    let sources: Vec<(String, String, Option<PathBuf>)> = if b.demos.is_empty() {
+        b.mixtures
+            .iter()
+            .map(|name| {
+                Ok((
+                    name.clone(),
+                    parse_mixture(&b.task, name).map_err(Error::bad)?,
+                    None,
+                ))
+            })
+            .collect::<Result<_>>()?
+    } else {
+        let mut v: Vec<(String, String, Option<PathBuf>)> = Vec::new();
+        for d in &b.demos {
+            let name = demos_name(d)?;
+            if v.iter().any(|(n, _, _)| *n == name) {
+                return Err(Error::bad(format!(
+                    "--demos: two datasets are named {name:?}; runs are named by the demos' folder"
+                )));
+            }
+            v.push((name, String::new(), Some(d.clone())));
+        }
+        v
+    };
     let mut out = Vec::new();
-    for name in &b.mixtures {
-        let mixture = parse_mixture(&b.task, name).map_err(Error::bad)?;
+    for (name, mixture, demos) in &sources {
         for seed in 0..b.seeds.max(1) {
             let config = PipelineConfig {
                 task: b.task.clone(),
+                env: b.env.clone(),
+                demos: demos.clone(),
+                obs: b.obs.clone(),
                 mixture: mixture.clone(),
                 policy: policy.clone(),
                 preset: preset.into(),
@@ -309,18 +348,44 @@ pub fn runs(b: &BenchConfig) -> Result<Vec<BenchRun>> {
 }
 
 fn check_out(b: &BenchConfig) -> Result<()> {
-    let inputs: Vec<(&str, &Path)> = b
+    let mut inputs: Vec<(&str, &Path)> = b
         .config_files
         .iter()
         .map(|(f, p)| (f.as_str(), p.as_path()))
         .collect();
+    inputs.extend(b.demos.iter().map(|d| ("--demos", d.as_path())));
     demo_score_data::atomic::refuse_overlap("--out", &b.out, &inputs)?;
     Ok(())
 }
 
-/// The folder of the aggregate tables.
+/// The folder of the aggregate tables: `OUT/TASK/SCALE`, a Python env's
+/// name made a single folder name (`python:envs.pick:make` → `python-envs.pick-make`).
 pub fn root(b: &BenchConfig) -> PathBuf {
-    b.out.join(&b.task).join(b.scale.name())
+    let task: String = b
+        .task
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._-".contains(c) {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    b.out.join(task).join(b.scale.name())
+}
+
+/// A demos dataset's run name: its folder's (or file's) name without extension.
+fn demos_name(d: &Path) -> Result<String> {
+    d.file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .filter(|n| !n.is_empty() && n != "..")
+        .ok_or_else(|| {
+            Error::bad(format!(
+                "--demos {}: no folder name to name its runs by",
+                d.display()
+            ))
+        })
 }
 
 /// Every run's stage graph (nothing is run).
@@ -582,6 +647,9 @@ mod tests {
             curate: CurateConfig::default(),
             curate_note: String::new(),
             config_files: vec![],
+            demos: vec![],
+            env: None,
+            obs: vec![],
         };
         let p = runs(&b).unwrap().remove(0).pipeline;
         let result = |method| MethodResult {
