@@ -129,6 +129,19 @@ pub struct CurateOptions {
     /// per-state reference (same results to float rounding, several times slower).
     #[arg(long, value_enum, default_value_t = KernelArg::Lanes)]
     pub kernel: KernelArg,
+    /// When the chosen classifier has no signal: keep the demos above γ
+    /// anyway (threshold, the paper's rule, with a warning) or keep every
+    /// demo and successful rollout (keep-all).
+    #[arg(long, value_enum, default_value_t = OnNoSignalArg::Threshold)]
+    pub on_no_signal: OnNoSignalArg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnNoSignalArg {
+    /// The demos above γ regardless (the paper's rule), with a warning.
+    Threshold,
+    /// Every demo and every successful rollout: nothing is known to be worth dropping.
+    KeepAll,
 }
 
 /// `--curate-arg` lists: the curate options alone, parsed as `curate` would.
@@ -235,6 +248,10 @@ impl CurateOptions {
             seed: self.seed,
             threads: self.threads,
             kernel: self.kernel.kernel(),
+            on_no_signal: match self.on_no_signal {
+                OnNoSignalArg::Threshold => demo_score_curate::OnNoSignal::Threshold,
+                OnNoSignalArg::KeepAll => demo_score_curate::OnNoSignal::KeepAll,
+            },
         };
         cfg.validate()
             .map_err(|e| CliError::bad_input(e.to_string()))?;
@@ -297,10 +314,17 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
     let elapsed = started.elapsed().as_secs_f64();
     let verdict = result.signal.verdict;
     if verdict == demo_score_curate::signal::Verdict::NoSignal {
-        eprintln!(
-            "warning: the chosen classifier has no signal: its keep set is noise around γ. {}",
-            result.signal.line()
-        );
+        if cfg.on_no_signal == demo_score_curate::OnNoSignal::KeepAll {
+            eprintln!(
+                "warning: the chosen classifier has no signal, so every demo and successful rollout is kept (--on-no-signal keep-all). {}",
+                result.signal.line()
+            );
+        } else {
+            eprintln!(
+                "warning: the chosen classifier has no signal: its keep set is noise around γ (--on-no-signal keep-all keeps every demo instead). {}",
+                result.signal.line()
+            );
+        }
         if a.require_signal {
             return Err(CliError::runtime(
                 "--require-signal: the chosen classifier has no signal; nothing was written (more rollouts per checkpoint, or checkpoints with both outcomes, give it something to learn)",

@@ -175,6 +175,24 @@ pub struct CurateConfig {
     /// The step classifier's kernels (results agree to float rounding).
     #[serde(default)]
     pub kernel: Kernel,
+    /// What a curation whose verdict is *no signal* keeps.
+    #[serde(default)]
+    pub on_no_signal: OnNoSignal,
+}
+
+/// What a curation keeps when its chosen classifier has no signal (held-out
+/// skill ≤ 0 or AUROC indistinguishable from chance): its scores then differ
+/// by noise around γ, and the keep set is a random draw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnNoSignal {
+    /// The paper's rule regardless: the demos above γ, with a warning.
+    #[default]
+    Threshold,
+    /// Every demo and every successful rollout: without signal, nothing is
+    /// known to be worth dropping (on gap-reach `all-reliable`, where the
+    /// paper's rule kept no demo on 2 of 5 seeds, docs/experiments.md).
+    KeepAll,
 }
 
 impl Default for CurateConfig {
@@ -202,6 +220,7 @@ impl Default for CurateConfig {
             seed: 0,
             threads: 0,
             kernel: Kernel::Lanes,
+            on_no_signal: OnNoSignal::Threshold,
         }
     }
 }

@@ -5,7 +5,9 @@ use demo_score_data::{DataError, Dataset, Location};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::config::{ClassifierKind, CurateConfig, Kernel, Level, Selection, Threshold};
+use crate::config::{
+    ClassifierKind, CurateConfig, Kernel, Level, OnNoSignal, Selection, Threshold,
+};
 use crate::coverage::{coverage, Coverage};
 use crate::features::{check_same_dims, Normalizer, StateMatrix};
 use crate::lanes;
@@ -13,7 +15,7 @@ use crate::mlp::{AdamW, Grads, Mlp, Trainer};
 use crate::rng::Rng;
 use crate::selection::held_out_criterion;
 pub use crate::selection::{auroc, CandidateReport, Progress};
-use crate::signal::{measure, Signal};
+use crate::signal::{measure, Signal, Verdict};
 #[cfg(feature = "trajectory")]
 use crate::traj;
 
@@ -113,6 +115,9 @@ pub struct CurateResult {
     pub coverage: Coverage,
     /// Whether the chosen classifier knows anything, from the held-out rollouts.
     pub signal: Signal,
+    /// Everything was kept because the verdict was *no signal* and
+    /// `on_no_signal` is `keep-all`.
+    pub kept_all_for_no_signal: bool,
 }
 
 /// Why a build without the `trajectory` feature refuses the trajectory classifier.
@@ -559,6 +564,40 @@ pub fn curate(
     cfg: &CurateConfig,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CurateResult, DataError> {
+    let mut r = score(demos, train, val, cfg, progress)?;
+    if cfg.on_no_signal == OnNoSignal::KeepAll && r.signal.verdict == Verdict::NoSignal {
+        keep_everything(&mut r, cfg);
+    }
+    Ok(r)
+}
+
+/// Every demo (every window at chunk level) and every successful rollout
+/// kept; the scores and γ stay as measured.
+fn keep_everything(r: &mut CurateResult, cfg: &CurateConfig) {
+    let all = CurateConfig {
+        keep_fraction: None,
+        ..cfg.clone()
+    };
+    let (keep, weights, windows, total) =
+        decide(&r.demo_scores, &r.step_scores, f32::NEG_INFINITY, &all);
+    r.demo_keep = keep;
+    r.weights = weights;
+    r.kept_windows = windows;
+    r.windows_total = total;
+    for s in &mut r.rollout_scores {
+        s.keep = true;
+    }
+    r.kept_all_for_no_signal = true;
+}
+
+/// Train, choose and score: [`curate`] before `on_no_signal` applies.
+fn score(
+    demos: &Dataset,
+    train: &[RolloutSet],
+    val: Option<&RolloutSet>,
+    cfg: &CurateConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<CurateResult, DataError> {
     if train.is_empty() {
         return Err(bad(demos, "no rollouts given: Demo-SCORE needs labelled rollouts of at least two checkpoints (or one with --no-cross-val)"));
     }
@@ -701,6 +740,7 @@ pub fn curate(
                 input_dims: dims,
                 coverage,
                 signal,
+                kept_all_for_no_signal: false,
             });
         }
     }
@@ -807,6 +847,7 @@ pub fn curate(
         input_dims: dims,
         coverage,
         signal,
+        kept_all_for_no_signal: false,
     })
 }
 

@@ -60,7 +60,9 @@ pub mod synthetic;
 #[cfg(feature = "trajectory")]
 mod traj;
 
-pub use config::{ClassifierKind, ConfigError, CurateConfig, Kernel, Level, Selection, Threshold};
+pub use config::{
+    ClassifierKind, ConfigError, CurateConfig, Kernel, Level, OnNoSignal, Selection, Threshold,
+};
 pub use engine::{
     curate, CandidateReport, CurateResult, Progress, RolloutScore, RolloutSet, Window,
 };

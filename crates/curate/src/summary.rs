@@ -190,6 +190,10 @@ pub struct ScoresSummary {
     /// Set when nothing was kept (no `demos/` was written).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
+    /// Every demo was kept because the verdict was *no signal* and
+    /// `on_no_signal` is `keep-all` (γ and the scores are still the measured ones).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub kept_all_for_no_signal: bool,
 }
 
 /// One demo's row of `scores.json` (the same columns as `scores.csv`).
@@ -486,6 +490,7 @@ impl ScoresSummary {
             readiness: Some(crate::readiness::check(sets)),
             signal: Some(r.signal.clone()),
             warning: None,
+            kept_all_for_no_signal: r.kept_all_for_no_signal,
         }
     }
 

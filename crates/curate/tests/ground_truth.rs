@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
-use demo_score_curate::{curate, ClassifierKind, CurateConfig, RolloutSet, Selection};
+use demo_score_curate::{curate, ClassifierKind, CurateConfig, OnNoSignal, RolloutSet, Selection};
 
 /// Curate `demos` with every set but the last as a candidate, the last held out.
 fn curate_sets(
@@ -367,6 +367,27 @@ fn the_verdict_tells_signal_from_noise() {
     }
     let r = curate_sets(&demos, &shuffled, &fast());
     assert_eq!(r.signal.verdict, Verdict::NoSignal, "{:?}", r.signal);
+    assert!(!r.kept_all_for_no_signal);
+    // With --on-no-signal keep-all the same noise keeps every demo and every
+    // successful rollout, and says why; the scores and γ are unchanged.
+    let keep_all = CurateConfig {
+        on_no_signal: OnNoSignal::KeepAll,
+        ..fast()
+    };
+    let k = curate_sets(&demos, &shuffled, &keep_all);
+    assert!(k.kept_all_for_no_signal);
+    assert!(k.demo_keep.iter().all(|&x| x) && k.rollout_scores.iter().all(|s| s.keep));
+    assert_eq!(
+        (k.demo_scores.clone(), k.gamma),
+        (r.demo_scores.clone(), r.gamma)
+    );
+    assert!(
+        r.demo_keep.iter().any(|&x| !x),
+        "the paper's rule dropped some of them"
+    );
+    // Where there is signal, keep-all changes nothing.
+    let g = curate_sets(&demos, &sets, &keep_all);
+    assert!(!g.kept_all_for_no_signal && g.demo_keep.iter().any(|&x| !x));
 }
 
 /// The calibration-free rule (bias refit on the held-out states), measured
