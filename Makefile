@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test python test-python bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint
+.PHONY: setup demo test python test-python bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint square-setup
 
 setup: $(STAMP)
 
@@ -54,6 +54,16 @@ fixtures: setup
 lint: setup
 	cargo fmt --all -- --check
 	cargo clippy --workspace --all-targets -- -D warnings
+
+# robosuite 1.5.2 for the Square task (tools/gym_envs/square.py), in its own venv;
+# run with DEMO_SCORE_PYTHON=.venv-square/bin/python.
+square-setup: .venv-square/.installed
+
+.venv-square/.installed: tools/requirements-square.txt
+	$(PYTHON) -m venv .venv-square
+	.venv-square/bin/python -m pip install --quiet --upgrade pip
+	.venv-square/bin/python -m pip install --quiet -r tools/requirements-square.txt
+	touch $@
 
 # Full PyTorch (4.7 GB, with CUDA libraries) for the benchmarks' Python references only.
 bench-setup: setup
