@@ -162,9 +162,16 @@ pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport
             aloha_steps_per_s(&traj, n, 2)?,
         )
     } else {
+        // Square steps at about 100/s through the bridge, not millions: a
+        // few episodes measure it.
+        let n = if task == demo_score_sim::square::NAME {
+            episodes.clamp(2, 8)
+        } else {
+            episodes * 10
+        };
         (
-            steps_per_s(task, first, episodes * 10, 1)?,
-            steps_per_s(task, first, episodes * 10, 2)?,
+            steps_per_s(task, first, n, 1)?,
+            steps_per_s(task, first, n, 2)?,
         )
     };
     let mut success = Vec::new();
@@ -200,7 +207,7 @@ pub fn run(task: &str, episodes: usize, noises: &[f32]) -> Result<SimBenchReport
 
 /// The report as a table.
 pub fn format_report(r: &SimBenchReport) -> String {
-    let mut s = if r.steps_per_s_1_thread < 1e5 {
+    let mut s = if r.task == demo_score_sim::aloha::NAME {
         let mut py = r
             .python_steps_per_s
             .map(|p| format!("\n  gym-aloha's task code on bare Python mujoco: {p:.0} on 1 core (ours {:.2}× per core)", r.steps_per_s_1_thread / p))
@@ -210,8 +217,10 @@ pub fn format_report(r: &SimBenchReport) -> String {
             .map(|p| format!("\n  gym-aloha's env (dm_control, rendering off): {p:.0} on 1 core (ours {:.2}× per core)", r.steps_per_s_1_thread / p))
             .unwrap_or_else(|| "\n  gym-aloha's env: not measured (`make bench-setup` installs it)".into());
         format!("{}: {:.0} env steps/s on 1 thread, {:.0} on 2 (the peg-center demo's joint actions replayed; observations and rewards included){py}\n", r.task, r.steps_per_s_1_thread, r.steps_per_s_2_threads)
-    } else {
+    } else if r.steps_per_s_1_thread >= 1e5 {
         format!("{}: {:.2} M env steps/s on 1 thread, {:.2} M on 2 (scripted policy, including recording)\n", r.task, r.steps_per_s_1_thread / 1e6, r.steps_per_s_2_threads / 1e6)
+    } else {
+        format!("{}: {:.0} env steps/s on 1 thread, {:.0} on 2 (scripted policy, including recording)\n", r.task, r.steps_per_s_1_thread, r.steps_per_s_2_threads)
     };
     s += &format!(
         "{:<16} {:>8} {:>9} {:>9}\n",

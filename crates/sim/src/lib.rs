@@ -12,8 +12,10 @@
 //! Tasks: [`gap_reach`], a fast pure-Rust task for tests and the quick demo,
 //! and [`aloha`], gym-aloha's bimanual peg insertion on MuJoCo 3.3.7, with the
 //! scripted insertion demonstrator and its strategies in [`aloha_script`];
-//! and any Python gymnasium environment, `gym:ID` or `python:MODULE:FACTORY`,
-//! through worker processes ([`python_env`]).
+//! [`square`], robomimic's Square (robosuite's `NutAssemblySquare`) hosted
+//! by the bridge, with its scripted grasps; and any Python gymnasium
+//! environment, `gym:ID` or `python:MODULE:FACTORY`, through worker
+//! processes ([`python_env`]).
 //!
 //! ```
 //! use demo_score_sim::{make_env, make_script, Env, Policy};
@@ -45,6 +47,7 @@ pub mod gap_reach;
 pub mod python_env;
 pub mod rng;
 pub mod runner;
+pub mod square;
 
 use serde::Serialize;
 
@@ -148,6 +151,18 @@ pub fn tasks() -> Vec<TaskInfo> {
             max_steps: a.max_steps,
             mujoco: true,
         },
+        {
+            let q = square::spec();
+            TaskInfo {
+                name: square::NAME,
+                description: "robomimic's Square: robosuite 1.5.2 NutAssemblySquare (Panda, OSC_POSE, 20 Hz, 400 steps, success = nut on the square peg, gripper away) through the gymnasium bridge; needs `make square-setup`",
+                strategies: square::strategies(),
+                observation: q.observation,
+                action_dims: q.action_dims,
+                max_steps: q.max_steps,
+                mujoco: true,
+            }
+        },
     ]
 }
 
@@ -162,6 +177,7 @@ pub fn try_make_env(task: &str) -> Result<Box<dyn Env>, String> {
     match task {
         gap_reach::NAME => Ok(Box::new(gap_reach::GapReach::new())),
         aloha::NAME => Ok(Box::new(aloha::AlohaInsertion::new()?)),
+        square::NAME => Ok(Box::new(square::make()?)),
         t if python_env::is_python_task(t) => Ok(Box::new(python_env::PyEnv::make(t)?)),
         other => Err(format!(
             "unknown task {other:?}; `demo-score tasks` lists them"
@@ -178,6 +194,9 @@ pub fn make_script(task: &str, strategy: &str, action_noise: f32) -> Option<Box<
         }
         // Noise on the replayed joint targets (radians), grippers untouched.
         aloha::NAME => aloha_script::AlohaScript::new(strategy, action_noise)
+            .map(|s| Box::new(s) as Box<dyn Policy>),
+        // Noise on the normalised OSC actions, the gripper untouched.
+        square::NAME => square::SquareScript::new(strategy, action_noise)
             .map(|s| Box::new(s) as Box<dyn Policy>),
         _ => None,
     }

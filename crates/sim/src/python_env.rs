@@ -168,8 +168,8 @@ mod affinity {
 }
 
 impl Worker {
-    fn spawn() -> Result<Worker, String> {
-        let (python, script) = (interpreter(), worker_script());
+    fn spawn(python: &std::path::Path) -> Result<Worker, String> {
+        let script = worker_script();
         let mut child = Command::new(&python)
             .arg(&script)
             .stdin(Stdio::piped())
@@ -244,21 +244,27 @@ impl Drop for Worker {
 }
 
 thread_local! {
-    /// This thread's worker, started on first use.
-    static WORKER: std::cell::RefCell<Option<Arc<Mutex<Worker>>>> = const { std::cell::RefCell::new(None) };
+    /// This thread's workers, one per interpreter, each started on first use.
+    static WORKERS: std::cell::RefCell<HashMap<PathBuf, Arc<Mutex<Worker>>>> =
+        std::cell::RefCell::new(HashMap::new());
 }
 
-fn thread_worker() -> Result<Arc<Mutex<Worker>>, String> {
-    WORKER.with(|w| {
+fn thread_worker(python: &std::path::Path) -> Result<Arc<Mutex<Worker>>, String> {
+    WORKERS.with(|w| {
         let mut w = w.borrow_mut();
         // A worker that died is replaced for the environments made after it.
         let alive = w
-            .as_ref()
+            .get(python)
             .is_some_and(|x| x.lock().map(|x| !x.dead).unwrap_or(false));
         if !alive {
-            *w = Some(Arc::new(Mutex::new(Worker::spawn()?)));
+            w.insert(
+                python.to_path_buf(),
+                Arc::new(Mutex::new(Worker::spawn(python)?)),
+            );
         }
-        w.clone().ok_or_else(|| "no worker".to_string())
+        w.get(python)
+            .cloned()
+            .ok_or_else(|| "no worker".to_string())
     })
 }
 
@@ -288,6 +294,10 @@ struct WorkerSpec {
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnvConfig {
+    /// The Python interpreter that hosts it (e.g. a venv with the env's
+    /// packages); default `$DEMO_SCORE_PYTHON`, else the project venv's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub python: Option<PathBuf>,
     /// The observation entries to read, each to the feature key it becomes
     /// (`{"agent_pos": "observation.state"}`). Default: an array observation
     /// is `observation.state`, a dict's entry `k` is `observation.k`.
@@ -370,10 +380,18 @@ pub fn config(task: &str) -> EnvConfig {
 }
 
 impl PyEnv {
+    /// The same environment under another task name (in its spec, and so in
+    /// the datasets recorded from it).
+    pub fn named(mut self, name: &'static str) -> PyEnv {
+        self.spec.name = name;
+        self
+    }
+
     /// Make `task` in this thread's worker.
     pub fn make(task: &str) -> Result<PyEnv, String> {
-        let worker = thread_worker()?;
         let config = config(task);
+        let python = config.python.clone().unwrap_or_else(interpreter);
+        let worker = thread_worker(&python)?;
         let request = serde_json::json!({"env": task, "config": config}).to_string();
         let mut frame = b"M".to_vec();
         frame.extend_from_slice(request.as_bytes());
