@@ -170,7 +170,7 @@ mod affinity {
 impl Worker {
     fn spawn(python: &std::path::Path) -> Result<Worker, String> {
         let script = worker_script();
-        let mut child = Command::new(&python)
+        let mut child = Command::new(python)
             .arg(&script)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
