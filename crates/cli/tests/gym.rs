@@ -15,8 +15,9 @@ fn demo_score(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-/// Random demos with the reach env's features (enough to train a policy).
-fn demos() -> Dataset {
+/// A dataset with the reach env's features: one (goal, pos, action) triple
+/// of flat 2-d columns per episode.
+fn reach_dataset(episodes: Vec<[Vec<f32>; 3]>) -> Dataset {
     let mut ds = Dataset::new(
         Format::LeRobot,
         vec![
@@ -25,26 +26,30 @@ fn demos() -> Dataset {
             FeatureSpec::new("action", 2),
         ],
     );
-    let mut rng = demo_score_data::rng::Xoshiro256pp::new(1);
-    for e in 0..4 {
-        let len = 20;
-        let mut col = || {
-            (0..2 * len)
-                .map(|_| rng.uniform() * 2.0 - 1.0)
-                .collect::<Vec<f32>>()
-        };
+    for (e, [goal, pos, action]) in episodes.into_iter().enumerate() {
         ds.episodes.push(Episode {
-            source_index: e,
-            len,
+            source_index: e as i64,
+            len: goal.len() / 2,
             features: BTreeMap::from([
-                ("observation.goal".to_string(), col()),
-                ("observation.pos".to_string(), col()),
-                ("action".to_string(), col()),
+                ("observation.goal".to_string(), goal),
+                ("observation.pos".to_string(), pos),
+                ("action".to_string(), action),
             ]),
             ..Default::default()
         });
     }
     ds
+}
+
+/// Random demos with the reach env's features (enough to train a policy).
+fn demos() -> Dataset {
+    let mut rng = demo_score_data::rng::Xoshiro256pp::new(1);
+    let mut col = || {
+        (0..2 * 20)
+            .map(|_| rng.uniform() * 2.0 - 1.0)
+            .collect::<Vec<f32>>()
+    };
+    reach_dataset((0..4).map(|_| [col(), col(), col()]).collect())
 }
 
 #[test]
@@ -121,46 +126,31 @@ fn eval_runs_in_a_python_env_and_names_a_failing_episode() {
 /// Demos of the reach env by a homing expert (the env's own dynamics:
 /// pos += 0.1 · clip(action), success within 0.1 of the goal).
 fn homing_demos(n: usize) -> Dataset {
-    let mut ds = Dataset::new(
-        Format::LeRobot,
-        vec![
-            FeatureSpec::new("observation.goal", 2),
-            FeatureSpec::new("observation.pos", 2),
-            FeatureSpec::new("action", 2),
-        ],
-    );
     let mut rng = demo_score_data::rng::Xoshiro256pp::new(3);
-    for e in 0..n {
-        let mut u = || rng.uniform() * 2.0 - 1.0;
-        let goal = [u(), u()];
-        let mut pos = [u(), u()];
-        let (mut g, mut p, mut a) = (vec![], vec![], vec![]);
-        for _ in 0..40 {
-            let act: Vec<f32> = (0..2)
-                .map(|k| ((goal[k] - pos[k]) / 0.1).clamp(-1.0, 1.0))
-                .collect();
-            g.extend_from_slice(&goal);
-            p.extend_from_slice(&pos);
-            a.extend_from_slice(&act);
-            for k in 0..2 {
-                pos[k] += 0.1 * act[k];
+    let episodes = (0..n)
+        .map(|_| {
+            let mut u = || rng.uniform() * 2.0 - 1.0;
+            let goal = [u(), u()];
+            let mut pos = [u(), u()];
+            let (mut g, mut p, mut a) = (vec![], vec![], vec![]);
+            for _ in 0..40 {
+                let act: Vec<f32> = (0..2)
+                    .map(|k| ((goal[k] - pos[k]) / 0.1).clamp(-1.0, 1.0))
+                    .collect();
+                g.extend_from_slice(&goal);
+                p.extend_from_slice(&pos);
+                a.extend_from_slice(&act);
+                for k in 0..2 {
+                    pos[k] += 0.1 * act[k];
+                }
+                if ((pos[0] - goal[0]).powi(2) + (pos[1] - goal[1]).powi(2)).sqrt() < 0.1 {
+                    break;
+                }
             }
-            if ((pos[0] - goal[0]).powi(2) + (pos[1] - goal[1]).powi(2)).sqrt() < 0.1 {
-                break;
-            }
-        }
-        ds.episodes.push(Episode {
-            source_index: e as i64,
-            len: g.len() / 2,
-            features: BTreeMap::from([
-                ("observation.goal".to_string(), g),
-                ("observation.pos".to_string(), p),
-                ("action".to_string(), a),
-            ]),
-            ..Default::default()
-        });
-    }
-    ds
+            [g, p, a]
+        })
+        .collect();
+    reach_dataset(episodes)
 }
 
 #[test]
