@@ -192,14 +192,28 @@ pub struct Scale {
 /// strategy per chunk where ACT blends them (which is what Demo-SCORE's
 /// rollouts need to show the unreliable strategy failing).
 pub fn scale(task: &str, s: ScaleName) -> Scale {
-    let aloha = task == demo_score_sim::aloha::NAME;
-    let (policy, preset, steps, checkpoints, rollouts, eval_episodes) = match (s, aloha) {
-        (ScaleName::Smoke, false) => ("diffusion", "cpu", 3000, 2, 40, 40),
-        (ScaleName::Smoke, true) => ("diffusion", "resmlp", 200, 2, 4, 4),
-        (ScaleName::Quick, false) => ("diffusion", "cpu", 3000, 4, 60, 200),
-        (ScaleName::Cpu, false) => ("diffusion", "cpu", 6000, 4, 100, 200),
-        (ScaleName::Quick, true) => ("diffusion", "resmlp", 10_000, 4, 50, 50),
-        (ScaleName::Cpu, true) => ("diffusion", "resmlp", 20_000, 4, 100, 200),
+    #[derive(PartialEq)]
+    enum Kind {
+        Fast,
+        Aloha,
+        Square,
+    }
+    let kind = match task {
+        demo_score_sim::aloha::NAME => Kind::Aloha,
+        demo_score_sim::square::NAME => Kind::Square,
+        _ => Kind::Fast,
+    };
+    // Square steps robosuite through the bridge at about 90 steps/s on 2
+    // cores (ALOHA's built-in MuJoCo: thousands), so its `cpu` scale rolls
+    // out and evaluates half as many episodes as ALOHA's.
+    let (policy, preset, steps, checkpoints, rollouts, eval_episodes) = match (s, kind) {
+        (ScaleName::Smoke, Kind::Fast) => ("diffusion", "cpu", 3000, 2, 40, 40),
+        (ScaleName::Smoke, _) => ("diffusion", "resmlp", 200, 2, 4, 4),
+        (ScaleName::Quick, Kind::Fast) => ("diffusion", "cpu", 3000, 4, 60, 200),
+        (ScaleName::Cpu, Kind::Fast) => ("diffusion", "cpu", 6000, 4, 100, 200),
+        (ScaleName::Quick, _) => ("diffusion", "resmlp", 10_000, 4, 50, 50),
+        (ScaleName::Cpu, Kind::Aloha) => ("diffusion", "resmlp", 20_000, 4, 100, 200),
+        (ScaleName::Cpu, Kind::Square) => ("diffusion", "resmlp", 20_000, 4, 50, 100),
         (ScaleName::Paper, _) => ("diffusion", "paper", 50_000, 4, 100, 256),
     };
     Scale {
@@ -742,5 +756,7 @@ mod tests {
             ("diffusion", "resmlp", 20_000)
         );
         assert_eq!(scale("gap-reach", ScaleName::Quick).policy, "diffusion");
+        let square = scale("square", ScaleName::Cpu);
+        assert_eq!((square.preset, square.rollouts), ("resmlp", 50));
     }
 }

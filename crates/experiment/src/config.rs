@@ -207,10 +207,14 @@ impl PipelineConfig {
     /// and `[curate]` names none (a dataset without `observation.state` has
     /// nothing else to read by default).
     pub fn curate_config(&self) -> CurateConfig {
-        let features = if self.curate.features.is_empty() {
-            self.obs.clone()
-        } else {
+        let features = if !self.curate.features.is_empty() {
             self.curate.features.clone()
+        } else if self.obs.is_empty() && self.task == demo_score_sim::square::NAME {
+            // Square's observation has no `observation.state`: the classifiers
+            // read what the policy reads.
+            self.obs_keys()
+        } else {
+            self.obs.clone()
         };
         CurateConfig {
             seed: self.seed,
@@ -223,6 +227,13 @@ impl PipelineConfig {
     pub fn obs_keys(&self) -> Vec<String> {
         if !self.obs.is_empty() {
             return self.obs.clone();
+        }
+        if self.task == demo_score_sim::square::NAME {
+            return demo_score_sim::square::spec()
+                .observation
+                .iter()
+                .map(|(k, _)| k.to_string())
+                .collect();
         }
         let mut keys = vec![demo_score_data::keys::STATE.to_string()];
         if self.task == demo_score_sim::aloha::NAME {
@@ -328,5 +339,41 @@ mod tests {
         ] {
             assert!(bad.validate().unwrap_err().is_bad_input());
         }
+    }
+
+    #[test]
+    fn each_task_reads_its_own_observation_and_an_explicit_list_wins() {
+        let square = PipelineConfig {
+            task: demo_score_sim::square::NAME.into(),
+            ..Default::default()
+        };
+        let keys = square.obs_keys();
+        assert_eq!(keys.len(), 4);
+        assert!(keys.iter().all(|k| k.starts_with("observation.")));
+        assert!(!keys.contains(&demo_score_data::keys::STATE.to_string()));
+        assert_eq!(square.curate_config().features, keys);
+
+        let aloha = PipelineConfig {
+            task: demo_score_sim::aloha::NAME.into(),
+            ..Default::default()
+        };
+        assert_eq!(
+            aloha.obs_keys(),
+            vec![
+                demo_score_data::keys::STATE.to_string(),
+                demo_score_data::keys::ENVIRONMENT_STATE.to_string()
+            ]
+        );
+        assert!(
+            aloha.curate_config().features.is_empty(),
+            "curate's own default"
+        );
+
+        let mine = PipelineConfig {
+            obs: vec!["observation.object".into()],
+            ..square
+        };
+        assert_eq!(mine.obs_keys(), mine.obs);
+        assert_eq!(mine.curate_config().features, mine.obs);
     }
 }
