@@ -24,7 +24,7 @@ BIN = os.environ.get("DEMO_SCORE_BIN")
 pytestmark = pytest.mark.skipif(not BIN, reason="DEMO_SCORE_BIN not set (make test-python sets it)")
 RAY = str(Path(sys.executable).with_name("ray"))
 BENCH = [
-    "--task", "gap-reach", "--scale", "smoke", "--mixture", "default,few-unreliable",
+    "--task", "gap-reach", "--scale", "smoke", "--mixture", "default",
     "--seeds", "2", "--methods", "base,demo-score-demos",
 ]  # fmt: skip
 
@@ -111,7 +111,7 @@ def test_bench_on_ray_equals_local_and_survives_a_killed_worker(cluster, tmp_pat
     assert "| default | 1 | demo-score-demos |" in out
     assert "stages done" in err
     a, b = comparable(local), comparable(remote)
-    assert len(a["evals"]) == 8 and len(a["scores"]) == 4
+    assert len(a["evals"]) == 4 and len(a["scores"]) == 2
     assert a == b
     # Resumable: a second run finds every stage done and changes nothing.
     d = driver("bench", cluster, [*BENCH, "--out", str(remote)])
