@@ -32,8 +32,14 @@ KEYS = {
 
 def make(horizon=400, control_freq=20):
     os.environ.setdefault("MUJOCO_GL", "disable")
+    import logging
+
     import gymnasium as gym
     import robosuite
+
+    # robosuite logs its controller config at INFO and WARNING every time an
+    # env is made (one per worker): keep a run's log for its errors.
+    logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
     from robosuite.controllers import load_composite_controller_config
 
     class Square(gym.Env):
