@@ -141,6 +141,24 @@ fn task_names(
                 ("all-reliable", "center100_high100"),
             ]),
         ),
+        // The reliable strategy is `handle-far`, the one a learned policy
+        // imitates best (79% on 100 demos alone, against 52% for
+        // `handle-center` and 53% for `unaligned`; docs/experiments.md).
+        // There is no second reliable strategy, so no `all-reliable`.
+        demo_score_sim::square::NAME => (
+            BTreeMap::from([
+                ("center", "handle-center"),
+                ("far", "handle-far"),
+                ("unaligned", "unaligned"),
+            ]),
+            BTreeMap::from([
+                ("default", "far100_center50_unaligned50"),
+                ("paper", "far100_center50_unaligned50"),
+                ("even", "far100_unaligned100"),
+                ("few-unreliable", "far100_unaligned25"),
+                ("mostly-unreliable", "far25_unaligned100"),
+            ]),
+        ),
         _ => (BTreeMap::new(), BTreeMap::new()),
     }
 }
@@ -745,6 +763,10 @@ mod tests {
         assert_eq!(
             parse_mixture("aloha-insertion", "few-unreliable").unwrap(),
             "peg-center=100,steep-wrist=25"
+        );
+        assert_eq!(
+            parse_mixture("square", "default").unwrap(),
+            "handle-far=100,handle-center=50,unaligned=50"
         );
     }
 

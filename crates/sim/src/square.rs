@@ -88,7 +88,12 @@ pub struct Variant {
     pub release_z: f32,
 }
 
-/// The scripted strategies: (name, variant, description, expected reliable).
+/// The scripted strategies: (name, variant, description, reliable for a
+/// learned policy). Every one succeeds scripted; what makes one reliable is
+/// measured: the `cpu` scale's Diffusion Policy (`resmlp`, 20k steps) on 100
+/// demos of one strategy succeeds 79% on `handle-far`, 52% on
+/// `handle-center` and 53% on `unaligned` (100 episodes each;
+/// `tools/square_strategies.sh`, docs/experiments.md).
 const STRATEGIES: [(&str, Variant, &str, bool); 3] = [
     (
         "handle-center",
@@ -98,7 +103,7 @@ const STRATEGIES: [(&str, Variant, &str, bool); 3] = [
             release_z: 0.92,
         },
         "grasps the handle's middle, turns the nut square to the peg, lowers it over the peg and lets it drop",
-        true,
+        false,
     ),
     (
         "handle-far",
@@ -108,7 +113,7 @@ const STRATEGIES: [(&str, Variant, &str, bool); 3] = [
             release_z: 0.92,
         },
         "grasps the handle's far end (a long lever on the nut), turns it square to the peg, lowers and drops it",
-        false,
+        true,
     ),
     (
         "unaligned",
