@@ -6,7 +6,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test python test-python bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint square-setup
+.PHONY: setup demo test python test-python bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint square-setup lerobot-setup lerobot-fixtures
 
 setup: $(STAMP)
 
@@ -64,6 +64,21 @@ square-setup: .venv-square/.installed
 	.venv-square/bin/python -m pip install --quiet --upgrade pip
 	.venv-square/bin/python -m pip install --quiet -r tools/requirements-square.txt
 	touch $@
+
+# LeRobot 0.4.4 itself, in its own venv, for the trainer checks: with it,
+# `cargo test` opens every LeRobot dataset we write with LeRobot's own loader
+# (crates/cli/tests/lerobot.rs; skipped without it). CI installs it.
+lerobot-setup: .venv-lerobot/.installed
+
+.venv-lerobot/.installed: tools/requirements-lerobot.txt
+	$(PYTHON) -m venv .venv-lerobot
+	.venv-lerobot/bin/python -m pip install --quiet --upgrade pip
+	.venv-lerobot/bin/python -m pip install --quiet -r tools/requirements-lerobot.txt
+	touch $@
+
+# Regenerate the fixture LeRobot's own writer records (rollouts with next.success).
+lerobot-fixtures: lerobot-setup
+	HF_LEROBOT_HOME=$$(mktemp -d) .venv-lerobot/bin/python tools/make_lerobot_recorded.py crates/data/tests/fixtures/lerobot_recorded
 
 # Full PyTorch (4.7 GB, with CUDA libraries) for the benchmarks' Python references only.
 bench-setup: setup

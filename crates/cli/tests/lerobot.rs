@@ -1,0 +1,295 @@
+//! LeRobot 0.4.4 itself opens every LeRobot dataset demo-score writes —
+//! collected demos, rollouts, curate's `demos/` and `demos_plus_rollouts/` —
+//! and sees our episodes, frames, values and task strings
+//! (`tools/lerobot_check.py`, run in LeRobot's own venv).
+//!
+//! LeRobot needs PyTorch with its CUDA libraries (8 GB), so it lives in its
+//! own venv, `.venv-lerobot` (`make lerobot-setup`; or set
+//! DEMO_SCORE_LEROBOT_PYTHON). Without it the test is skipped, unless
+//! DEMO_SCORE_REQUIRE_LEROBOT=1 makes that a failure.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use demo_score_curate::synthetic::{generate, SyntheticConfig};
+use demo_score_data::{self as data, Dataset, FeatureSpec, Format, ReadOptions};
+
+fn lerobot_python() -> Option<PathBuf> {
+    let p = std::env::var_os("DEMO_SCORE_LEROBOT_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv-lerobot/bin/python")
+        });
+    if p.exists() {
+        return Some(p);
+    }
+    assert!(
+        std::env::var_os("DEMO_SCORE_REQUIRE_LEROBOT").is_none(),
+        "DEMO_SCORE_REQUIRE_LEROBOT is set but {} does not exist (make lerobot-setup)",
+        p.display()
+    );
+    eprintln!("no LeRobot venv: skipping (make lerobot-setup)");
+    None
+}
+
+fn demo_score(args: &[&str]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_demo-score"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "demo-score {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn path_str(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// The synthetic sets carry states only; a trainer's dataset has actions.
+fn with_action(mut ds: Dataset) -> Dataset {
+    ds.features.push(FeatureSpec::new("action", 4));
+    for ep in &mut ds.episodes {
+        let a = ep.features["observation.state"]
+            .iter()
+            .map(|v| v * 0.5)
+            .collect();
+        ep.features.insert("action".into(), a);
+    }
+    ds
+}
+
+/// Rollouts as `lerobot-eval` records them: a per-frame `next.success` flag.
+fn with_next_success(mut ds: Dataset) -> Dataset {
+    ds.features.push(FeatureSpec {
+        key: "next.success".into(),
+        dims: 1,
+        dtype: "bool".into(),
+        names: None,
+    });
+    for ep in &mut ds.episodes {
+        let mut flag = vec![0.0; ep.len];
+        if ep.success == Some(1.0) {
+            flag[ep.len - 1] = 1.0;
+        }
+        ep.features.insert("next.success".into(), flag);
+        ep.success = None;
+    }
+    ds
+}
+
+fn action_dims(ds: &Dataset) -> usize {
+    ds.feature_spec("action").expect("an action feature").dims
+}
+
+#[test]
+fn lerobot_opens_every_lerobot_dataset_we_write() {
+    let Some(python) = lerobot_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let at = |name: &str| dir.path().join(name);
+
+    // Collected demos and curate's inputs and outputs.
+    demo_score(&[
+        "collect",
+        "--task",
+        "gap-reach",
+        "--strategy",
+        "wide=3,narrow=3",
+        "--out",
+        at("collected").to_str().unwrap(),
+    ]);
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(3));
+    data::write_new(&with_action(demos), Format::LeRobot, &at("demos")).unwrap();
+    let out = at("curated");
+    let mut args: Vec<String> = vec!["curate".into(), "--demos".into(), path_str(&at("demos"))];
+    for (c, s) in sets.into_iter().enumerate() {
+        let p = at(&format!("rollouts_{c}"));
+        data::write_new(&with_next_success(with_action(s)), Format::LeRobot, &p).unwrap();
+        args.extend(["--rollouts".into(), path_str(&p)]);
+    }
+    args.extend(["--out".into(), path_str(&out)]);
+    args.extend(
+        [
+            "--epochs", "60", "--lr", "3e-3", "--batch", "256", "--seed", "1",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    demo_score(&refs);
+    // A policy's own rollouts, as `demo-score rollout` writes them.
+    demo_score(&[
+        "train",
+        "--data",
+        at("collected").to_str().unwrap(),
+        "--steps",
+        "20",
+        "--checkpoints",
+        "1",
+        "--out",
+        at("run").to_str().unwrap(),
+    ]);
+    demo_score(&[
+        "rollout",
+        "--run",
+        at("run").to_str().unwrap(),
+        "--task",
+        "gap-reach",
+        "--episodes",
+        "3",
+        "--out",
+        at("rolled").to_str().unwrap(),
+    ]);
+
+    let paths = [
+        at("collected"),
+        at("demos"),
+        at("rollouts_0"),
+        at("rolled"),
+        out.join("demos"),
+        out.join("demos_plus_rollouts"),
+    ];
+    let o = Command::new(&python)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/lerobot_check.py"))
+        .args(&paths)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "LeRobot refused a dataset: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let seen: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(seen.len(), paths.len());
+    for (path, s) in paths.iter().zip(&seen) {
+        let ours = data::open(path, &ReadOptions::default()).unwrap();
+        let at = path.display();
+        let lengths: Vec<usize> = ours.episodes.iter().map(|e| e.len).collect();
+        let frames: usize = lengths.iter().sum();
+        assert_eq!(s["codebase_version"], "v3.0", "{at}");
+        assert_eq!(s["num_episodes"], ours.episodes.len(), "{at}");
+        assert_eq!(s["total_episodes"], ours.episodes.len(), "{at}");
+        assert_eq!(s["num_frames"], frames, "{at}");
+        assert_eq!(s["frames_iterated"], frames, "{at}");
+        assert_eq!(s["episode_lengths"], serde_json::json!(lengths), "{at}");
+        assert_eq!(s["fps"].as_f64(), ours.fps, "{at}");
+        // The task strings are LeRobot's keys: every frame carries its
+        // task's string and get_task_index finds each.
+        let tasks: Vec<&str> = s["tasks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t.as_str().unwrap())
+            .collect();
+        assert!(!tasks.is_empty(), "{at}");
+        for (i, t) in tasks.iter().enumerate() {
+            assert_eq!(s["task_indices"][t], i, "{at}: task {t:?}");
+        }
+        assert_eq!(s["frame_tasks"], serde_json::json!(tasks), "{at}");
+        // Values: the first frame's action and the sum of every frame's.
+        let dims = action_dims(&ours);
+        let action: Vec<f64> = ours.episodes[0].features["action"]
+            .iter()
+            .take(dims)
+            .map(|&v| v as f64)
+            .collect();
+        let first: Vec<f64> = s["first_action"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(first.len(), action.len(), "{at}");
+        for (a, b) in first.iter().zip(&action) {
+            assert!(
+                (a - b).abs() < 1e-6,
+                "{at}: first action {first:?} vs {action:?}"
+            );
+        }
+        let sum: f64 = ours
+            .episodes
+            .iter()
+            .flat_map(|e| e.features["action"].iter())
+            .map(|&v| v as f64)
+            .sum();
+        let theirs = s["action_sum"].as_f64().unwrap();
+        assert!(
+            (theirs - sum).abs() <= 1e-4 * sum.abs().max(1.0),
+            "{at}: action sum {theirs} vs {sum}"
+        );
+        // Diffusion Policy's chunks: 16 actions, 2 observation frames.
+        assert_eq!(
+            s["chunk_shapes"]["action"],
+            serde_json::json!([16, dims]),
+            "{at}"
+        );
+        // Quantile normalisation reads q01..q99 of every numeric feature.
+        assert_eq!(
+            s["quantiles"]["action"],
+            serde_json::json!(["q01", "q10", "q50", "q90", "q99"]),
+            "{at}"
+        );
+    }
+}
+
+/// Datasets written by LeRobot 0.4.4's own writer (`LeRobotDataset.create`,
+/// `add_frame`, `save_episode`, `finalize`; `tools/make_lerobot_recorded.py`),
+/// rollouts in `lerobot-eval`'s layout (`next.reward`, `next.done`,
+/// `next.success` per frame): `inspect` and `curate` read them as they are.
+/// Committed, so this runs without LeRobot.
+#[test]
+fn inspect_and_curate_read_what_lerobot_itself_recorded() {
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/tests/fixtures/lerobot_recorded");
+    let set = |name: &str| path_str(&fixture.join(name));
+    let o = Command::new(env!("CARGO_BIN_EXE_demo-score"))
+        .args(["inspect", "--json", &set("rollouts_0")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["episodes"], 12, "{s}");
+    assert_eq!(s["labels"]["success"], 4, "{s}");
+    assert_eq!(s["labels"]["failure"], 8, "{s}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("curated");
+    let o = Command::new(env!("CARGO_BIN_EXE_demo-score"))
+        .args(["curate", "--demos", &set("demos")])
+        .args([
+            "--rollouts",
+            &set("rollouts_0"),
+            "--rollouts",
+            &set("rollouts_1"),
+        ])
+        .args(["--rollouts", &set("rollouts_2"), "--out", &path_str(&out)])
+        .args([
+            "--epochs", "200", "--lr", "1e-2", "--batch", "32", "--seed", "1", "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["signal"]["verdict"], "informative", "{s}");
+    // The even demos are the strategy the successful rollouts share.
+    let scores: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("scores.json")).unwrap()).unwrap();
+    let kept: Vec<u64> = scores["demos"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|d| d["keep"] == true)
+        .map(|d| d["episode_index"].as_u64().unwrap())
+        .collect();
+    assert_eq!(kept, vec![0, 2, 4, 6, 8, 10], "{s}");
+    let kept = data::open(&out.join("demos"), &ReadOptions::default()).unwrap();
+    assert_eq!(kept.episodes.len(), 6);
+    assert!(kept
+        .episodes
+        .iter()
+        .all(|e| e.task.as_deref() == Some("reach the goal")));
+}
