@@ -65,15 +65,17 @@ square-setup: .venv-square/.installed
 	.venv-square/bin/python -m pip install --quiet -r tools/requirements-square.txt
 	touch $@
 
-# LeRobot 0.4.4 itself, in its own venv, for the trainer checks: with it,
-# `cargo test` opens every LeRobot dataset we write with LeRobot's own loader
-# (crates/cli/tests/lerobot.rs; skipped without it). CI installs it.
+# LeRobot 0.4.4 and robomimic 0.3.0 themselves, in their own venv, for the
+# trainer checks: with it, `cargo test` opens every LeRobot dataset and
+# robomimic file we write with those libraries' own loaders
+# (crates/cli/tests/trainers.rs; skipped without it). CI installs it.
 lerobot-setup: .venv-lerobot/.installed
 
-.venv-lerobot/.installed: tools/requirements-lerobot.txt
+.venv-lerobot/.installed: tools/requirements-lerobot.txt tools/requirements-robomimic.txt
 	$(PYTHON) -m venv .venv-lerobot
 	.venv-lerobot/bin/python -m pip install --quiet --upgrade pip
 	.venv-lerobot/bin/python -m pip install --quiet -r tools/requirements-lerobot.txt
+	.venv-lerobot/bin/python -m pip install --quiet --no-deps -r tools/requirements-robomimic.txt
 	touch $@
 
 # Regenerate the fixture LeRobot's own writer records (rollouts with next.success).

@@ -169,7 +169,8 @@ const SCALARS: [&str; 2] = ["rewards", "dones"];
 
 /// Write a new robomimic file from in-memory episodes (demos renumbered
 /// 0..K−1), with what robomimic's loaders expect beside the features:
-/// 1-D `rewards` and `dones`, and `next_obs/*`.
+/// 1-D `rewards` and `dones` (made when the episodes carry none), and
+/// `next_obs/*`.
 pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
     let file = h5::create(out).map_err(h5err(format!("creating {}", out.display())))?;
     let data = file
@@ -217,6 +218,16 @@ pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
                 *last = 1.0;
             }
             h5::write_numeric(&demo, "dones", &dones, ep.len, 1, "int64", true)?;
+        }
+        // `rewards`: robomimic's sparse task reward, 1 at the last step of a
+        // successful episode (its SequenceDataset reads it for every
+        // algorithm); 0 throughout when the outcome is unknown or a failure.
+        if ds.feature_spec("rewards").is_none() {
+            let mut rewards = vec![0f32; ep.len];
+            if let (Some(last), Some(s)) = (rewards.last_mut(), ep.success) {
+                *last = if s >= 0.5 { 1.0 } else { 0.0 };
+            }
+            h5::write_numeric(&demo, "rewards", &rewards, ep.len, 1, "float64", true)?;
         }
         h5::write_number_attr(&demo, "num_samples", ep.len as i64)?;
         h5::write_episode_labels(&demo, ep)?;

@@ -1,12 +1,15 @@
-//! LeRobot 0.4.4 itself opens every LeRobot dataset demo-score writes —
-//! collected demos, rollouts, curate's `demos/` and `demos_plus_rollouts/` —
-//! and sees our episodes, frames, values and task strings
-//! (`tools/lerobot_check.py`, run in LeRobot's own venv).
+//! The trainers' own loaders on what demo-score writes. LeRobot 0.4.4 opens
+//! every LeRobot dataset — collected demos, rollouts, curate's `demos/` and
+//! `demos_plus_rollouts/` — and sees our episodes, frames, values and task
+//! strings (`tools/lerobot_check.py`); robomimic 0.3.0's `SequenceDataset`
+//! reads our HDF5 files as BC-RNN and IQL do, and its filter key selects
+//! exactly the kept demos (`tools/robomimic_check.py`).
 //!
-//! LeRobot needs PyTorch with its CUDA libraries (8 GB), so it lives in its
+//! Both need PyTorch with its CUDA libraries (8 GB), so they live in their
 //! own venv, `.venv-lerobot` (`make lerobot-setup`; or set
-//! DEMO_SCORE_LEROBOT_PYTHON). Without it the test is skipped, unless
-//! DEMO_SCORE_REQUIRE_LEROBOT=1 makes that a failure.
+//! DEMO_SCORE_LEROBOT_PYTHON). Without it those tests are skipped, unless
+//! DEMO_SCORE_REQUIRE_LEROBOT=1 makes that a failure. The LeRobot-recorded
+//! fixture test needs neither.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -84,6 +87,136 @@ fn action_dims(ds: &Dataset) -> usize {
     ds.feature_spec("action").expect("an action feature").dims
 }
 
+/// The synthetic sets in robomimic's keys: `obs/state`, `actions`.
+fn as_robomimic(mut ds: Dataset) -> Dataset {
+    for ep in &mut ds.episodes {
+        let s = ep.features.remove("observation.state").unwrap();
+        ep.features
+            .insert("actions".into(), s.iter().map(|v| v * 0.5).collect());
+        ep.features.insert("obs/state".into(), s);
+    }
+    ds.features = vec![
+        FeatureSpec::new("actions", 4),
+        FeatureSpec::new("obs/state", 4),
+    ];
+    ds
+}
+
+fn trainer_check(python: &Path, script: &str, args: &[String]) -> Vec<serde_json::Value> {
+    let o = Command::new(python)
+        .arg(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../tools")
+                .join(script),
+        )
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{script} refused a dataset: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let seen: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(seen.len(), args.len());
+    seen
+}
+
+#[test]
+fn robomimic_reads_our_files_and_its_filter_key_selects_the_kept_demos() {
+    let Some(python) = lerobot_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let at = |name: &str| dir.path().join(name);
+    demo_score(&[
+        "collect",
+        "--task",
+        "gap-reach",
+        "--strategy",
+        "wide=3,narrow=3",
+        "--format",
+        "robomimic",
+        "--out",
+        at("collected.hdf5").to_str().unwrap(),
+    ]);
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(3));
+    data::write_new(&as_robomimic(demos), Format::Robomimic, &at("demos.hdf5")).unwrap();
+    let out = at("curated");
+    let mut args: Vec<String> = vec![
+        "curate".into(),
+        "--demos".into(),
+        path_str(&at("demos.hdf5")),
+    ];
+    for (c, s) in sets.into_iter().enumerate() {
+        let p = at(&format!("rollouts_{c}.hdf5"));
+        data::write_new(&as_robomimic(s), Format::Robomimic, &p).unwrap();
+        args.extend(["--rollouts".into(), path_str(&p)]);
+    }
+    args.extend([
+        "--out".into(),
+        path_str(&out),
+        "--features".into(),
+        "obs/state".into(),
+    ]);
+    args.extend(
+        [
+            "--epochs", "60", "--lr", "3e-3", "--batch", "256", "--seed", "1",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    demo_score(&refs);
+
+    let kept_copy = out.join("demos/demos.hdf5");
+    let masked = format!("{}:demo_score", path_str(&out.join("masked/demos.hdf5")));
+    let files = [
+        path_str(&at("collected.hdf5")),
+        path_str(&kept_copy),
+        masked,
+    ];
+    let seen = trainer_check(&python, "robomimic_check.py", &files);
+    let collected = data::open(&at("collected.hdf5"), &ReadOptions::default()).unwrap();
+    let kept = data::open(&kept_copy, &ReadOptions::default()).unwrap();
+    assert_eq!(seen[0]["env_name"], "gap-reach", "collect names its env");
+    for (s, ours) in [(&seen[0], &collected), (&seen[1], &kept), (&seen[2], &kept)] {
+        for cache in ["None", "low_dim"] {
+            let r = &s[cache];
+            // One padded sequence per frame, as robomimic samples them.
+            assert_eq!(r["samples"], ours.num_frames(), "{s}");
+            assert_eq!(
+                r["demos"].as_array().unwrap().len(),
+                ours.episodes.len(),
+                "{s}"
+            );
+            let dims = ours.feature_spec("actions").unwrap().dims;
+            let shape = &r["shapes"][0];
+            assert_eq!(r["shapes"].as_array().unwrap().len(), 1, "{s}");
+            assert_eq!(shape["actions"], serde_json::json!([10, dims]), "{s}");
+            assert_eq!(
+                shape["rewards"],
+                serde_json::json!([10]),
+                "1-D rewards: {s}"
+            );
+            assert_eq!(shape["dones"], serde_json::json!([10]), "{s}");
+            assert_eq!(
+                shape["next_obs"], shape["obs"],
+                "next_obs/ as IQL reads it: {s}"
+            );
+        }
+    }
+    // The filter key selects the same demos as the kept copy holds.
+    assert!(kept.episodes.len() < 60, "curation dropped some demos");
+    let sum = |s: &serde_json::Value| s["None"]["first_action_sum"].as_f64().unwrap();
+    assert!(
+        (sum(&seen[1]) - sum(&seen[2])).abs() < 1e-6,
+        "{} vs {}",
+        seen[1],
+        seen[2]
+    );
+}
+
 #[test]
 fn lerobot_opens_every_lerobot_dataset_we_write() {
     let Some(python) = lerobot_python() else {
@@ -153,18 +286,8 @@ fn lerobot_opens_every_lerobot_dataset_we_write() {
         out.join("demos"),
         out.join("demos_plus_rollouts"),
     ];
-    let o = Command::new(&python)
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/lerobot_check.py"))
-        .args(&paths)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "LeRobot refused a dataset: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let seen: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(seen.len(), paths.len());
+    let args: Vec<String> = paths.iter().map(|p| path_str(p)).collect();
+    let seen = trainer_check(&python, "lerobot_check.py", &args);
     for (path, s) in paths.iter().zip(&seen) {
         let ours = data::open(path, &ReadOptions::default()).unwrap();
         let at = path.display();
