@@ -8,7 +8,11 @@ Per dataset, with lerobot 0.4.4's own classes (`make lerobot-setup` installs it)
   normalisation reads);
 - `LeRobotDataset` with `delta_timestamps` as Diffusion Policy trains (2 observation frames,
   16 action frames), iterated whole through a torch DataLoader: every frame's `task` string,
-  episode index and chunk shapes, and the sums a caller compares with its own reading.
+  episode index and chunk shapes, and the sums a caller compares with its own reading;
+- the two LeRobot dataset linters: `lelint check` (lerobot-lint 0.1.1), whose format findings
+  (timestamps, frame drops, fps, task strings, video lengths) are reported apart from its
+  kinematic ones (jitter, joints that never move: what the data is, not how it is written),
+  and `lerobot-doctor` (0.2.0), whose per-check severities are reported.
 
 Exits 1 naming the dataset when LeRobot refuses one. Nothing is written into the datasets
 (LeRobot may cache under HF_LEROBOT_HOME, which this script points at a temporary folder).
@@ -76,13 +80,45 @@ def check(root: Path) -> dict:
     }
 
 
+# lerobot-lint's checks of how a dataset is written, not of the motion in it.
+LINT_FORMAT_CHECKS = {"TIMESTAMP_NON_MONOTONIC", "FRAME_DROPS", "FPS_MISMATCH", "MISSING_TASK", "VIDEO_LENGTH_MISMATCH"}
+
+
+def lint(root: Path) -> dict:
+    import subprocess
+
+    bin_dir = Path(sys.executable).parent
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "lint.json"
+        subprocess.run(
+            [bin_dir / "lelint", "check", str(root), "--no-video", "--json", str(report)],
+            capture_output=True,
+            check=False,
+        )
+        findings = json.loads(report.read_text())["findings"]
+        doctor = subprocess.run(
+            [bin_dir / "lerobot-doctor", str(root), "--json"], capture_output=True, text=True, check=False
+        )
+    checks = json.loads(doctor.stdout)["checks"]
+    return {
+        "lint_format_findings": [
+            f"{f['severity']} {f['check']}: {f['message']}"
+            for f in findings
+            if f["check"] in LINT_FORMAT_CHECKS and f["severity"] != "info"
+        ],
+        "lint_crashed_checks": sorted({f["check"] for f in findings if f["check"].endswith("_CRASHED")}),
+        "lint_kinematic_findings": sum(1 for f in findings if f["check"] not in LINT_FORMAT_CHECKS),
+        "doctor": {c["name"]: c["severity"] for c in checks},
+    }
+
+
 def main() -> int:
     os.environ.setdefault("HF_LEROBOT_HOME", tempfile.mkdtemp(prefix="lerobot-home-"))
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     out = []
     for arg in sys.argv[1:]:
         try:
-            out.append(check(Path(arg)))
+            out.append({**check(Path(arg)), **lint(Path(arg))})
         except Exception as e:  # noqa: BLE001 - report which dataset LeRobot refused
             print(f"{arg}: LeRobot 0.4.4 refused it: {type(e).__name__}: {e}", file=sys.stderr)
             return 1

@@ -1,7 +1,8 @@
 //! The trainers' own loaders on what demo-score writes. LeRobot 0.4.4 opens
 //! every LeRobot dataset — collected demos, rollouts, curate's `demos/` and
 //! `demos_plus_rollouts/` — and sees our episodes, frames, values and task
-//! strings (`tools/lerobot_check.py`); robomimic 0.3.0's `SequenceDataset`
+//! strings, and its linters (lerobot-lint, lerobot-doctor) find no format
+//! errors (`tools/lerobot_check.py`); robomimic 0.3.0's `SequenceDataset`
 //! reads our HDF5 files as BC-RNN and IQL do, and its filter key selects
 //! exactly the kept demos (`tools/robomimic_check.py`).
 //!
@@ -350,6 +351,30 @@ fn lerobot_opens_every_lerobot_dataset_we_write() {
             serde_json::json!([16, dims]),
             "{at}"
         );
+        // The linters find nothing wrong with how it is written (their
+        // kinematic findings are about the motion: scripted joints that
+        // never move, synthetic jitter). lelint's two action-vs-state checks
+        // assume one action per state dimension and crash on gap-reach's 2-d
+        // actions and 4-d states.
+        assert_eq!(s["lint_format_findings"], serde_json::json!([]), "{at}");
+        for c in s["lint_crashed_checks"].as_array().unwrap() {
+            assert!(
+                [
+                    "ACTION_RANGE_MISMATCH_CRASHED",
+                    "ACTION_STATE_DIVERGENCE_CRASHED"
+                ]
+                .contains(&c.as_str().unwrap()),
+                "{at}: lelint crashed in {c}"
+            );
+        }
+        for check in [
+            "Metadata & Format Compliance",
+            "Temporal Consistency",
+            "Feature Consistency",
+            "Portability",
+        ] {
+            assert_eq!(s["doctor"][check], "PASS", "{at}: lerobot-doctor {check}");
+        }
         // Quantile normalisation reads q01..q99 of every numeric feature.
         assert_eq!(
             s["quantiles"]["action"],
