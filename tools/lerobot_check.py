@@ -1,6 +1,6 @@
 """Open LeRobot datasets with LeRobot itself, as a trainer does, and report what it sees.
 
-  .venv-lerobot/bin/python tools/lerobot_check.py DATASET [DATASET ...]   -> JSON list
+  .venv-lerobot/bin/python tools/lerobot_check.py DATASET ... [--lint DATASET ...]   -> JSON list
 
 Per dataset, with lerobot 0.4.4's own classes (`make lerobot-setup` installs it):
 - `LeRobotDatasetMetadata`: totals, fps, the task table (LeRobot keys it by the task string:
@@ -12,7 +12,8 @@ Per dataset, with lerobot 0.4.4's own classes (`make lerobot-setup` installs it)
 - the two LeRobot dataset linters: `lelint check` (lerobot-lint 0.1.1), whose format findings
   (timestamps, frame drops, fps, task strings, video lengths) are reported apart from its
   kinematic ones (jitter, joints that never move: what the data is, not how it is written),
-  and `lerobot-doctor` (0.2.0), whose per-check severities are reported.
+  and `lerobot-doctor` (0.2.0), whose per-check severities are reported: for the datasets
+  after `--lint` (each linter starts LeRobot afresh, several seconds a dataset).
 
 Exits 1 naming the dataset when LeRobot refuses one. Nothing is written into the datasets
 (LeRobot may cache under HF_LEROBOT_HOME, which this script points at a temporary folder).
@@ -115,10 +116,12 @@ def lint(root: Path) -> dict:
 def main() -> int:
     os.environ.setdefault("HF_LEROBOT_HOME", tempfile.mkdtemp(prefix="lerobot-home-"))
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    args = sys.argv[1:]
+    linted = set(args[args.index("--lint") + 1 :]) if "--lint" in args else set()
     out = []
-    for arg in sys.argv[1:]:
+    for arg in (a for a in args if a != "--lint"):
         try:
-            out.append({**check(Path(arg)), **lint(Path(arg))})
+            out.append({**check(Path(arg)), **(lint(Path(arg)) if arg in linted else {})})
         except Exception as e:  # noqa: BLE001 - report which dataset LeRobot refused
             print(f"{arg}: LeRobot 0.4.4 refused it: {type(e).__name__}: {e}", file=sys.stderr)
             return 1

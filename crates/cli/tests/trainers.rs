@@ -119,7 +119,7 @@ fn trainer_check(python: &Path, script: &str, args: &[String]) -> Vec<serde_json
         String::from_utf8_lossy(&o.stderr)
     );
     let seen: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(seen.len(), args.len());
+    assert_eq!(seen.len(), args.iter().filter(|a| *a != "--lint").count());
     seen
 }
 
@@ -280,14 +280,17 @@ fn lerobot_opens_every_lerobot_dataset_we_write() {
     ]);
 
     let paths = [
-        at("collected"),
         at("demos"),
         at("rollouts_0"),
-        at("rolled"),
         out.join("demos"),
+        at("collected"),
+        at("rolled"),
         out.join("demos_plus_rollouts"),
     ];
-    let args: Vec<String> = paths.iter().map(|p| path_str(p)).collect();
+    // Lint the three writers' outputs: collect's, rollout's and curate's copy.
+    let mut args: Vec<String> = paths[..3].iter().map(|p| path_str(p)).collect();
+    args.push("--lint".into());
+    args.extend(paths[3..].iter().map(|p| path_str(p)));
     let seen = trainer_check(&python, "lerobot_check.py", &args);
     for (path, s) in paths.iter().zip(&seen) {
         let ours = data::open(path, &ReadOptions::default()).unwrap();
@@ -351,11 +354,20 @@ fn lerobot_opens_every_lerobot_dataset_we_write() {
             serde_json::json!([16, dims]),
             "{at}"
         );
+        // Quantile normalisation reads q01..q99 of every numeric feature.
+        assert_eq!(
+            s["quantiles"]["action"],
+            serde_json::json!(["q01", "q10", "q50", "q90", "q99"]),
+            "{at}"
+        );
         // The linters find nothing wrong with how it is written (their
         // kinematic findings are about the motion: scripted joints that
         // never move, synthetic jitter). lelint's two action-vs-state checks
         // assume one action per state dimension and crash on gap-reach's 2-d
         // actions and 4-d states.
+        if s.get("lint_format_findings").is_none() {
+            continue;
+        }
         assert_eq!(s["lint_format_findings"], serde_json::json!([]), "{at}");
         for c in s["lint_crashed_checks"].as_array().unwrap() {
             assert!(
@@ -375,12 +387,6 @@ fn lerobot_opens_every_lerobot_dataset_we_write() {
         ] {
             assert_eq!(s["doctor"][check], "PASS", "{at}: lerobot-doctor {check}");
         }
-        // Quantile normalisation reads q01..q99 of every numeric feature.
-        assert_eq!(
-            s["quantiles"]["action"],
-            serde_json::json!(["q01", "q10", "q50", "q90", "q99"]),
-            "{at}"
-        );
     }
 }
 
