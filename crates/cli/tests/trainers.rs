@@ -172,16 +172,24 @@ fn robomimic_reads_our_files_and_its_filter_key_selects_the_kept_demos() {
 
     let kept_copy = out.join("demos/demos.hdf5");
     let masked = format!("{}:demo_score", path_str(&out.join("masked/demos.hdf5")));
+    let both = out.join("demos_plus_rollouts/demos.hdf5");
     let files = [
         path_str(&at("collected.hdf5")),
         path_str(&kept_copy),
         masked,
+        path_str(&both),
     ];
     let seen = trainer_check(&python, "robomimic_check.py", &files);
     let collected = data::open(&at("collected.hdf5"), &ReadOptions::default()).unwrap();
     let kept = data::open(&kept_copy, &ReadOptions::default()).unwrap();
+    let both = data::open(&both, &ReadOptions::default()).unwrap();
     assert_eq!(seen[0]["env_name"], "gap-reach", "collect names its env");
-    for (s, ours) in [(&seen[0], &collected), (&seen[1], &kept), (&seen[2], &kept)] {
+    for (s, ours) in [
+        (&seen[0], &collected),
+        (&seen[1], &kept),
+        (&seen[2], &kept),
+        (&seen[3], &both),
+    ] {
         for cache in ["None", "low_dim"] {
             let r = &s[cache];
             // One padded sequence per frame, as robomimic samples them.
