@@ -22,6 +22,7 @@ for the env's constructor. A task name may end in "?label": the same env
 under another name, with its own config.
 """
 
+import gc
 import importlib
 import json
 import struct
@@ -150,6 +151,12 @@ def main():
                 if envs[env_id] is not None:
                     envs[env_id].env.close()
                 envs[env_id] = None
+                # Environments hold reference cycles (robosuite's env, robots and
+                # controllers), which only the cycle collector frees, and it does
+                # not see the native memory behind them: without this each closed
+                # Square env left 120 MB behind, and a long run's worker was
+                # killed for memory.
+                gc.collect()
                 write_frame(stdout, b"D")
             else:
                 raise ValueError(f"unknown request {tag!r}")
