@@ -131,9 +131,9 @@ def main():
         try:
             if tag == b"M":
                 req = json.loads(body)
-                hosted = Hosted(make(req["env"], req.get("config") or {}), req.get("config") or {})
-                envs.append(hosted)
-                write_frame(stdout, b"K" + json.dumps(hosted.spec(len(envs) - 1)).encode())
+                # No local name for it: `D` must leave the list the only holder.
+                envs.append(Hosted(make(req["env"], req.get("config") or {}), req.get("config") or {}))
+                write_frame(stdout, b"K" + json.dumps(envs[-1].spec(len(envs) - 1)).encode())
             elif tag == b"R":
                 env_id, seed = struct.unpack("<IQ", body[:12])
                 obs, _ = envs[env_id].env.reset(seed=seed)

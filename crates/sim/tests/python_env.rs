@@ -110,3 +110,21 @@ fn a_killed_worker_fails_its_episodes_clearly() {
         .failure()
         .is_none());
 }
+
+#[test]
+fn a_closed_env_is_freed_even_inside_a_reference_cycle() {
+    // Each Reach here holds itself in a cycle, as robosuite's envs do; a
+    // worker that only dropped them grew by 120 MB a Square env.
+    let task = "python:gym_envs.reach:make?live";
+    set_config(task, kwargs(serde_json::json!({"count_live": true})));
+    for i in 0..5 {
+        let mut env = try_make_env(task).unwrap();
+        // gymnasium's Dict space orders its keys: goal, live, pos.
+        let obs = env.reset(i);
+        assert_eq!(
+            obs.0[1],
+            vec![1.0],
+            "env {i}: the closed ones are still alive"
+        );
+    }
+}
