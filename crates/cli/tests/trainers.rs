@@ -3,8 +3,9 @@
 //! `demos_plus_rollouts/` — and sees our episodes, frames, values and task
 //! strings, and its linters (lerobot-lint, lerobot-doctor) find no format
 //! errors (`tools/lerobot_check.py`); robomimic 0.3.0's `SequenceDataset`
-//! reads our HDF5 files as BC-RNN and IQL do, and its filter key selects
-//! exactly the kept demos (`tools/robomimic_check.py`).
+//! reads our HDF5 files as BC-RNN and IQL do, its filter key selects exactly
+//! the kept demos (`tools/robomimic_check.py`), and its trainer runs BC and
+//! IQL on them (`tools/robomimic_train_check.py`).
 //!
 //! Both need PyTorch with its CUDA libraries (8 GB), so they live in their
 //! own venv, `.venv-lerobot` (`make lerobot-setup`; or set
@@ -224,6 +225,21 @@ fn robomimic_reads_our_files_and_its_filter_key_selects_the_kept_demos() {
         seen[1],
         seen[2]
     );
+    // robomimic's own trainer: BC and IQL (which reads next_obs, rewards and
+    // dones) train on the kept demos through the filter key.
+    let masked = path_str(&out.join("masked/demos.hdf5"));
+    for algo in ["bc", "iql"] {
+        let o = Command::new(&python)
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/robomimic_train_check.py"))
+            .args([masked.as_str(), algo, "demo_score"])
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "robomimic {algo}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
 }
 
 #[test]
