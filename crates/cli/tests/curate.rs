@@ -1,12 +1,13 @@
 //! `demo-score curate` end to end on LeRobot and robomimic files.
 
 mod common;
+mod synthetic;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use demo_score_curate::synthetic::{generate, SyntheticConfig};
-use demo_score_data::{self as data, Dataset, FeatureSpec, Format, ReadOptions};
+use demo_score_data::{self as data, FeatureSpec, Format, ReadOptions};
 
 fn demo_score(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_demo-score"))
@@ -15,63 +16,8 @@ fn demo_score(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-/// Rollouts as `lerobot-eval` records them: a per-frame `next.success` flag.
-fn with_next_success(mut ds: Dataset) -> Dataset {
-    ds.features.push(FeatureSpec {
-        key: "next.success".into(),
-        dims: 1,
-        dtype: "bool".into(),
-        names: None,
-    });
-    for ep in &mut ds.episodes {
-        let mut flag = vec![0.0; ep.len];
-        if ep.success == Some(1.0) {
-            flag[ep.len - 1] = 1.0;
-        }
-        ep.features.insert("next.success".into(), flag);
-        ep.success = None;
-    }
-    ds
-}
-
 fn write_synthetic(dir: &Path, format: Format, seed: u64) -> (PathBuf, Vec<PathBuf>) {
-    let (mut demos, sets) = generate(&SyntheticConfig::two_strategies(seed));
-    let ext = if format == Format::Robomimic {
-        ".hdf5"
-    } else {
-        ""
-    };
-    let rename = |ds: &mut Dataset| {
-        if format == Format::Robomimic {
-            // robomimic keys: obs/<name>, and `actions` is required.
-            for ep in &mut ds.episodes {
-                let s = ep.features.remove("observation.state").unwrap();
-                ep.features
-                    .insert("actions".into(), s.iter().map(|v| v * 0.5).collect());
-                ep.features.insert("obs/state".into(), s);
-            }
-            ds.features = vec![
-                FeatureSpec::new("actions", 4),
-                FeatureSpec::new("obs/state", 4),
-            ];
-        }
-    };
-    rename(&mut demos);
-    let demos_path = dir.join(format!("demos{ext}"));
-    data::write_new(&demos, format, &demos_path).unwrap();
-    let mut paths = Vec::new();
-    for (c, mut s) in sets.into_iter().enumerate() {
-        rename(&mut s);
-        let s = if format == Format::LeRobot {
-            with_next_success(s)
-        } else {
-            s
-        };
-        let p = dir.join(format!("rollouts_{c}{ext}"));
-        data::write_new(&s, format, &p).unwrap();
-        paths.push(p);
-    }
-    (demos_path, paths)
+    synthetic::write_synthetic(dir, format, seed, false)
 }
 
 fn curate_args<'a>(
@@ -612,7 +558,7 @@ fn mixed_formats_name_features_per_source() {
         }
         s.features.push(FeatureSpec::new("action", 4));
         let p = dir.path().join(format!("rollouts_{c}"));
-        data::write_new(&with_next_success(s), Format::LeRobot, &p).unwrap();
+        data::write_new(&synthetic::with_next_success(s), Format::LeRobot, &p).unwrap();
         rollouts.push(p);
     }
     // Without names: the formats' defaults differ, and the error says how to name them.

@@ -16,8 +16,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use demo_score_curate::synthetic::{generate, SyntheticConfig};
-use demo_score_data::{self as data, Dataset, FeatureSpec, Format, ReadOptions};
+use demo_score_data::{self as data, Dataset, Format, ReadOptions};
+
+mod synthetic;
 
 fn lerobot_python() -> Option<PathBuf> {
     let p = std::env::var_os("DEMO_SCORE_LEROBOT_PYTHON")
@@ -53,67 +54,65 @@ fn path_str(p: &Path) -> String {
     p.display().to_string()
 }
 
-/// The synthetic sets carry states only; a trainer's dataset has actions.
-fn with_action(mut ds: Dataset) -> Dataset {
-    ds.features.push(FeatureSpec::new("action", 4));
-    for ep in &mut ds.episodes {
-        let a = ep.features["observation.state"]
-            .iter()
-            .map(|v| v * 0.5)
-            .collect();
-        ep.features.insert("action".into(), a);
-    }
-    ds
-}
-
-/// Rollouts as `lerobot-eval` records them: a per-frame `next.success` flag.
-fn with_next_success(mut ds: Dataset) -> Dataset {
-    ds.features.push(FeatureSpec {
-        key: "next.success".into(),
-        dims: 1,
-        dtype: "bool".into(),
-        names: None,
-    });
-    for ep in &mut ds.episodes {
-        let mut flag = vec![0.0; ep.len];
-        if ep.success == Some(1.0) {
-            flag[ep.len - 1] = 1.0;
-        }
-        ep.features.insert("next.success".into(), flag);
-        ep.success = None;
-    }
-    ds
-}
-
 fn action_dims(ds: &Dataset) -> usize {
     ds.feature_spec("action").expect("an action feature").dims
 }
 
-/// The synthetic sets in robomimic's keys: `obs/state`, `actions`.
-fn as_robomimic(mut ds: Dataset) -> Dataset {
-    for ep in &mut ds.episodes {
-        let s = ep.features.remove("observation.state").unwrap();
-        ep.features
-            .insert("actions".into(), s.iter().map(|v| v * 0.5).collect());
-        ep.features.insert("obs/state".into(), s);
+/// One of `tools/`'s trainer scripts, run by the trainers' Python.
+fn tool(python: &Path, script: &str) -> Command {
+    let mut c = Command::new(python);
+    c.arg(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tools")
+            .join(script),
+    );
+    c
+}
+
+/// `collect` 6 gap-reach demos to `collected{ext}`, and `curate` the
+/// synthetic demos and rollout sets (in `format`, LeRobot ones with actions)
+/// into `curated/`.
+fn collect_and_curate(dir: &Path, format: Format) {
+    let robomimic = format == Format::Robomimic;
+    let (ext, name) = if robomimic {
+        (".hdf5", "robomimic")
+    } else {
+        ("", "lerobot")
+    };
+    let collected = path_str(&dir.join(format!("collected{ext}")));
+    demo_score(&[
+        "collect",
+        "--task",
+        "gap-reach",
+        "--strategy",
+        "wide=3,narrow=3",
+        "--format",
+        name,
+        "--out",
+        &collected,
+    ]);
+    let (demos, sets) = synthetic::write_synthetic(dir, format, 3, true);
+    let mut args: Vec<String> = vec!["curate".into(), "--demos".into(), path_str(&demos)];
+    for p in &sets {
+        args.extend(["--rollouts".into(), path_str(p)]);
     }
-    ds.features = vec![
-        FeatureSpec::new("actions", 4),
-        FeatureSpec::new("obs/state", 4),
-    ];
-    ds
+    args.extend(["--out".into(), path_str(&dir.join("curated"))]);
+    if robomimic {
+        args.extend(["--features".into(), "obs/state".into()]);
+    }
+    args.extend(
+        [
+            "--epochs", "60", "--lr", "3e-3", "--batch", "256", "--seed", "1",
+        ]
+        .iter()
+        .map(|s| s.to_string()),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    demo_score(&refs);
 }
 
 fn trainer_check(python: &Path, script: &str, args: &[String]) -> Vec<serde_json::Value> {
-    let o = Command::new(python)
-        .arg(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../../tools")
-                .join(script),
-        )
-        .args(args)
-        .output()
-        .unwrap();
+    let o = tool(python, script).args(args).output().unwrap();
     assert!(
         o.status.success(),
         "{script} refused a dataset: {}",
@@ -131,45 +130,8 @@ fn robomimic_reads_our_files_and_its_filter_key_selects_the_kept_demos() {
     };
     let dir = tempfile::tempdir().unwrap();
     let at = |name: &str| dir.path().join(name);
-    demo_score(&[
-        "collect",
-        "--task",
-        "gap-reach",
-        "--strategy",
-        "wide=3,narrow=3",
-        "--format",
-        "robomimic",
-        "--out",
-        at("collected.hdf5").to_str().unwrap(),
-    ]);
-    let (demos, sets) = generate(&SyntheticConfig::two_strategies(3));
-    data::write_new(&as_robomimic(demos), Format::Robomimic, &at("demos.hdf5")).unwrap();
+    collect_and_curate(dir.path(), Format::Robomimic);
     let out = at("curated");
-    let mut args: Vec<String> = vec![
-        "curate".into(),
-        "--demos".into(),
-        path_str(&at("demos.hdf5")),
-    ];
-    for (c, s) in sets.into_iter().enumerate() {
-        let p = at(&format!("rollouts_{c}.hdf5"));
-        data::write_new(&as_robomimic(s), Format::Robomimic, &p).unwrap();
-        args.extend(["--rollouts".into(), path_str(&p)]);
-    }
-    args.extend([
-        "--out".into(),
-        path_str(&out),
-        "--features".into(),
-        "obs/state".into(),
-    ]);
-    args.extend(
-        [
-            "--epochs", "60", "--lr", "3e-3", "--batch", "256", "--seed", "1",
-        ]
-        .iter()
-        .map(|s| s.to_string()),
-    );
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    demo_score(&refs);
 
     let kept_copy = out.join("demos/demos.hdf5");
     let masked = format!("{}:demo_score", path_str(&out.join("masked/demos.hdf5")));
@@ -229,8 +191,7 @@ fn robomimic_reads_our_files_and_its_filter_key_selects_the_kept_demos() {
     // dones) train on the kept demos through the filter key.
     let masked = path_str(&out.join("masked/demos.hdf5"));
     for algo in ["bc", "iql"] {
-        let o = Command::new(&python)
-            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/robomimic_train_check.py"))
+        let o = tool(&python, "robomimic_train_check.py")
             .args([masked.as_str(), algo, "demo_score"])
             .output()
             .unwrap();
@@ -251,34 +212,8 @@ fn lerobot_opens_every_lerobot_dataset_we_write() {
     let at = |name: &str| dir.path().join(name);
 
     // Collected demos and curate's inputs and outputs.
-    demo_score(&[
-        "collect",
-        "--task",
-        "gap-reach",
-        "--strategy",
-        "wide=3,narrow=3",
-        "--out",
-        at("collected").to_str().unwrap(),
-    ]);
-    let (demos, sets) = generate(&SyntheticConfig::two_strategies(3));
-    data::write_new(&with_action(demos), Format::LeRobot, &at("demos")).unwrap();
+    collect_and_curate(dir.path(), Format::LeRobot);
     let out = at("curated");
-    let mut args: Vec<String> = vec!["curate".into(), "--demos".into(), path_str(&at("demos"))];
-    for (c, s) in sets.into_iter().enumerate() {
-        let p = at(&format!("rollouts_{c}"));
-        data::write_new(&with_next_success(with_action(s)), Format::LeRobot, &p).unwrap();
-        args.extend(["--rollouts".into(), path_str(&p)]);
-    }
-    args.extend(["--out".into(), path_str(&out)]);
-    args.extend(
-        [
-            "--epochs", "60", "--lr", "3e-3", "--batch", "256", "--seed", "1",
-        ]
-        .iter()
-        .map(|s| s.to_string()),
-    );
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    demo_score(&refs);
     // A policy's own rollouts, as `demo-score rollout` writes them.
     demo_score(&[
         "train",
