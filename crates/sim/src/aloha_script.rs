@@ -90,19 +90,12 @@ pub const STRATEGIES: [(&str, Variant, &str, bool); 5] = [
 
 /// The strategies as `demo-score tasks` lists them.
 pub fn strategies() -> Vec<StrategyInfo> {
-    STRATEGIES
-        .iter()
-        .map(|(name, _, description, reliable)| StrategyInfo {
-            name,
-            description,
-            reliable: *reliable,
-        })
-        .collect()
+    crate::strategy_infos(&STRATEGIES)
 }
 
-/// The variant of a strategy name.
+/// A strategy's variant, `None` for an unknown name.
 pub fn variant(strategy: &str) -> Option<Variant> {
-    STRATEGIES.iter().find(|s| s.0 == strategy).map(|s| s.1)
+    crate::strategy_variant(&STRATEGIES, strategy)
 }
 
 /// The end-effector (mocap) scene with the welds' torquescale set to 10.

@@ -137,6 +137,27 @@ pub struct StrategyInfo {
     pub reliable: bool,
 }
 
+/// A task's scripted strategies: (name, its script's parameters,
+/// description, reliable for a learned policy).
+pub(crate) type StrategyTable<V> = [(&'static str, V, &'static str, bool)];
+
+/// A strategy table as `demo-score tasks` lists it.
+pub(crate) fn strategy_infos<V>(table: &StrategyTable<V>) -> Vec<StrategyInfo> {
+    table
+        .iter()
+        .map(|&(name, _, description, reliable)| StrategyInfo {
+            name,
+            description,
+            reliable,
+        })
+        .collect()
+}
+
+/// The script parameters of a strategy name, `None` for an unknown one.
+pub(crate) fn strategy_variant<V: Copy>(table: &StrategyTable<V>, strategy: &str) -> Option<V> {
+    table.iter().find(|s| s.0 == strategy).map(|s| s.1)
+}
+
 /// Every task demo-score can simulate.
 pub fn tasks() -> Vec<TaskInfo> {
     let a = aloha::spec();

@@ -129,22 +129,12 @@ const STRATEGIES: [(&str, Variant, &str, bool); 3] = [
 
 /// The strategies as `demo-score tasks` lists them.
 pub fn strategies() -> Vec<StrategyInfo> {
-    STRATEGIES
-        .iter()
-        .map(|(name, _, description, reliable)| StrategyInfo {
-            name,
-            description,
-            reliable: *reliable,
-        })
-        .collect()
+    crate::strategy_infos(&STRATEGIES)
 }
 
 /// A strategy's variant, `None` for an unknown name.
 pub fn variant(strategy: &str) -> Option<Variant> {
-    STRATEGIES
-        .iter()
-        .find(|(n, ..)| *n == strategy)
-        .map(|(_, v, ..)| *v)
+    crate::strategy_variant(&STRATEGIES, strategy)
 }
 
 /// Rotate `v` by the unit quaternion `q` (x, y, z, w).
