@@ -203,18 +203,22 @@ impl PipelineConfig {
     }
 
     /// The curation config every variant starts from, seeded by the run.
-    /// Its classifiers read the policy's `obs` features when those are given
-    /// and `[curate]` names none (a dataset without `observation.state` has
-    /// nothing else to read by default).
+    /// Its classifiers read `[curate]`'s features when it names some, else
+    /// the policy's `obs` features when those are given or the task's own
+    /// observation has no `observation.state` (Square's), else curate's
+    /// default (`observation.state`).
     pub fn curate_config(&self) -> CurateConfig {
+        let policy_keys = self.obs_keys();
         let features = if !self.curate.features.is_empty() {
             self.curate.features.clone()
-        } else if self.obs.is_empty() && self.task == demo_score_sim::square::NAME {
-            // Square's observation has no `observation.state`: the classifiers
-            // read what the policy reads.
-            self.obs_keys()
+        } else if !self.obs.is_empty()
+            || !policy_keys
+                .iter()
+                .any(|k| k == demo_score_data::keys::STATE)
+        {
+            policy_keys
         } else {
-            self.obs.clone()
+            Vec::new()
         };
         CurateConfig {
             seed: self.seed,
