@@ -210,7 +210,6 @@ pub struct Scale {
 /// strategy per chunk where ACT blends them (which is what Demo-SCORE's
 /// rollouts need to show the unreliable strategy failing).
 pub fn scale(task: &str, s: ScaleName) -> Scale {
-    #[derive(PartialEq)]
     enum Kind {
         Fast,
         Aloha,
