@@ -3,8 +3,10 @@
 
   check_output.py lerobot PATH   -> JSON: rows, indices, column types (pyarrow)
   check_output.py mask FILE KEY  -> JSON: the filter key's dtype and names (h5py)
-  check_output.py act DIR N      -> JSON: ACT's loader reads (utils.py's get_norm_stats and
-                                    EpisodicDataset.__getitem__, numpy for torch, no cameras)
+  check_output.py act DIR N [CAM,...]
+                                 -> JSON: ACT's loader reads (utils.py's get_norm_stats and
+                                    EpisodicDataset.__getitem__, numpy for torch), with the
+                                    named cameras' images (ACT needs at least one to train)
 """
 import glob
 import json
@@ -56,7 +58,7 @@ def mask(path, key):
         print(json.dumps({"dtype": d.dtype.str, "names": [x.decode() for x in d[:]]}))
 
 
-def act(root, num_episodes):
+def act(root, num_episodes, camera_names=()):
     """The reads ACT's utils.py makes, in its order, with numpy for torch."""
     import h5py
     import numpy as np
@@ -76,17 +78,27 @@ def act(root, num_episodes):
         start_ts = episode_len // 2
         f["/observations/qpos"][start_ts]
         f["/observations/qvel"][start_ts]
+        image_dict = {c: f[f"/observations/images/{c}"][start_ts] for c in camera_names}
         rest = f["/action"][start_ts:]
-    print(json.dumps({
+    out = {
         "qpos_stack": list(qpos.shape), "action_stack": list(action.shape),
         "is_sim": is_sim, "actions_after_start": int(rest.shape[0]),
-    }))
+    }
+    if camera_names:
+        # np.stack over cameras, then 'k h w c -> k c h w' and / 255, as ACT does.
+        images = np.stack([image_dict[c] for c in camera_names], axis=0)
+        chw = np.einsum("khwc->kchw", images) / 255.0
+        out.update({
+            "image_dtype": str(images.dtype), "image_shape": list(chw.shape),
+            "image_min": float(chw.min()), "image_max": float(chw.max()),
+        })
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":
     if sys.argv[1] == "lerobot":
         lerobot(sys.argv[2])
     elif sys.argv[1] == "act":
-        act(sys.argv[2], int(sys.argv[3]))
+        act(sys.argv[2], int(sys.argv[3]), sys.argv[4].split(",") if len(sys.argv) > 4 else ())
     else:
         mask(sys.argv[2], sys.argv[3])

@@ -164,3 +164,127 @@ fn aloha_episodes_as_act_loads_them() {
         Some(20.0)
     );
 }
+
+/// Whether this machine renders offscreen; without EGL a camera test is
+/// skipped, unless DEMO_SCORE_REQUIRE_EGL is set (CI installs Mesa's EGL).
+fn egl_missing(stderr: &str) -> bool {
+    let missing = stderr.contains("offscreen rendering needs EGL");
+    if missing {
+        assert!(
+            std::env::var_os("DEMO_SCORE_REQUIRE_EGL").is_none(),
+            "DEMO_SCORE_REQUIRE_EGL is set but rendering failed: {stderr}"
+        );
+        eprintln!("skipped: no EGL on this machine ({stderr})");
+    }
+    missing
+}
+
+/// `collect --cameras`: ALOHA episodes with camera images that ACT's
+/// loader reads (tools/check_output.py act with a camera) and that equal
+/// MuJoCo's own Python renderer pixel for pixel (tools/render_parity.py);
+/// bad camera requests are refused up front.
+#[test]
+fn aloha_camera_images_as_act_and_mujoco_render_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("aloha");
+    let o = demo_score(&[
+        "collect",
+        "--task",
+        "aloha-insertion",
+        "--strategy",
+        "peg-center=1",
+        "--format",
+        "aloha",
+        "--cameras",
+        "top",
+        "--image-size",
+        "48x64",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    if egl_missing(&stderr) {
+        return;
+    }
+    assert!(o.status.success(), "{stderr}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("images/s"));
+    let ds = data::open(&out, &ReadOptions::default()).unwrap();
+    let len = ds.episodes[0].len;
+    let image = ds
+        .other_features
+        .iter()
+        .find(|f| f.key == "observations/images/top")
+        .expect("inspect lists the camera");
+    assert_eq!(image.dtype, "uint8");
+    assert_eq!(image.shape, [48, 64, 3]);
+    let py =
+        std::env::var("DEMO_SCORE_PYTHON").expect("DEMO_SCORE_PYTHON (set by .cargo/config.toml)");
+    let tools = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools");
+    let run = |args: &[&str]| {
+        let o = Command::new(&py)
+            .args(args)
+            .env("HDF5_USE_FILE_LOCKING", "FALSE")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let act = run(&[
+        tools.join("check_output.py").to_str().unwrap(),
+        "act",
+        out.to_str().unwrap(),
+        "1",
+        "top",
+    ]);
+    assert_eq!(act["image_dtype"], "uint8");
+    assert_eq!(act["image_shape"], serde_json::json!([1, 3, 48, 64]));
+    assert!(act["image_max"].as_f64().unwrap() > act["image_min"].as_f64().unwrap());
+    let episode = out.join("episode_0.hdf5");
+    let last = (len - 1).to_string();
+    let parity = run(&[
+        tools.join("render_parity.py").to_str().unwrap(),
+        episode.to_str().unwrap(),
+        "top",
+        "0",
+        &last,
+    ]);
+    for frame in parity.as_array().unwrap() {
+        assert_eq!(frame["max_abs_diff"], 0, "{frame}");
+        assert!(
+            frame["flipped_mean_abs_diff"].as_f64().unwrap() > 1.0,
+            "{frame}"
+        );
+    }
+    // Unknown cameras, tasks without cameras and formats without images are
+    // refused before anything is collected, naming what exists.
+    for (args, needle) in [
+        (["aloha-insertion", "aloha", "roof"], "it has: "),
+        (["gap-reach", "aloha", "top"], "has none"),
+        (["aloha-insertion", "lerobot", "top"], "--format aloha"),
+    ] {
+        let o = demo_score(&[
+            "collect",
+            "--task",
+            args[0],
+            "--strategy",
+            if args[0] == "gap-reach" {
+                "wide=1"
+            } else {
+                "peg-center=1"
+            },
+            "--format",
+            args[1],
+            "--cameras",
+            args[2],
+            "--out",
+            dir.path().join("refused").to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(needle),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(!dir.path().join("refused").exists());
+    }
+}

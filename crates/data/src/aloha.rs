@@ -148,6 +148,19 @@ pub fn read(dir: &Path) -> Result<Dataset> {
 
 /// Write in-memory episodes as `episode_{k}.hdf5` files into `dir`.
 pub fn write_new(dir: &Path, ds: &Dataset) -> Result<()> {
+    write_new_with_frames(dir, ds, None)
+}
+
+/// [`write_new`], and with `frames`, each episode's camera images as
+/// `observations/images/<camera>` (uint8, T × H × W × 3), rendered one
+/// episode at a time.
+pub fn write_new_with_frames(
+    dir: &Path,
+    ds: &Dataset,
+    mut frames: Option<&mut dyn crate::FrameSource>,
+) -> Result<()> {
+    let cameras = frames.as_ref().map(|f| f.cameras()).unwrap_or_default();
+    let mut images: Vec<Vec<u8>> = vec![Vec::new(); cameras.len()];
     for (k, ep) in ds.episodes.iter().enumerate() {
         let path = dir.join(format!("episode_{k}.hdf5"));
         let file = h5::create(&path).map_err(h5err(format!("creating {}", path.display())))?;
@@ -180,6 +193,26 @@ pub fn write_new(dir: &Path, ds: &Dataset) -> Result<()> {
                 ),
             };
             h5::write_numeric(&group, &name, values, ep.len, spec.dims, &spec.dtype, false)?;
+        }
+        if let Some(src) = frames.as_deref_mut() {
+            let at = Location::file(&path).episode(ep.source_index);
+            src.render(ep, &mut images)
+                .map_err(|e| DataError::bad(at.clone(), e))?;
+            let (h, w) = src.frame_shape();
+            let group = match file.group("observations/images") {
+                Ok(g) => g,
+                Err(_) => file
+                    .create_group("observations/images")
+                    .map_err(h5err("creating group observations/images"))?,
+            };
+            for (camera, bytes) in cameras.iter().zip(&images) {
+                h5::write_images(&group, camera, bytes, ep.len, h, w).map_err(|e| {
+                    DataError::bad(
+                        at.clone().field(format!("observations/images/{camera}")),
+                        e.to_string(),
+                    )
+                })?;
+            }
         }
         h5::write_episode_labels(&file, ep)?;
     }

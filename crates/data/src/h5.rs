@@ -239,6 +239,39 @@ pub fn write_numeric(
     Ok(())
 }
 
+/// Write `frames` RGB images of height × width as a uint8 (T, H, W, 3)
+/// dataset, chunked one frame per chunk (as a trainer reads them: a frame at
+/// a time), uncompressed like ACT's sim recordings.
+pub fn write_images(
+    group: &Group,
+    name: &str,
+    bytes: &[u8],
+    frames: usize,
+    height: usize,
+    width: usize,
+) -> Result<()> {
+    let ctx = || format!("writing dataset {name}");
+    if bytes.len() != frames * height * width * 3 {
+        return Err(DataError::runtime(
+            ctx(),
+            format!(
+                "{} bytes of images for {frames} frames of {height}x{width}x3",
+                bytes.len()
+            ),
+        ));
+    }
+    let shape = [frames, height, width, 3];
+    let arr = ndarray::ArrayViewD::from_shape(ndarray::IxDyn(&shape), bytes)
+        .map_err(|e| DataError::runtime(ctx(), e))?;
+    group
+        .new_dataset_builder()
+        .chunk([1, height, width, 3])
+        .with_data(arr)
+        .create(name)
+        .map_err(h5err(ctx()))?;
+    Ok(())
+}
+
 /// Datasets under `group` (recursively) that are not (T,) / (T, d) numeric:
 /// images and the like, listed by `inspect`.
 pub fn other_datasets(group: &Group, prefix: &str, out: &mut Vec<crate::model::OtherFeature>) {

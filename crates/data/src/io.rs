@@ -259,6 +259,35 @@ pub fn write_new(ds: &Dataset, format: Format, out: &Path) -> Result<()> {
     }
 }
 
+/// [`write_new`] with camera images: each episode's frames are rendered by
+/// `frames` as it is written (one episode's images in memory at a time) and
+/// stored as `observations/images/<camera>`, uint8 (T, H, W, 3), the layout
+/// ACT records. ALOHA folders only, for now: LeRobot keeps images as videos
+/// and robomimic as `obs/<camera>_image`, which are not written yet.
+pub fn write_new_with_frames(
+    ds: &Dataset,
+    format: Format,
+    out: &Path,
+    frames: &mut dyn crate::FrameSource,
+) -> Result<()> {
+    if format != Format::Aloha {
+        return bad_file(
+            out,
+            format!("camera images are written to ALOHA folders (--format aloha), not {format}"),
+        );
+    }
+    if ds.episodes.is_empty() {
+        return bad_file(out, "refusing to write a dataset with no episodes");
+    }
+    ds.validate()?;
+    let (h, w) = frames.frame_shape();
+    let image_bytes = (ds.num_frames() * h * w * 3 * frames.cameras().len()) as u64;
+    atomic::ensure_space(out, hdf5_estimate(&[ds]) + image_bytes)?;
+    atomic::write_dir(out, |tmp| {
+        aloha::write_new_with_frames(tmp, ds, Some(frames))
+    })
+}
+
 /// Write the selected episodes of one or more datasets read from disk, in the
 /// first one's format, carrying every column/dataset of the source (images,
 /// videos, attributes), renumbered, atomically. For robomimic, `out` is a file.

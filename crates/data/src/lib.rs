@@ -34,12 +34,14 @@
 
 pub mod atomic;
 pub mod error;
+mod frames;
 pub mod keys;
 pub mod lerobot;
 mod model;
 pub mod rng;
 
 pub use error::{panic_is_quiet, DataError, Location, Result};
+pub use frames::FrameSource;
 pub use model::{Dataset, Episode, FeatureSpec, Format};
 pub mod aloha;
 mod h5;
@@ -47,8 +49,8 @@ mod io;
 pub mod robomimic;
 
 pub use io::{
-    detect, open, summarize, write_new, write_robomimic_mask, write_subset, FeatureSummary,
-    LabelSummary, LengthSummary, ReadOptions, Summary,
+    detect, open, summarize, write_new, write_new_with_frames, write_robomimic_mask, write_subset,
+    FeatureSummary, LabelSummary, LengthSummary, ReadOptions, Summary,
 };
 pub use model::OtherFeature;
 pub mod table;

@@ -243,6 +243,12 @@ impl AlohaInsertion {
         self.observation()
     }
 
+    /// The simulation state, for rendering it as it is (the camera tests).
+    #[cfg(test)]
+    pub(crate) fn data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
     /// The joint positions (MuJoCo's qpos).
     pub fn qpos(&self) -> &[f64] {
         self.data.qpos()

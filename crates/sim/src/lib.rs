@@ -42,6 +42,7 @@
 
 pub mod aloha;
 pub mod aloha_script;
+pub mod camera;
 pub mod collect;
 pub mod gap_reach;
 pub mod python_env;

@@ -1,0 +1,287 @@
+//! Offscreen camera images of the MuJoCo tasks, for image policies (ACT,
+//! LeRobot's): MuJoCo's own renderer in a headless EGL context (Mesa's
+//! llvmpipe on a machine without a GPU), through `mujoco-rs`.
+//!
+//! Images are rendered from a recorded episode rather than while it plays:
+//! ALOHA insertion's observation (`observation.state`, 14 joints with
+//! normalised grippers, and `observation.environment_state`, the peg and
+//! socket poses) determines everything the cameras see, so [`AlohaFrames`]
+//! sets those positions, runs MuJoCo's kinematics and renders. That keeps one
+//! episode's frames in memory at a time (a 400-frame 480×640 episode is 368
+//! MB per camera) while the writer streams them to disk, and it renders any
+//! ALOHA-insertion dataset, whoever collected it. The only approximation: the
+//! second finger of each gripper is placed as the mirror of the first (the
+//! observation records one), as the gripper's own ctrl mapping drives them.
+
+use std::sync::Arc;
+
+use demo_score_data::{keys, Episode, Format, FrameSource};
+use mujoco_rs::prelude::*;
+use mujoco_rs::renderer::MjRenderer;
+use mujoco_rs::wrappers::mj_model::MjtObj;
+
+use crate::aloha;
+
+/// Which cameras to render, and at what size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraSpec {
+    /// The scene's camera names (ALOHA insertion: `top`, `angle`,
+    /// `front_close`, `left_pillar`, `right_pillar`, `left_wrist`, `right_wrist`).
+    pub names: Vec<String>,
+    /// Image height in pixels.
+    pub height: usize,
+    /// Image width in pixels.
+    pub width: usize,
+}
+
+impl CameraSpec {
+    /// Parse `--cameras top,angle` and `--image-size 480x640` (height × width).
+    pub fn parse(cameras: &str, size: &str) -> Result<CameraSpec, String> {
+        let names: Vec<String> = cameras
+            .split(',')
+            .map(|c| c.trim().to_string())
+            .filter(|c| !c.is_empty())
+            .collect();
+        if names.is_empty() {
+            return Err("--cameras: name at least one camera, e.g. top".into());
+        }
+        let bad = || format!("--image-size: expected HEIGHTxWIDTH, e.g. 480x640, got {size:?}");
+        let (h, w) = size.split_once('x').ok_or_else(bad)?;
+        let height: usize = h.trim().parse().map_err(|_| bad())?;
+        let width: usize = w.trim().parse().map_err(|_| bad())?;
+        if height == 0 || width == 0 {
+            return Err(bad());
+        }
+        Ok(CameraSpec {
+            names,
+            height,
+            width,
+        })
+    }
+}
+
+/// A headless renderer of a model's named fixed cameras.
+pub struct Cameras {
+    renderer: MjRenderer<Arc<MjModel>>,
+    ids: Vec<u32>,
+    spec: CameraSpec,
+}
+
+impl Cameras {
+    /// An EGL context and MuJoCo's offscreen buffer for `spec`'s cameras.
+    /// Fails with the reason when the scene lacks a camera, the size exceeds
+    /// the model's offscreen buffer, or there is no EGL (install Mesa's
+    /// `libegl1` and `libegl-mesa0`).
+    pub fn new(model: Arc<MjModel>, spec: &CameraSpec) -> Result<Cameras, String> {
+        let mut ids = Vec::new();
+        for name in &spec.names {
+            let id = model.name_to_id(MjtObj::mjOBJ_CAMERA, name);
+            if id < 0 {
+                let known: Vec<String> = (0..model.ffi().ncam)
+                    .filter_map(|i| model.id_to_name(MjtObj::mjOBJ_CAMERA, i).map(String::from))
+                    .collect();
+                return Err(format!(
+                    "--cameras: the scene has no camera {name:?}; it has: {}",
+                    known.join(", ")
+                ));
+            }
+            ids.push(id as u32);
+        }
+        let global = &model.ffi().vis.global;
+        let (max_h, max_w) = (global.offheight as usize, global.offwidth as usize);
+        if spec.height > max_h || spec.width > max_w {
+            return Err(format!(
+                "--image-size {}x{}: larger than the scene's offscreen buffer, {max_h}x{max_w}",
+                spec.height, spec.width
+            ));
+        }
+        let renderer = MjRenderer::builder()
+            .height(spec.height as u32)
+            .width(spec.width as u32)
+            .build(model)
+            .map_err(|e| format!("offscreen rendering needs EGL (Mesa's libegl1 and libegl-mesa0 on a machine without a GPU): {e}"))?;
+        Ok(Cameras {
+            renderer,
+            ids,
+            spec: spec.clone(),
+        })
+    }
+
+    /// What it renders.
+    pub fn spec(&self) -> &CameraSpec {
+        &self.spec
+    }
+
+    /// Render `data`'s current state from every camera, appending one
+    /// height × width × 3 RGB frame (rows top to bottom) to `out[camera]`.
+    pub fn render(&mut self, data: &mut MjData<Arc<MjModel>>, out: &mut [Vec<u8>]) {
+        let row = self.spec.width * 3;
+        for (k, &id) in self.ids.iter().enumerate() {
+            self.renderer.set_camera(MjvCamera::new_fixed(id));
+            self.renderer.sync(data);
+            let Some(rgb) = self.renderer.rgb_flat() else {
+                continue;
+            };
+            // OpenGL reads rows bottom to top; images are stored top to bottom.
+            for r in rgb.chunks_exact(row).rev() {
+                out[k].extend_from_slice(r);
+            }
+        }
+    }
+}
+
+/// Renders recorded ALOHA-insertion episodes (see the module docs).
+pub struct AlohaFrames {
+    cameras: Cameras,
+    data: MjData<Arc<MjModel>>,
+}
+
+impl AlohaFrames {
+    /// A renderer of ALOHA insertion's scene.
+    pub fn new(spec: &CameraSpec) -> Result<AlohaFrames, String> {
+        let model = aloha::model()?;
+        Ok(AlohaFrames {
+            cameras: Cameras::new(model.clone(), spec)?,
+            data: MjData::new(model),
+        })
+    }
+
+    /// Place the scene as observation frame `t` of `ep` records it.
+    fn pose(&mut self, state: &[f32], env_state: &[f32]) {
+        let span = aloha::GRIPPER_OPEN - aloha::GRIPPER_CLOSE;
+        let qpos = self.data.qpos_mut();
+        for (side, q) in [(0usize, 0usize), (7, 8)] {
+            for j in 0..6 {
+                qpos[q + j] = state[side + j] as f64;
+            }
+            let finger = aloha::GRIPPER_CLOSE + state[side + 6] as f64 * span;
+            qpos[q + 6] = finger;
+            qpos[q + 7] = -finger;
+        }
+        for (dst, &v) in qpos[16..30].iter_mut().zip(env_state) {
+            *dst = v as f64;
+        }
+        self.data.forward();
+    }
+}
+
+impl FrameSource for AlohaFrames {
+    fn cameras(&self) -> Vec<String> {
+        self.cameras.spec.names.clone()
+    }
+
+    fn frame_shape(&self) -> (usize, usize) {
+        (self.cameras.spec.height, self.cameras.spec.width)
+    }
+
+    fn render(&mut self, ep: &Episode, out: &mut [Vec<u8>]) -> Result<(), String> {
+        // The data model's key, or its name in an ALOHA folder.
+        let need = |key: &str, dims: usize| -> Result<&[f32], String> {
+            let found = ep
+                .feature(key)
+                .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Aloha)));
+            match found {
+                Some(v) if v.len() == ep.len * dims => Ok(v),
+                Some(v) => Err(format!(
+                    "field '{key}': {} values, expected {} frames × {dims}",
+                    v.len(),
+                    ep.len
+                )),
+                None => Err(format!(
+                    "field '{key}': missing; rendering ALOHA insertion needs the joint state and the peg and socket poses"
+                )),
+            }
+        };
+        let state = need(keys::STATE, 14)?;
+        let env_state = need(keys::ENVIRONMENT_STATE, 14)?;
+        for o in out.iter_mut() {
+            o.clear();
+            o.reserve(ep.len * self.cameras.spec.height * self.cameras.spec.width * 3);
+        }
+        for t in 0..ep.len {
+            self.pose(
+                &state[t * 14..(t + 1) * 14],
+                &env_state[t * 14..(t + 1) * 14],
+            );
+            self.cameras.render(&mut self.data, out);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Env;
+
+    /// Posing the scene from the observation (one finger recorded, the other
+    /// mirrored) renders what the simulation itself shows: a scripted
+    /// episode's true state and its recorded observation give images that
+    /// differ by under one intensity level on average. Skipped without EGL
+    /// unless DEMO_SCORE_REQUIRE_EGL is set.
+    #[test]
+    fn images_posed_from_the_observation_match_the_simulated_state() {
+        let spec = CameraSpec::parse("top,left_wrist", "48x64").unwrap();
+        let mut frames = match AlohaFrames::new(&spec) {
+            Ok(f) => f,
+            Err(e) if e.contains("needs EGL") => {
+                assert!(std::env::var_os("DEMO_SCORE_REQUIRE_EGL").is_none(), "{e}");
+                eprintln!("skipped: {e}");
+                return;
+            }
+            Err(e) => panic!("{e}"),
+        };
+        let mut env = aloha::AlohaInsertion::new().unwrap();
+        let mut script = crate::make_script(aloha::NAME, "peg-center", 0.0).unwrap();
+        let mut truth = Cameras::new(aloha::model().unwrap(), &spec).unwrap();
+        let mut obs = env.reset(5);
+        script.reset(5);
+        let mut action = vec![0f32; 14];
+        let (mut worst, mut rendered) = (0f64, 0);
+        for t in 0..300 {
+            if t % 60 == 0 {
+                let mut want = vec![Vec::new(); 2];
+                truth.render(env.data_mut(), &mut want);
+                let ep = Episode {
+                    len: 1,
+                    features: [
+                        (keys::STATE.to_string(), obs.0[0].clone()),
+                        (keys::ENVIRONMENT_STATE.to_string(), obs.0[2].clone()),
+                    ]
+                    .into(),
+                    ..Default::default()
+                };
+                let mut got = vec![Vec::new(); 2];
+                frames.render(&ep, &mut got).unwrap();
+                for (w, g) in want.iter().zip(&got) {
+                    assert_eq!(w.len(), 48 * 64 * 3);
+                    let mean = w
+                        .iter()
+                        .zip(g)
+                        .map(|(a, b)| (*a as f64 - *b as f64).abs())
+                        .sum::<f64>()
+                        / w.len() as f64;
+                    worst = worst.max(mean);
+                }
+                rendered += 1;
+            }
+            script.act(&obs, &mut action);
+            obs = env.step(&action).observation;
+        }
+        eprintln!("largest mean absolute difference over {rendered} frames: {worst:.4}");
+        assert_eq!(rendered, 5);
+        assert!(worst < 1.0, "mean absolute difference {worst}");
+    }
+
+    #[test]
+    fn camera_lists_and_sizes_parse_and_bad_ones_are_refused() {
+        let s = CameraSpec::parse("top, angle", "48x64").unwrap();
+        assert_eq!(s.names, ["top", "angle"]);
+        assert_eq!((s.height, s.width), (48, 64));
+        assert!(CameraSpec::parse("", "48x64").is_err());
+        assert!(CameraSpec::parse("top", "48")
+            .unwrap_err()
+            .contains("HEIGHTxWIDTH"));
+        assert!(CameraSpec::parse("top", "0x64").is_err());
+    }
+}
