@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 
 mod args;
+mod cameras;
 mod curate;
 mod demo;
 mod exit;

@@ -258,9 +258,15 @@ pub struct RolloutArgs {
     /// First episode seed (disjoint from the demos' and the evaluation's by default).
     #[arg(long, default_value_t = 1_000_000)]
     pub seed: u64,
-    /// Output: a labelled LeRobot dataset (next.success per frame).
+    /// Output: a labelled dataset (LeRobot: next.success per frame; ALOHA:
+    /// a `success` attribute per episode file).
     #[arg(long)]
     pub out: PathBuf,
+    /// Output format: lerobot or aloha (the one that stores camera images).
+    #[arg(long, default_value = "lerobot")]
+    pub format: String,
+    #[command(flatten)]
+    pub cameras: crate::cameras::CameraArgs,
 }
 
 fn bar(n: usize, what: &str) -> ProgressBar {
@@ -317,6 +323,16 @@ pub fn env_config(task: &str, file: Option<&Path>) -> Result<(), CliError> {
 pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
     data::atomic::refuse_overlap("--out", &a.out, &[("--run", a.run.as_path())])?;
     env_config(&a.task, a.env_config.as_deref())?;
+    let format = match Format::parse(&a.format) {
+        Some(f @ (Format::LeRobot | Format::Aloha)) => f,
+        _ => {
+            return Err(CliError::bad_input(format!(
+                "--format: rollouts are written as lerobot or aloha, got {:?}",
+                a.format
+            )))
+        }
+    };
+    let mut renderer = a.cameras.renderer(&a.task, format)?;
     let (label, ds) = roll_out_checkpoint(
         &a.run,
         &a.checkpoint,
@@ -325,14 +341,15 @@ pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
         a.seed,
         "rollout",
     )?;
-    data::write_new(&ds, Format::LeRobot, &a.out)?;
+    let ds = demo_score_sim::collect::for_format(ds, format);
+    crate::cameras::write(&ds, format, &a.out, renderer.as_mut())?;
     let ok = ds
         .episodes
         .iter()
         .filter(|e| e.success == Some(1.0))
         .count();
     println!(
-        "{ok}/{} rollouts of {label} succeeded; labelled LeRobot dataset in {}",
+        "{ok}/{} rollouts of {label} succeeded; labelled {format} dataset in {}",
         ds.episodes.len(),
         a.out.display()
     );

@@ -288,3 +288,58 @@ fn aloha_camera_images_as_act_and_mujoco_render_them() {
         assert!(!dir.path().join("refused").exists());
     }
 }
+
+/// `rollout --format aloha`: labelled ALOHA episode files (the format that
+/// carries camera images); formats rollouts cannot be written in are refused.
+#[test]
+fn rollouts_as_aloha_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let at = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let ok = |o: std::process::Output| {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    ok(demo_score(&[
+        "collect",
+        "--task",
+        "gap-reach",
+        "--strategy",
+        "wide=4",
+        "--out",
+        &at("demos"),
+    ]));
+    ok(demo_score(&[
+        "train",
+        "--data",
+        &at("demos"),
+        "--steps",
+        "10",
+        "--checkpoints",
+        "1",
+        "--out",
+        &at("run"),
+    ]));
+    let rollout = |format: &str, out: &str| {
+        demo_score(&[
+            "rollout",
+            "--run",
+            &at("run"),
+            "--task",
+            "gap-reach",
+            "--episodes",
+            "3",
+            "--format",
+            format,
+            "--out",
+            out,
+        ])
+    };
+    ok(rollout("aloha", &at("rolled")));
+    let ds = data::open(dir.path().join("rolled").as_path(), &ReadOptions::default()).unwrap();
+    assert_eq!(ds.format, data::Format::Aloha);
+    assert_eq!(ds.episodes.len(), 3);
+    assert!(ds.episodes.iter().all(|e| e.success.is_some()));
+    assert_eq!(ds.fps, Some(20.0));
+    let o = rollout("robomimic", &at("refused"));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("lerobot or aloha"));
+}
