@@ -90,7 +90,7 @@ def table(paths):
     print("| run | rollouts per checkpoint | draw | successes per checkpoint | verdict | skill | AUROC [90%] | kept per strategy (of 100) |")
     print("|---|---|---|---|---|---|---|---|")
     for p in paths:
-        for r in map(json.loads, open(p)):
+        for r in sorted(map(json.loads, open(p)), key=lambda r: (r["k"], r["draw"])):
             run = "/".join(r["run"].rstrip("/").split("/")[-2:])
             lo, hi = r["auroc_ci90"]
             kept = ", ".join(f"{n} {v}" for n, v in sorted(r["kept_per_strategy"].items()))

@@ -12,7 +12,12 @@ use serde::{Deserialize, Serialize};
 use crate::engine::RolloutSet;
 
 /// Fewer episodes of the minority outcome than this in a set is "few".
-pub const FEW_OUTCOMES: usize = 10;
+/// Measured on ALOHA insertion (`docs/experiments.md`, rollouts needed):
+/// subsamples of 10, 25, 50 and 75 of a run's 100 rollouts per checkpoint
+/// (minority outcome 2–44 per set) moved the keep set between draws, some
+/// inverting it; the full set, with at least 25 of each outcome everywhere,
+/// separated the strategies. It was 10, the paper's smallest setting.
+pub const FEW_OUTCOMES: usize = 25;
 
 /// One rollout set's outcomes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -87,7 +92,7 @@ pub fn check(sets: &[RolloutSet]) -> Readiness {
                 (fail, "failures")
             };
             advice.push(format!(
-                "{}: only {n} {what} in {} rollouts; the classifier learns from the minority outcome, so collect more rollouts of this checkpoint (at least {FEW_OUTCOMES} {what})",
+                "{}: only {n} {what} in {} rollouts; the classifier learns from the minority outcome, so collect more rollouts of this checkpoint (at least {FEW_OUTCOMES} {what}: with fewer, keep sets moved between draws of rollouts on ALOHA insertion)",
                 o.name, o.episodes
             ));
         }
@@ -140,7 +145,7 @@ mod tests {
 
     #[test]
     fn advice_names_what_to_collect() {
-        let enough = set(&[[Some(1.0); 12], [Some(0.0); 12]].concat());
+        let enough = set(&[[Some(1.0); 30], [Some(0.0); 30]].concat());
         let few = set(&[vec![Some(1.0); 3], vec![Some(0.0); 30]].concat());
         let none = set(&[Some(0.0); 20]);
         let unlabelled = set(&[Some(1.0), None]);
