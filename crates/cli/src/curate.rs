@@ -134,6 +134,15 @@ pub struct CurateOptions {
     /// demo and successful rollout (keep-all).
     #[arg(long, value_enum, default_value_t = OnNoSignalArg::Threshold)]
     pub on_no_signal: OnNoSignalArg,
+    /// Also curate N times on seeded subsamples of the rollouts, each with
+    /// its own classifier seed, and report how often each demo keeps its flag
+    /// (N more curations' time): a keep set that moves with the draw of
+    /// rollouts is not to be trusted.
+    #[arg(long, default_value_t = 0)]
+    pub stability: usize,
+    /// Share of every rollout set each --stability subsample keeps.
+    #[arg(long, default_value_t = 0.8)]
+    pub stability_fraction: f32,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -252,6 +261,8 @@ impl CurateOptions {
                 OnNoSignalArg::Threshold => demo_score_curate::OnNoSignal::Threshold,
                 OnNoSignalArg::KeepAll => demo_score_curate::OnNoSignal::KeepAll,
             },
+            stability: self.stability,
+            stability_fraction: self.stability_fraction,
         };
         cfg.validate()
             .map_err(|e| CliError::bad_input(e.to_string()))?;
@@ -301,6 +312,13 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
     if a.json {
         multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
+    if cfg.stability > 0 && !a.json {
+        eprintln!(
+            "then --stability: {} more curations, each on {:.0}% of every rollout set and with its own seed",
+            cfg.stability,
+            100.0 * cfg.stability_fraction
+        );
+    }
     let started = Instant::now();
     let result = inputs.curate(&cfg, &|p| {
         if let Some(b) = bars.get(p.candidate) {
@@ -312,6 +330,9 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         b.finish();
     }
     let elapsed = started.elapsed().as_secs_f64();
+    if let Some(st) = result.stability.as_ref().filter(|s| !s.stable) {
+        eprintln!("warning: {}", st.line());
+    }
     let verdict = result.signal.verdict;
     if verdict == demo_score_curate::signal::Verdict::NoSignal {
         if cfg.on_no_signal == demo_score_curate::OnNoSignal::KeepAll {
@@ -369,6 +390,21 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             );
         }
         println!("{}", result.signal.line());
+        if let Some(st) = &result.stability {
+            println!("{}", st.line());
+            for (name, rates) in &st.keep_rate_per_strategy {
+                let (lo, hi) = rates
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &r| {
+                        (l.min(r), h.max(r))
+                    });
+                println!(
+                    "  {name}: kept {:.0}–{:.0}% across the subsamples",
+                    100.0 * lo,
+                    100.0 * hi
+                );
+            }
+        }
         println!("demos kept {} / {}", s.demos_kept, s.demos_total);
         for (name, v) in &s.demos_per_strategy {
             let distance = s

@@ -178,6 +178,17 @@ pub struct CurateConfig {
     /// What a curation whose verdict is *no signal* keeps.
     #[serde(default)]
     pub on_no_signal: OnNoSignal,
+    /// Curations on subsamples of the rollouts that measure the keep set's
+    /// stability ([`crate::stability`]); 0 = none (each costs a curation).
+    #[serde(default)]
+    pub stability: usize,
+    /// Share of every rollout set each stability subsample keeps, in (0, 1).
+    #[serde(default = "default_stability_fraction")]
+    pub stability_fraction: f32,
+}
+
+fn default_stability_fraction() -> f32 {
+    0.8
 }
 
 /// What a curation keeps when its chosen classifier has no signal (held-out
@@ -221,6 +232,8 @@ impl Default for CurateConfig {
             threads: 0,
             kernel: Kernel::Lanes,
             on_no_signal: OnNoSignal::Threshold,
+            stability: 0,
+            stability_fraction: default_stability_fraction(),
         }
     }
 }
@@ -255,6 +268,11 @@ impl CurateConfig {
     /// Check every field's range, so that no run starts on a value that
     /// would train nothing, divide by zero or silently mean something else.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        check(
+            self.stability_fraction > 0.0 && self.stability_fraction < 1.0,
+            "--stability-fraction",
+            || format!("must lie in (0, 1), got {}", self.stability_fraction),
+        )?;
         check(
             !self.hidden.is_empty() && !self.hidden.contains(&0),
             "--hidden",

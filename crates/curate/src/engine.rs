@@ -118,6 +118,9 @@ pub struct CurateResult {
     /// Everything was kept because the verdict was *no signal* and
     /// `on_no_signal` is `keep-all`.
     pub kept_all_for_no_signal: bool,
+    /// The keep set's agreement across subsamples of the rollouts, when
+    /// `stability` asked for it ([`crate::job::Inputs::curate`] measures it).
+    pub stability: Option<crate::stability::Stability>,
 }
 
 /// Why a build without the `trajectory` feature refuses the trajectory classifier.
@@ -741,6 +744,7 @@ fn score(
                 coverage,
                 signal,
                 kept_all_for_no_signal: false,
+                stability: None,
             });
         }
     }
@@ -848,6 +852,7 @@ fn score(
         coverage,
         signal,
         kept_all_for_no_signal: false,
+        stability: None,
     })
 }
 

@@ -156,13 +156,29 @@ impl Inputs {
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<CurateResult, DataError> {
         let named = self.rollout_sets();
-        let (train, val): (&[RolloutSet], Option<&RolloutSet>) =
-            if self.val_given || (cfg.cross_val && named.len() >= 2) {
-                (&named[..named.len() - 1], named.last())
-            } else {
-                (&named[..], None)
+        let run =
+            |sets: &[RolloutSet], cfg: &CurateConfig, progress: &(dyn Fn(Progress) + Sync)| {
+                let (train, val): (&[RolloutSet], Option<&RolloutSet>) =
+                    if self.val_given || (cfg.cross_val && sets.len() >= 2) {
+                        (&sets[..sets.len() - 1], sets.last())
+                    } else {
+                        (sets, None)
+                    };
+                curate(&self.demos, train, val, cfg, progress)
             };
-        curate(&self.demos, train, val, cfg, progress)
+        let mut r = run(&named, cfg, progress)?;
+        if cfg.stability > 0 {
+            let stability =
+                crate::stability::measure(&self.demos, &named, cfg, &r, &|sets, seed| {
+                    let reseeded = CurateConfig {
+                        seed,
+                        ..cfg.clone()
+                    };
+                    run(sets, &reseeded, &|_| {})
+                })?;
+            r.stability = Some(stability);
+        }
+        Ok(r)
     }
 
     /// Candidates the engine will train (one progress bar each).

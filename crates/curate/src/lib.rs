@@ -55,6 +55,7 @@ pub mod report;
 pub mod rng;
 pub mod selection;
 pub mod signal;
+pub mod stability;
 pub mod summary;
 pub mod synthetic;
 #[cfg(feature = "trajectory")]

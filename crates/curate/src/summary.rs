@@ -194,6 +194,10 @@ pub struct ScoresSummary {
     /// `on_no_signal` is `keep-all` (γ and the scores are still the measured ones).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub kept_all_for_no_signal: bool,
+    /// The keep set's agreement across subsamples of the rollouts (with
+    /// `--stability N`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stability: Option<crate::stability::Stability>,
 }
 
 /// One demo's row of `scores.json` (the same columns as `scores.csv`).
@@ -491,6 +495,7 @@ impl ScoresSummary {
             signal: Some(r.signal.clone()),
             warning: None,
             kept_all_for_no_signal: r.kept_all_for_no_signal,
+            stability: r.stability.clone(),
         }
     }
 

@@ -475,3 +475,53 @@ fn lane_kernels_reproduce_the_per_state_reference() {
     assert_eq!(lanes.demo_scores, one_thread.demo_scores);
     assert_eq!(lanes.gamma, one_thread.gamma);
 }
+
+/// `--stability`: the ground truth's keep set survives subsamples of its
+/// rollouts; a keep set drawn from noise (labels shuffled) does not.
+#[test]
+fn stability_tells_a_stable_keep_set_from_a_moving_one() {
+    use demo_score_curate::stability;
+    let cfg = CurateConfig {
+        stability: 4,
+        ..fast()
+    };
+    let measure = |demos: &demo_score_data::Dataset, sets: &[demo_score_data::Dataset]| {
+        let full = curate_sets(demos, sets, &cfg);
+        let named: Vec<RolloutSet> = sets
+            .iter()
+            .enumerate()
+            .map(|(c, d)| RolloutSet {
+                name: format!("checkpoint-{c}"),
+                data: d,
+            })
+            .collect();
+        stability::measure(demos, &named, &cfg, &full, &|sub, seed| {
+            let (train, val) = sub.split_at(sub.len() - 1);
+            let reseeded = CurateConfig {
+                seed,
+                ..cfg.clone()
+            };
+            curate(demos, train, val.first(), &reseeded, &|_| {})
+        })
+        .unwrap()
+    };
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
+    let st = measure(&demos, &sets);
+    eprintln!("ground truth: {}", st.line());
+    assert_eq!(st.draws, 4);
+    assert_eq!(st.keep_frequency.len(), demos.episodes.len());
+    assert!(st.stable, "{st:?}");
+    assert_eq!(st.keep_rate_per_strategy["reliable"], vec![1.0; 4]);
+    let mut shuffled = sets.clone();
+    for (k, s) in shuffled.iter_mut().enumerate() {
+        let mut labels: Vec<Option<f32>> = s.episodes.iter().map(|e| e.success).collect();
+        demo_score_data::rng::Xoshiro256pp::new(100 + k as u64).shuffle(&mut labels);
+        for (e, l) in s.episodes.iter_mut().zip(labels) {
+            e.success = l;
+        }
+    }
+    let noise = measure(&demos, &shuffled);
+    eprintln!("shuffled labels: {}", noise.line());
+    assert!(!noise.stable, "{noise:?}");
+    assert!(noise.agreement < st.agreement);
+}
