@@ -21,6 +21,10 @@ pub struct CameraArgs {
     /// Camera image size, HEIGHTxWIDTH (ACT's sim data: 480x640).
     #[arg(long, default_value = "480x640")]
     pub image_size: String,
+    /// Render without the lights' shadow maps: about 3× faster on a CPU,
+    /// images about one intensity level apart on average.
+    #[arg(long)]
+    pub no_shadows: bool,
 }
 
 impl CameraArgs {
@@ -41,7 +45,8 @@ impl CameraArgs {
                 "--cameras: images are written to ALOHA folders; add --format aloha (got {format})"
             )));
         }
-        let spec = CameraSpec::parse(cameras, &self.image_size).map_err(CliError::bad_input)?;
+        let mut spec = CameraSpec::parse(cameras, &self.image_size).map_err(CliError::bad_input)?;
+        spec.shadows = !self.no_shadows;
         AlohaFrames::new(&spec)
             .map(Some)
             .map_err(CliError::bad_input)

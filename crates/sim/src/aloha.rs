@@ -54,20 +54,20 @@ pub fn assets_dir() -> PathBuf {
 /// takes ~0.1–0.3 s) and shared by every environment.
 pub fn model() -> Result<Arc<MjModel>, String> {
     static MODEL: OnceLock<Result<Arc<MjModel>, String>> = OnceLock::new();
-    MODEL
-        .get_or_init(|| {
-            let path = assets_dir().join("bimanual_viperx_insertion.xml");
-            if !path.exists() {
-                return Err(format!(
-                    "{}: gym-aloha's scene files are missing; run `make setup` (it installs tools/requirements-mujoco.txt into .deps/mujoco-py) or set DEMO_SCORE_ALOHA_ASSETS",
-                    path.display()
-                ));
-            }
-            MjModel::from_xml(&path)
-                .map(Arc::new)
-                .map_err(|e| format!("{}: {e}", path.display()))
-        })
-        .clone()
+    MODEL.get_or_init(|| load_model().map(Arc::new)).clone()
+}
+
+/// A fresh compile of the scene, for a caller that changes it (the camera
+/// renderer without shadows).
+pub fn load_model() -> Result<MjModel, String> {
+    let path = assets_dir().join("bimanual_viperx_insertion.xml");
+    if !path.exists() {
+        return Err(format!(
+            "{}: gym-aloha's scene files are missing; run `make setup` (it installs tools/requirements-mujoco.txt into .deps/mujoco-py) or set DEMO_SCORE_ALOHA_ASSETS",
+            path.display()
+        ));
+    }
+    MjModel::from_xml(&path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// NumPy's legacy `RandomState(seed)`: MT19937 seeded with `init_genrand`,

@@ -32,6 +32,10 @@ pub struct CameraSpec {
     pub height: usize,
     /// Image width in pixels.
     pub width: usize,
+    /// Draw the lights' shadow maps (MuJoCo's default). Without them a
+    /// frame renders about 3× faster on a CPU (llvmpipe), and images differ
+    /// by about one intensity level on average.
+    pub shadows: bool,
 }
 
 impl CameraSpec {
@@ -56,6 +60,7 @@ impl CameraSpec {
             names,
             height,
             width,
+            shadows: true,
         })
     }
 }
@@ -139,7 +144,22 @@ pub struct AlohaFrames {
 impl AlohaFrames {
     /// A renderer of ALOHA insertion's scene.
     pub fn new(spec: &CameraSpec) -> Result<AlohaFrames, String> {
-        let model = aloha::model()?;
+        let model = if spec.shadows {
+            aloha::model()?
+        } else {
+            // Its own copy with every light's castshadow off: MuJoCo then draws
+            // no shadow map (the same images as the renderer's shadow flag off).
+            let mut m = aloha::load_model()?;
+            // SAFETY: `light_castshadow` holds `nlight` bytes owned by the model,
+            // which no other reference sees yet.
+            unsafe {
+                let raw = m.ffi_mut();
+                for i in 0..raw.nlight as usize {
+                    *raw.light_castshadow.add(i) = 0;
+                }
+            }
+            Arc::new(m)
+        };
         Ok(AlohaFrames {
             cameras: Cameras::new(model.clone(), spec)?,
             data: MjData::new(model),
@@ -271,6 +291,46 @@ mod tests {
         eprintln!("largest mean absolute difference over {rendered} frames: {worst:.4}");
         assert_eq!(rendered, 5);
         assert!(worst < 1.0, "mean absolute difference {worst}");
+    }
+
+    /// `--no-shadows` renders the same scene without shadow maps: close to
+    /// the shadowed image, not equal to it.
+    #[test]
+    fn images_without_shadows_differ_only_by_the_shadows() {
+        let mut spec = CameraSpec::parse("top", "48x64").unwrap();
+        let mut shadowed = match AlohaFrames::new(&spec) {
+            Ok(f) => f,
+            Err(e) if e.contains("needs EGL") => {
+                assert!(std::env::var_os("DEMO_SCORE_REQUIRE_EGL").is_none(), "{e}");
+                eprintln!("skipped: {e}");
+                return;
+            }
+            Err(e) => panic!("{e}"),
+        };
+        spec.shadows = false;
+        let mut plain = AlohaFrames::new(&spec).unwrap();
+        let mut env = aloha::AlohaInsertion::new().unwrap();
+        let obs = env.reset(5);
+        let ep = Episode {
+            len: 1,
+            features: [
+                (keys::STATE.to_string(), obs.0[0].clone()),
+                (keys::ENVIRONMENT_STATE.to_string(), obs.0[2].clone()),
+            ]
+            .into(),
+            ..Default::default()
+        };
+        let (mut a, mut b) = (vec![Vec::new()], vec![Vec::new()]);
+        shadowed.render(&ep, &mut a).unwrap();
+        plain.render(&ep, &mut b).unwrap();
+        let mean = a[0]
+            .iter()
+            .zip(&b[0])
+            .map(|(x, y)| (*x as f64 - *y as f64).abs())
+            .sum::<f64>()
+            / a[0].len() as f64;
+        eprintln!("mean absolute difference without shadows: {mean:.3}");
+        assert!(mean > 0.0 && mean < 5.0, "{mean}");
     }
 
     #[test]
