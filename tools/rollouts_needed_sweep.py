@@ -68,10 +68,20 @@ def sweep(run, out, ks, draws):
                 pick = sorted(rng.choice(len(eps), size=min(k, len(eps)), replace=False))
                 rollouts.append([eps[i] for i in pick])
                 success.append([labels[i] for i in pick])
-            c = demo_score.curate(
-                demos, rollouts, success=success, demo_strategies=strategies,
-                fps=50.0, seed=seed, dry_run=True, progress=False,
-            )
+            try:
+                c = demo_score.curate(
+                    demos, rollouts, success=success, demo_strategies=strategies,
+                    fps=50.0, seed=seed, dry_run=True, progress=False,
+                )
+            except demo_score.BadInputError as e:
+                # A subsample can leave a checkpoint with one outcome: curate
+                # refuses it, and that is the draw's result.
+                row = {"run": run, "k": k, "draw": draw, "seed": seed,
+                       "successes": [int(sum(x)) for x in success], "refused": str(e)}
+                with open(out, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+                print(json.dumps(row), flush=True)
+                continue
             s = c.summary
             row = {
                 "run": run, "k": k, "draw": draw, "seed": seed,
@@ -92,6 +102,10 @@ def table(paths):
     for p in paths:
         for r in sorted(map(json.loads, open(p)), key=lambda r: (r["k"], r["draw"])):
             run = "/".join(r["run"].rstrip("/").split("/")[-2:])
+            if "refused" in r:
+                print(f"| {run} | {r['k']} | {r['draw']} | {', '.join(map(str, r['successes']))} | "
+                      f"refused: a checkpoint with one outcome | | | |")
+                continue
             lo, hi = r["auroc_ci90"]
             kept = ", ".join(f"{n} {v}" for n, v in sorted(r["kept_per_strategy"].items()))
             print(f"| {run} | {r['k']} | {r['draw']} | {', '.join(map(str, r['successes']))} | "
