@@ -134,10 +134,14 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
                 let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
                 cfg.threads = t.min(cores);
             }
+            "stability" => cfg.stability = v.extract().map_err(|_| get("a non-negative integer"))?,
+            "stability_fraction" => {
+                cfg.stability_fraction = v.extract().map_err(|_| get("a number"))?
+            }
             _ => {
                 return Err(bad_option(
                     &key,
-                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads",
+                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads, stability, stability_fraction",
                 ))
             }
         }

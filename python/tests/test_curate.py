@@ -276,3 +276,17 @@ def test_report_from_python(tmp_path):
     assert html.count('<tr class="kept">') == int(c.keep.sum())
     with pytest.raises(BadInputError, match=r"report: .*give out=PATH"):
         demo_score.curate(demos, sets, success=labels, report=True, **FAST)
+
+
+def test_stability_reports_how_much_of_the_keep_set_survives():
+    demos, strategies, sets, labels = make_data()
+    c = demo_score.curate(demos, sets, success=labels, demo_strategies=strategies,
+                          stability=3, **FAST)
+    st = c.summary["stability"]
+    assert st["draws"] == 3 and st["fraction"] == pytest.approx(0.8)
+    assert len(st["keep_frequency"]) == 40 and len(st["verdicts"]) == 3
+    assert st["stable"] and st["agreement"] >= 0.9, st
+    assert set(st["keep_rate_per_strategy"]) == {"high", "low"}
+    assert "stability" not in demo_score.curate(demos, sets, success=labels, **FAST).summary
+    with pytest.raises(demo_score.BadInputError, match="--stability-fraction"):
+        demo_score.curate(demos, sets, success=labels, stability=2, stability_fraction=1.5, **FAST)
