@@ -323,17 +323,29 @@ fn report_draws_every_section() {
     assert_eq!(kept_rows, rows.iter().filter(|r| r[3] == "true").count());
     common::renders_in_headless_chromium(&out.join("report.html"), dir.path());
 
-    // --dry-run --report: the scores and the report, no datasets.
+    // --dry-run --report: the scores and the report, no datasets; with
+    // --stability, the printout, scores.json and the report carry it.
     let dry = dir.path().join("dry");
-    assert!(run(&curate_args(
+    let o = run(&curate_args(
         &demos,
         &rollouts,
         &dry,
-        &["--dry-run", "--report"]
-    ))
-    .status
-    .success());
+        &["--dry-run", "--report", "--stability", "2"],
+    ));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("stability: over 2 curations"));
     assert!(dry.join("report.html").is_file() && !dry.join("demos").exists());
+    let page = std::fs::read_to_string(dry.join("report.html")).unwrap();
+    assert!(
+        page.contains("stability: over 2 curations"),
+        "report lacks stability"
+    );
+    let scores = demo_score_curate::ScoresFile::read(&dry.join("scores.json")).unwrap();
+    let st = scores
+        .summary
+        .stability
+        .expect("scores.json records stability");
+    assert_eq!((st.draws, st.keep_frequency.len()), (2, scores.demos.len()));
     // Without --report, no report.
     let plain = dir.path().join("plain");
     assert!(run(&curate_args(&demos, &rollouts, &plain, &[]))

@@ -494,10 +494,36 @@ fn page(
             esc(&sig.line())
         ));
     }
+    if let Some(st) = &s.stability {
+        h.push_str(&format!(
+            "<p class=\"verdict {}\">{}</p>",
+            if st.stable {
+                "informative"
+            } else {
+                "no-signal"
+            },
+            esc(&st.line())
+        ));
+        if !st.keep_rate_per_strategy.is_empty() {
+            h.push_str("<table><tr><th>strategy</th><th>keep rate in each subsample</th></tr>");
+            for (name, rates) in &st.keep_rate_per_strategy {
+                let r: Vec<String> = rates.iter().map(|x| format!("{:.0}%", 100.0 * x)).collect();
+                h.push_str(&format!(
+                    "<tr><td>{}</td><td>{}</td></tr>",
+                    esc(name),
+                    r.join(", ")
+                ));
+            }
+            h.push_str("</table>");
+        }
+    }
     let mut warnings: Vec<String> = Vec::new();
     warnings.extend(s.warning.iter().cloned());
     warnings.extend(s.extrapolation_warning());
     warnings.extend(readiness.advice.iter().cloned());
+    if let Some(st) = s.stability.as_ref().filter(|st| !st.stable) {
+        warnings.push(st.line());
+    }
     if warnings.is_empty() {
         h.push_str("<p>No warnings: every rollout set has both outcomes in useful numbers, and no demo lies mostly outside the chosen classifier's rollouts.</p>");
     } else {
