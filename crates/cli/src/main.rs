@@ -41,7 +41,7 @@ enum Command {
     Collect(sim_cmds::CollectArgs),
     /// Train a behaviour-cloning policy with checkpoints.
     Train(policy_cmds::TrainArgs),
-    /// Roll out a checkpoint and write a labelled rollout dataset (LeRobot).
+    /// Roll out a checkpoint and write a labelled rollout dataset (LeRobot, or ALOHA with camera images).
     Rollout(policy_cmds::RolloutArgs),
     /// Success rate of a checkpoint with a 90% confidence interval.
     Eval(policy_cmds::EvalArgs),
