@@ -39,6 +39,8 @@ enum Command {
     Tasks(sim_cmds::TasksArgs),
     /// Collect scripted demonstrations with strategy labels.
     Collect(sim_cmds::CollectArgs),
+    /// Write an ALOHA-insertion dataset (any format) as an ALOHA folder with camera images.
+    Cameras(sim_cmds::CamerasArgs),
     /// Train a behaviour-cloning policy with checkpoints.
     Train(policy_cmds::TrainArgs),
     /// Roll out a checkpoint and write a labelled rollout dataset (LeRobot, or ALOHA with camera images).
@@ -450,6 +452,7 @@ fn main() -> ExitCode {
         Command::Losses(a) => policy_cmds::losses_cmd(a),
         Command::Pipeline(a) => pipeline::run(&a),
         Command::Collect(a) => sim_cmds::collect(a),
+        Command::Cameras(a) => sim_cmds::cameras(a),
         Command::Bench(b) => match b.which {
             Some(BenchCommand::Io(a)) => bench_io(a),
             Some(BenchCommand::Curate(a)) => bench_curate(a),

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use demo_score_data::Format;
+use demo_score_data::{self as data, Format};
 use demo_score_sim::collect;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -120,6 +120,53 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
         parts.join(", "),
         a.task,
         format,
+        a.out.display()
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+#[command(allow_negative_numbers = true)]
+pub struct CamerasArgs {
+    /// An ALOHA-insertion dataset in any format demo-score reads (collected
+    /// demos, rollouts, a curated copy): each frame's joints and peg and
+    /// socket poses decide what the cameras see.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The ALOHA folder to write: the same episodes, labels and features,
+    /// plus `observations/images/<camera>`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Hold each episode's last frame to this length first (ACT's loader
+    /// needs one length; ALOHA insertion's is 400).
+    #[arg(long)]
+    pub episode_len: Option<usize>,
+    #[command(flatten)]
+    pub cameras: crate::cameras::CameraArgs,
+}
+
+pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
+    data::atomic::refuse_overlap("--out", &a.out, &[("--data", a.data.as_path())])?;
+    if a.cameras.cameras.is_none() {
+        return Err(CliError::bad_input(
+            "--cameras: name the cameras to render, e.g. --cameras top",
+        ));
+    }
+    // Checked first: a bad camera or a missing EGL costs no reading.
+    let mut renderer = a
+        .cameras
+        .renderer(demo_score_sim::aloha::NAME, Format::Aloha)?;
+    let ds = data::open(&a.data, &data::ReadOptions::default())?;
+    let ds = match a.episode_len {
+        Some(n) => collect::pad_to(ds, n).map_err(CliError::bad_input)?,
+        None => ds,
+    };
+    let ds = collect::for_format(ds, Format::Aloha);
+    crate::cameras::write(&ds, Format::Aloha, &a.out, renderer.as_mut())?;
+    println!(
+        "wrote {} episodes of {} with camera images to {}",
+        ds.episodes.len(),
+        a.data.display(),
         a.out.display()
     );
     Ok(())

@@ -255,6 +255,77 @@ fn aloha_camera_images_as_act_and_mujoco_render_them() {
             "{frame}"
         );
     }
+    // `cameras` renders a dataset already on disk (here: LeRobot demos) into
+    // an ALOHA folder with the same images; a dataset that is not ALOHA
+    // insertion is refused naming its file, episode and field.
+    let lerobot = dir.path().join("lerobot");
+    assert!(demo_score(&[
+        "collect",
+        "--task",
+        "aloha-insertion",
+        "--strategy",
+        "peg-center=1",
+        "--out",
+        lerobot.to_str().unwrap(),
+    ])
+    .status
+    .success());
+    let rendered = dir.path().join("rendered");
+    let o = demo_score(&[
+        "cameras",
+        "--data",
+        lerobot.to_str().unwrap(),
+        "--cameras",
+        "top",
+        "--image-size",
+        "48x64",
+        "--out",
+        rendered.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The same scripted episode (seed 0), so the very same images.
+    let same = run(&[
+        "-c",
+        "import h5py, json, sys, numpy as np; a, b = (h5py.File(p, 'r')['observations/images/top'][()] for p in sys.argv[1:]); print(json.dumps(bool(np.array_equal(a, b))))",
+        rendered.join("episode_0.hdf5").to_str().unwrap(),
+        episode.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        same, true,
+        "cameras renders what collect --cameras rendered"
+    );
+    let gap = dir.path().join("gap");
+    assert!(demo_score(&[
+        "collect",
+        "--task",
+        "gap-reach",
+        "--strategy",
+        "wide=1",
+        "--out",
+        gap.to_str().unwrap(),
+    ])
+    .status
+    .success());
+    let o = demo_score(&[
+        "cameras",
+        "--data",
+        gap.to_str().unwrap(),
+        "--cameras",
+        "top",
+        "--image-size",
+        "48x64",
+        "--out",
+        dir.path().join("gap-rendered").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(gap.to_str().unwrap())
+            && err.contains("episode 0")
+            && err.contains("observation.state"),
+        "{err}"
+    );
+    assert!(!dir.path().join("gap-rendered").exists());
     // Unknown cameras, tasks without cameras and formats without images are
     // refused before anything is collected, naming what exists.
     for (args, needle) in [

@@ -195,7 +195,9 @@ pub fn write_new_with_frames(
             h5::write_numeric(&group, &name, values, ep.len, spec.dims, &spec.dtype, false)?;
         }
         if let Some(src) = frames.as_deref_mut() {
-            let at = Location::file(&path).episode(ep.source_index);
+            // A frame source reads the episode's observations: name their dataset.
+            let at = Location::file(ds.source.clone().unwrap_or_else(|| path.clone()))
+                .episode(ep.source_index);
             src.render(ep, &mut images)
                 .map_err(|e| DataError::bad(at.clone(), e))?;
             let (h, w) = src.frame_shape();

@@ -9,7 +9,8 @@
 //! sets those positions, runs MuJoCo's kinematics and renders. That keeps one
 //! episode's frames in memory at a time (a 400-frame 480×640 episode is 368
 //! MB per camera) while the writer streams them to disk, and it needs nothing
-//! but an episode's observations, whoever collected it. The only approximation: the
+//! but an episode's observations, whoever collected it (`demo-score cameras`
+//! renders datasets already on disk). The only approximation: the
 //! second finger of each gripper is placed as the mirror of the first (the
 //! observation records one), as the gripper's own ctrl mapping drives them.
 
