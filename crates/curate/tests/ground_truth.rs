@@ -6,20 +6,24 @@ use std::collections::BTreeMap;
 use demo_score_curate::synthetic::{generate, Strategy, SyntheticConfig};
 use demo_score_curate::{curate, ClassifierKind, CurateConfig, OnNoSignal, RolloutSet, Selection};
 
+/// The sets named by checkpoint, as the engine takes them.
+fn named_sets(sets: &[demo_score_data::Dataset]) -> Vec<RolloutSet<'_>> {
+    sets.iter()
+        .enumerate()
+        .map(|(c, d)| RolloutSet {
+            name: format!("checkpoint-{c}"),
+            data: d,
+        })
+        .collect()
+}
+
 /// Curate `demos` with every set but the last as a candidate, the last held out.
 fn curate_sets(
     demos: &demo_score_data::Dataset,
     sets: &[demo_score_data::Dataset],
     ccfg: &CurateConfig,
 ) -> demo_score_curate::CurateResult {
-    let named: Vec<RolloutSet> = sets
-        .iter()
-        .enumerate()
-        .map(|(c, d)| RolloutSet {
-            name: format!("checkpoint-{c}"),
-            data: d,
-        })
-        .collect();
+    let named = named_sets(sets);
     let (train, val) = named.split_at(named.len() - 1);
     curate(demos, train, val.first(), ccfg, &|_| {}).unwrap()
 }
@@ -295,14 +299,7 @@ fn scores_json_and_csv_round_trip() {
         epochs: Some(5),
         ..Default::default()
     };
-    let named: Vec<RolloutSet> = sets
-        .iter()
-        .enumerate()
-        .map(|(c, d)| RolloutSet {
-            name: format!("checkpoint-{c}"),
-            data: d,
-        })
-        .collect();
+    let named = named_sets(&sets);
     let (train, val) = named.split_at(named.len() - 1);
     let r = curate(&demos, train, val.first(), &ccfg, &|_| {}).unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -487,15 +484,7 @@ fn stability_tells_a_stable_keep_set_from_a_moving_one() {
     };
     let measure = |demos: &demo_score_data::Dataset, sets: &[demo_score_data::Dataset]| {
         let full = curate_sets(demos, sets, &cfg);
-        let named: Vec<RolloutSet> = sets
-            .iter()
-            .enumerate()
-            .map(|(c, d)| RolloutSet {
-                name: format!("checkpoint-{c}"),
-                data: d,
-            })
-            .collect();
-        stability::measure(demos, &named, &cfg, &full, &|sub, seed| {
+        stability::measure(demos, &named_sets(sets), &cfg, &full, &|sub, seed| {
             let (train, val) = sub.split_at(sub.len() - 1);
             let reseeded = CurateConfig {
                 seed,

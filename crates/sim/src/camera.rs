@@ -235,6 +235,33 @@ mod tests {
     use super::*;
     use crate::Env;
 
+    /// The renderer, or `None` (the test skips) where this machine has no
+    /// EGL and DEMO_SCORE_REQUIRE_EGL is unset.
+    fn frames_or_skip(spec: &CameraSpec) -> Option<AlohaFrames> {
+        match AlohaFrames::new(spec) {
+            Ok(f) => Some(f),
+            Err(e) if e.contains("needs EGL") => {
+                assert!(std::env::var_os("DEMO_SCORE_REQUIRE_EGL").is_none(), "{e}");
+                eprintln!("skipped: {e}");
+                None
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    /// A one-frame episode of what the renderer reads from an observation.
+    fn one_frame(obs: &crate::Observation) -> Episode {
+        Episode {
+            len: 1,
+            features: [
+                (keys::STATE.to_string(), obs.0[0].clone()),
+                (keys::ENVIRONMENT_STATE.to_string(), obs.0[2].clone()),
+            ]
+            .into(),
+            ..Default::default()
+        }
+    }
+
     /// Posing the scene from the observation (one finger recorded, the other
     /// mirrored) renders what the simulation itself shows: a scripted
     /// episode's true state and its recorded observation give images that
@@ -243,14 +270,8 @@ mod tests {
     #[test]
     fn images_posed_from_the_observation_match_the_simulated_state() {
         let spec = CameraSpec::parse("top,left_wrist", "48x64").unwrap();
-        let mut frames = match AlohaFrames::new(&spec) {
-            Ok(f) => f,
-            Err(e) if e.contains("needs EGL") => {
-                assert!(std::env::var_os("DEMO_SCORE_REQUIRE_EGL").is_none(), "{e}");
-                eprintln!("skipped: {e}");
-                return;
-            }
-            Err(e) => panic!("{e}"),
+        let Some(mut frames) = frames_or_skip(&spec) else {
+            return;
         };
         let mut env = aloha::AlohaInsertion::new().unwrap();
         let mut script = crate::make_script(aloha::NAME, "peg-center", 0.0).unwrap();
@@ -263,15 +284,7 @@ mod tests {
             if t % 60 == 0 {
                 let mut want = vec![Vec::new(); 2];
                 truth.render(env.data_mut(), &mut want);
-                let ep = Episode {
-                    len: 1,
-                    features: [
-                        (keys::STATE.to_string(), obs.0[0].clone()),
-                        (keys::ENVIRONMENT_STATE.to_string(), obs.0[2].clone()),
-                    ]
-                    .into(),
-                    ..Default::default()
-                };
+                let ep = one_frame(&obs);
                 let mut got = vec![Vec::new(); 2];
                 frames.render(&ep, &mut got).unwrap();
                 for (w, g) in want.iter().zip(&got) {
@@ -299,28 +312,14 @@ mod tests {
     #[test]
     fn images_without_shadows_differ_only_by_the_shadows() {
         let mut spec = CameraSpec::parse("top", "48x64").unwrap();
-        let mut shadowed = match AlohaFrames::new(&spec) {
-            Ok(f) => f,
-            Err(e) if e.contains("needs EGL") => {
-                assert!(std::env::var_os("DEMO_SCORE_REQUIRE_EGL").is_none(), "{e}");
-                eprintln!("skipped: {e}");
-                return;
-            }
-            Err(e) => panic!("{e}"),
+        let Some(mut shadowed) = frames_or_skip(&spec) else {
+            return;
         };
         spec.shadows = false;
         let mut plain = AlohaFrames::new(&spec).unwrap();
         let mut env = aloha::AlohaInsertion::new().unwrap();
         let obs = env.reset(5);
-        let ep = Episode {
-            len: 1,
-            features: [
-                (keys::STATE.to_string(), obs.0[0].clone()),
-                (keys::ENVIRONMENT_STATE.to_string(), obs.0[2].clone()),
-            ]
-            .into(),
-            ..Default::default()
-        };
+        let ep = one_frame(&obs);
         let (mut a, mut b) = (vec![Vec::new()], vec![Vec::new()]);
         shadowed.render(&ep, &mut a).unwrap();
         plain.render(&ep, &mut b).unwrap();
