@@ -9,6 +9,7 @@
 # Usage: tools/rollouts_needed_aloha.sh   (DEMO_SCORE_BIN: the evidence run's binary)
 set -u
 cd "$(dirname "$0")/.."
+. tools/lib.sh
 BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 SRC=evidence/aloha-insertion/cpu
 OUT=runs/rollouts-needed
@@ -18,12 +19,7 @@ for run in "$SRC"/*/seed*; do
   [ -f "$run/results.json" ] && [ -d "$run/base" ] && [ -d "$run/rollouts" ] || continue
   m=$(basename "$(dirname "$run")"); s=${run##*seed}
   to="$OUT/aloha-insertion/cpu/$m/seed$s"
-  if [ ! -d "$to" ]; then
-    mkdir -p "$to/eval"
-    cp -al "$run/demos" "$run/base" "$run/rollouts" "$to/"
-    cp -al "$run/eval/base.json" "$to/eval/"
-    [ -d "$run/eval/base" ] && cp -al "$run/eval/base" "$to/eval/"
-  fi
+  link_run "$run" "$to"
   for node in "${nodes[@]}"; do
     echo "=== $m seed $s node $node $(date -u)"
     nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" \

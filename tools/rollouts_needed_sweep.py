@@ -22,15 +22,12 @@ import numpy as np
 
 def read_rollouts(step_dir, key="observation.state", with_success=True):
     """A LeRobot dataset's episodes (frames x dims) and success labels."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     files = sorted(glob.glob(os.path.join(step_dir, "data", "*", "*.parquet")))
     cols = [key, "episode_index"] + (["next.success"] if with_success else [])
-    table = pq.read_table(files[0], columns=cols)
-    for f in files[1:]:
-        import pyarrow as pa
-
-        table = pa.concat_tables([table, pq.read_table(f, columns=cols)])
+    table = pa.concat_tables([pq.read_table(f, columns=cols) for f in files])
     ep = table.column("episode_index").to_numpy()
     x = np.stack(table.column(key).to_numpy(zero_copy_only=False)).astype(np.float32)
     s = (np.array(table.column("next.success").to_pylist()).reshape(len(ep), -1)[:, 0]

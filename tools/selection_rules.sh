@@ -7,6 +7,7 @@
 # Usage: tools/selection_rules.sh   (after tools/evidence_gap_reach.sh has finished the mixtures)
 set -u
 cd "$(dirname "$0")/.."
+. tools/lib.sh
 # A frozen copy of the binary (DEMO_SCORE_BIN), so that rebuilding during a
 # multi-hour run cannot change the method halfway through.
 BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
@@ -17,12 +18,7 @@ for rule in loss-refit auc; do
       from="$SRC/$m/seed$s"
       to="runs/rules/$rule/gap-reach/quick/$m/seed$s"
       { [ -f "$from/results.json" ] && [ -d "$from/base" ]; } || continue
-      if [ ! -d "$to" ]; then
-        mkdir -p "$to/eval"
-        cp -al "$from/demos" "$from/base" "$from/rollouts" "$to/"
-        cp -al "$from/eval/base.json" "$to/eval/"
-        [ -d "$from/eval/base" ] && cp -al "$from/eval/base" "$to/eval/"
-      fi
+      link_run "$from" "$to"
     done
     nice -n 19 "$BIN" bench --task gap-reach --scale quick --mixture "$m" --seeds 5 \
       --methods base,demo-score-demos "--curate-arg=--select=$rule" --out "runs/rules/$rule" \

@@ -9,6 +9,7 @@
 # Usage: tools/selection_rules_aloha.sh   (DEMO_SCORE_BIN: the evidence run's binary)
 set -u
 cd "$(dirname "$0")/.."
+. tools/lib.sh
 BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 SRC=evidence/aloha-insertion/cpu
 OUT=runs/rules-aloha
@@ -51,12 +52,7 @@ for run in "$SRC"/*/seed*; do
     [ -f "$f" ] || continue
     same_keep "$f" "$OUT/$m/seed$s/loss/scores.json" && continue
     to="runs/rules/$rule/aloha-insertion/cpu/$m/seed$s"
-    if [ ! -d "$to" ]; then
-      mkdir -p "$to/eval"
-      cp -al "$run/demos" "$run/base" "$run/rollouts" "$to/"
-      cp -al "$run/eval/base.json" "$to/eval/"
-      [ -d "$run/eval/base" ] && cp -al "$run/eval/base" "$to/eval/"
-    fi
+    link_run "$run" "$to"
     for node in curate/demo-score train/demo-score-demos eval/demo-score-demos report; do
       echo "=== retrain $m seed $s rule $rule node $node $(date -u)"
       nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" \
