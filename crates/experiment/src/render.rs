@@ -1,12 +1,13 @@
 //! Figures from results files, never typed by hand: a benchmark's
 //! `results.json` (and its runs' `run.json`) rendered as a Markdown page for
 //! `docs/` and a self-contained HTML report — success per method over seeds
-//! with intervals, keep rate per strategy, and how Demo-SCORE's scores track
-//! episode length.
+//! with intervals, keep rate per strategy, how Demo-SCORE's scores track
+//! episode length, and what adding the kept rollouts to the kept demos costs.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use demo_score_curate::ScoresFile;
 use demo_score_data::{atomic, DataError};
 use demo_score_plot as plot;
 
@@ -23,7 +24,29 @@ struct Inputs {
     bench: BenchResults,
     /// (mixture, seed) → Spearman ρ of `demo-score`'s scores with length.
     rho: BTreeMap<(String, u64), f64>,
+    /// (mixture, seed) → the standard curation's kept successful rollouts,
+    /// from its `scores.json` where the run folder still holds it.
+    kept_rollouts: BTreeMap<(String, u64), KeptRollouts>,
 }
+
+/// A curation's kept successful rollouts: what the rollout-adding methods
+/// add to the kept demos, and how far they lie from the demos.
+struct KeptRollouts {
+    kept: usize,
+    successful: usize,
+    /// Median distance of the kept ones' states to the demos', in units of
+    /// the demos' own spacing (coverage reversed).
+    distance_to_demos: Option<f32>,
+}
+
+/// The methods that train on the kept demos plus (some of) the kept
+/// successful rollouts, in the columns' order: the paper's recipe first.
+const ROLLOUT_ADDING: [(Method, &str); 4] = [
+    (Method::DemoScore, "+ all (the paper's)"),
+    (Method::DemoScoreLastRollouts, "+ last checkpoint's"),
+    (Method::DemoScoreLightRollouts, "+ at weight 0.25"),
+    (Method::DemoScoreStrictRollouts, "+ above the demos' median"),
+];
 
 fn read(root: &Path) -> Result<Inputs> {
     let bench: BenchResults = read_json(&root.join("results.json"))?;
@@ -39,7 +62,129 @@ fn read(root: &Path) -> Result<Inputs> {
             }
         }
     }
-    Ok(Inputs { bench, rho })
+    let mut kept_rollouts = BTreeMap::new();
+    for r in &bench.rows {
+        let key = (r.mixture.clone(), r.seed);
+        if kept_rollouts.contains_key(&key) {
+            continue;
+        }
+        let scores = root
+            .join(&r.mixture)
+            .join(format!("seed{}", r.seed))
+            .join("curate")
+            .join(crate::method::Curation::Standard.dir_name())
+            .join("scores.json");
+        if let Ok(f) = ScoresFile::read(&scores) {
+            kept_rollouts.insert(
+                key,
+                KeptRollouts {
+                    kept: f.summary.successful_rollouts_kept,
+                    successful: f.summary.successful_rollouts,
+                    distance_to_demos: f.summary.kept_rollouts_distance_to_demos,
+                },
+            );
+        }
+    }
+    Ok(Inputs {
+        bench,
+        rho,
+        kept_rollouts,
+    })
+}
+
+/// The page's section on what adding the kept successful rollouts to the
+/// kept demos costs, per run and per mixture (the evidence issue's "when do
+/// rollouts help"); empty unless the bench has the kept demos alone and at
+/// least one method that adds rollouts to them.
+fn rollouts_section(inp: &Inputs) -> String {
+    let b = &inp.bench;
+    let has = |m: Method| b.rows.iter().any(|r| r.result.method == m);
+    let cols: Vec<(Method, &str)> = ROLLOUT_ADDING
+        .into_iter()
+        .filter(|(m, _)| has(*m))
+        .collect();
+    if !has(Method::DemoScoreDemos) || cols.is_empty() {
+        return String::new();
+    }
+    let mut rate: BTreeMap<(&str, u64, Method), f64> = BTreeMap::new();
+    for r in &b.rows {
+        rate.insert(
+            (r.mixture.as_str(), r.seed, r.result.method),
+            r.result.success.rate,
+        );
+    }
+    let mut md = String::from(
+        "\n## What adding the kept rollouts costs\n\nSuccess of the kept demos alone (`demo-score-demos`) and, for each way of adding the standard curation's kept successful rollouts to them, its success and in brackets the difference in points against the kept demos alone. *Rollouts kept*: kept of the successful rollouts; *distance*: the median over them of their states' median distance to the nearest demo state, in units of the demos' own spacing (1 = as close as a demo's states lie to the other demos'; coverage reversed). Both from the run's `curate/demo-score/scores.json` (— where the run folder does not hold it).\n\n",
+    );
+    md.push_str("| mixture | seed | rollouts kept | distance | demos alone |");
+    for (_, label) in &cols {
+        md.push_str(&format!(" {label} |"));
+    }
+    md.push_str("\n|---|---|---|---|---|");
+    md.push_str(&"---|".repeat(cols.len()));
+    md.push('\n');
+    let mut seeds: BTreeMap<&str, Vec<u64>> = BTreeMap::new();
+    for (m, s, method) in rate.keys() {
+        if *method == Method::DemoScoreDemos {
+            seeds.entry(m).or_default().push(*s);
+        }
+    }
+    let cell = |with: Option<f64>, alone: f64| match with {
+        Some(w) => format!(" {:.1}% ({:+.1}) |", 100.0 * w, 100.0 * (w - alone)),
+        None => " — |".to_string(),
+    };
+    for (m, ss) in &seeds {
+        // Per-mixture means over the seeds that have both figures.
+        let mut sums = vec![(0.0, 0.0, 0usize); cols.len()];
+        let (mut alone_sum, mut n_alone) = (0.0, 0usize);
+        for &s in ss {
+            let alone = rate[&(*m, s, Method::DemoScoreDemos)];
+            alone_sum += alone;
+            n_alone += 1;
+            let (kept, dist) = match inp.kept_rollouts.get(&(m.to_string(), s)) {
+                Some(k) => (
+                    format!("{} of {}", k.kept, k.successful),
+                    k.distance_to_demos
+                        .map_or("—".into(), |d| format!("{d:.2}")),
+                ),
+                None => ("—".into(), "—".into()),
+            };
+            md.push_str(&format!(
+                "| {m} | {s} | {kept} | {dist} | {:.1}% |",
+                100.0 * alone
+            ));
+            for (i, (method, _)) in cols.iter().enumerate() {
+                let with = rate.get(&(*m, s, *method)).copied();
+                if let Some(w) = with {
+                    sums[i].0 += w;
+                    sums[i].1 += w - alone;
+                    sums[i].2 += 1;
+                }
+                md.push_str(&cell(with, alone));
+            }
+            md.push('\n');
+        }
+        if ss.len() > 1 {
+            md.push_str(&format!(
+                "| {m} | mean of {} | | | {:.1}% |",
+                ss.len(),
+                100.0 * alone_sum / n_alone as f64
+            ));
+            for (w, d, n) in &sums {
+                if *n == 0 {
+                    md.push_str(" — |");
+                } else {
+                    md.push_str(&format!(
+                        " {:.1}% ({:+.1}, {n} seeds) |",
+                        100.0 * w / *n as f64,
+                        100.0 * d / *n as f64
+                    ));
+                }
+            }
+            md.push('\n');
+        }
+    }
+    md
 }
 
 /// Kept / total demos per strategy, summed over seeds, per (mixture, method).
@@ -96,6 +241,7 @@ fn markdown(root: &Path, inp: &Inputs, command: &str) -> String {
         let per: Vec<String> = v.iter().map(|(s, r)| format!("seed {s}: {r:.2}")).collect();
         md.push_str(&format!("| {m} | {} | {mean:.2} |\n", per.join(", ")));
     }
+    md.push_str(&rollouts_section(inp));
     md
 }
 
@@ -225,8 +371,10 @@ mod tests {
         let rows = vec![
             row(0, Method::Base, 3, 5),
             row(0, Method::DemoScoreDemos, 8, 1),
+            row(0, Method::DemoScore, 6, 1),
             row(1, Method::Base, 5, 5),
             row(1, Method::DemoScoreDemos, 9, 0),
+            row(1, Method::DemoScore, 7, 0),
         ];
         let over_seeds = crate::aggregate::aggregate(&root, &rows);
         let bench = BenchResults {
@@ -250,6 +398,17 @@ mod tests {
             text.contains("| even | demo-score-demos | narrow 1/10 (10%) |"),
             "{text}"
         );
+        // What the kept rollouts cost, per seed and on average (this run
+        // folder holds no scores.json, so no rollout counts or distances).
+        assert!(
+            text.contains("| even | 0 | — | — | 80.0% | 60.0% (-20.0) |"),
+            "{text}"
+        );
+        assert!(
+            text.contains("| even | mean of 2 | | | 85.0% | 65.0% (-20.0, 2 seeds) |"),
+            "{text}"
+        );
+        assert!(!text.contains("above the demos' median |"), "{text}");
         let page = std::fs::read_to_string(&html).unwrap();
         assert!(page.contains("<svg") && page.contains("Rendered by"));
         assert_eq!(
