@@ -1,10 +1,11 @@
-//! Embed rpaths to LibTorch (and the CUDA runtime stub it needs) and MuJoCo so binaries
-//! and tests run without LD_LIBRARY_PATH. `LIBTORCH` comes from .cargo/config.toml.
-//!
-//! With a CUDA LibTorch (`make cuda`), also link `libtorch_cuda` explicitly:
-//! nothing in tch references its symbols, so the linker's default
-//! `--as-needed` would drop it and LibTorch would report no GPU.
-fn main() {
+// Included by crates/experiment/build.rs too, hence plain comments.
+// Embed rpaths to LibTorch (and the CUDA runtime stub it needs) and MuJoCo so binaries
+// and tests run without LD_LIBRARY_PATH. `LIBTORCH` comes from .cargo/config.toml.
+//
+// With a CUDA LibTorch (`make cuda`), also link `libtorch_cuda` explicitly:
+// nothing in tch references its symbols, so the linker's default
+// `--as-needed` would drop it and LibTorch would report no GPU.
+pub fn main() {
     println!("cargo:rerun-if-env-changed=LIBTORCH");
     println!("cargo:rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
     if let Ok(mujoco) = std::env::var("MUJOCO_DYNAMIC_LINK_DIR") {

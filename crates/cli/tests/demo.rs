@@ -152,7 +152,11 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     };
     assert_eq!(kept("random"), kept("demo-score-demos"));
     assert_eq!(kept("length"), kept("demo-score-demos"));
-    let rho = &read(&out.join("run.json"))["score_length_correlation"]["demo-score"];
+    let record = read(&out.join("run.json"));
+    // The binary's commit, so a figure rendered from this run can name it.
+    let commit = record["versions"]["commit"].as_str().unwrap_or_default();
+    assert!(commit.len() >= 7, "{}", record["versions"]);
+    let rho = &record["score_length_correlation"]["demo-score"];
     assert!(
         rho.as_f64().is_some_and(|r| (-1.0..=1.0).contains(&r)),
         "{rho}"

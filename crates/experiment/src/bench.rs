@@ -697,6 +697,7 @@ mod tests {
             versions: crate::pipeline::Versions {
                 demo_score: "test".into(),
                 libtorch: "test".into(),
+                commit: None,
             },
             seeds: crate::pipeline::Seeds {
                 demos: 0,

@@ -1063,6 +1063,7 @@ impl Ctx<'_> {
                 versions: Versions {
                     demo_score: env!("CARGO_PKG_VERSION").into(),
                     libtorch: "2.13.0 (PyPI torch wheel)".into(),
+                    commit: Some(env!("DEMO_SCORE_COMMIT").into()),
                 },
                 seeds: Seeds {
                     demos: cfg.seed,
@@ -1134,6 +1135,10 @@ pub struct Versions {
     pub demo_score: String,
     /// The LibTorch it links.
     pub libtorch: String,
+    /// The git commit the binary was built from (`-dirty`: with uncommitted
+    /// changes); absent in runs recorded before it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub commit: Option<String>,
 }
 
 /// Seeds recorded in run.json.

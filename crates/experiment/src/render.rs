@@ -27,6 +27,8 @@ struct Inputs {
     /// (mixture, seed) → the standard curation's kept successful rollouts,
     /// from its `scores.json` where the run folder still holds it.
     kept_rollouts: BTreeMap<(String, u64), KeptRollouts>,
+    /// The binary commit each run's `run.json` records → how many runs.
+    commits: BTreeMap<String, usize>,
 }
 
 /// A curation's kept successful rollouts: what the rollout-adding methods
@@ -51,16 +53,28 @@ const ROLLOUT_ADDING: [(Method, &str); 4] = [
 fn read(root: &Path) -> Result<Inputs> {
     let bench: BenchResults = read_json(&root.join("results.json"))?;
     let mut rho = BTreeMap::new();
-    for r in &bench.rows {
+    let mut commits = BTreeMap::new();
+    let runs: std::collections::BTreeSet<(&str, u64)> = bench
+        .rows
+        .iter()
+        .map(|r| (r.mixture.as_str(), r.seed))
+        .collect();
+    for (mixture, seed) in runs {
         let run = root
-            .join(&r.mixture)
-            .join(format!("seed{}", r.seed))
+            .join(mixture)
+            .join(format!("seed{seed}"))
             .join("run.json");
-        if let Ok(rec) = read_json::<RunRecord>(&run) {
-            if let Some(Some(v)) = rec.score_length_correlation.get("demo-score") {
-                rho.insert((r.mixture.clone(), r.seed), *v);
-            }
+        let Ok(rec) = read_json::<RunRecord>(&run) else {
+            continue;
+        };
+        if let Some(Some(v)) = rec.score_length_correlation.get("demo-score") {
+            rho.insert((mixture.to_string(), seed), *v);
         }
+        let commit = rec
+            .versions
+            .commit
+            .unwrap_or_else(|| "not recorded".to_string());
+        *commits.entry(commit).or_insert(0) += 1;
     }
     let mut kept_rollouts = BTreeMap::new();
     for r in &bench.rows {
@@ -89,7 +103,23 @@ fn read(root: &Path) -> Result<Inputs> {
         bench,
         rho,
         kept_rollouts,
+        commits,
     })
+}
+
+/// "Runs by binary commit: 75fc23d (4)", from the runs' `run.json`.
+fn commits_text(commits: &BTreeMap<String, usize>) -> String {
+    if commits.is_empty() {
+        return "No run's `run.json` was found.".to_string();
+    }
+    let parts: Vec<String> = commits
+        .iter()
+        .map(|(c, n)| format!("{c} ({n} run{})", if *n == 1 { "" } else { "s" }))
+        .collect();
+    format!(
+        "Runs by the binary's commit (from `run.json`): {}.",
+        parts.join(", ")
+    )
 }
 
 /// The page's section on what adding the kept successful rollouts to the
@@ -204,7 +234,7 @@ fn keep_rates(b: &BenchResults) -> BTreeMap<(String, Method), BTreeMap<String, (
 fn markdown(root: &Path, inp: &Inputs, command: &str) -> String {
     let b = &inp.bench;
     let mut md = format!(
-        "# {} at the `{}` scale: results over seeds\n\nRendered by `{command}` from `{}` — do not edit by hand.{}\n\n",
+        "# {} at the `{}` scale: results over seeds\n\nRendered by `{command}` from `{}` — do not edit by hand.{} {}\n\n",
         b.task,
         b.scale.name(),
         root.join("results.json").display(),
@@ -212,7 +242,8 @@ fn markdown(root: &Path, inp: &Inputs, command: &str) -> String {
             String::new()
         } else {
             format!(" Curation: `{}`.", b.curation)
-        }
+        },
+        commits_text(&inp.commits)
     );
     md.push_str(&crate::aggregate::markdown(&b.over_seeds));
     md.push_str("\n## Demos kept per strategy (summed over seeds)\n\n| mixture | method | kept / total per strategy |\n|---|---|---|\n");
@@ -262,7 +293,8 @@ pub fn render(root: &Path, md_out: &Path, html_out: Option<&Path>, command: &str
         "<!doctype html><html><head><meta charset=\"utf-8\"><title>demo-score — {t} over seeds</title>\
          <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}}svg{{max-width:100%;height:auto}}\
          pre{{white-space:pre-wrap;background:#f6f6f6;padding:1em}}</style></head><body><h1>{t}, {s} scale: success over seeds</h1>\
-         <p>Mean success over training seeds with 90% bootstrap intervals over seeds and evaluation episodes. Rendered by <code>{c}</code>.</p>",
+         <p>Mean success over training seeds with 90% bootstrap intervals over seeds and evaluation episodes. Rendered by <code>{c}</code>. {k}</p>",
+        k = esc(&commits_text(&inp.commits)),
         t = esc(&inp.bench.task),
         s = inp.bench.scale.name(),
         c = esc(command)
@@ -425,5 +457,16 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(left.len(), 3, "no scratch left: {left:?}");
+        assert!(text.contains("No run's `run.json` was found."), "{text}");
+    }
+
+    #[test]
+    fn the_page_names_the_commits_its_runs_were_made_with() {
+        let c: BTreeMap<String, usize> =
+            [("75fc23d".to_string(), 4), ("not recorded".to_string(), 1)].into();
+        assert_eq!(
+            commits_text(&c),
+            "Runs by the binary's commit (from `run.json`): 75fc23d (4 runs), not recorded (1 run)."
+        );
     }
 }
