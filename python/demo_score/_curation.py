@@ -100,6 +100,16 @@ class Curation:
         return 1.0 - self.loss_curves / float(self.signal["constant_bce"])
 
     @property
+    def train_on(self) -> Optional[Path]:
+        """The output folder to train on: ``out/demos``, the kept demos alone
+        (recommended over ``demos_plus_rollouts``, the paper's kept demos + kept
+        rollouts; docs/experiments.md). None when nothing was written."""
+        name = {"demos": "demos", "demos_plus_rollouts": "demos_plus_rollouts"}.get(
+            self.summary.get("train_on") or ""
+        )
+        return self.out / name if (self.out is not None and name) else None
+
+    @property
     def keep(self) -> np.ndarray:
         """Boolean keep flag per demo, in input order."""
         return self.scores["keep"].to_numpy(dtype=bool)

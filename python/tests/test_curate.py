@@ -209,6 +209,8 @@ def test_arrays_out_writes_the_cli_folder(tmp_path):
     info = json.loads((o / "demos" / "meta" / "info.json").read_text())
     assert info["total_episodes"] == int(c.keep.sum())
     assert info["fps"] == 20
+    # What to train on: the kept demos alone.
+    assert c.train_on == o / "demos" and on_disk["summary"]["train_on"] == "demos"
 
 
 def test_paths_match_the_cli(on_disk, tmp_path):

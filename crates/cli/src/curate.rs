@@ -439,6 +439,13 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             );
         }
         println!("curated in {elapsed:.1} s; outputs in {}", out.display());
+        if let Some(set) = s.train_on {
+            println!(
+                "train on {} (the kept demos alone: recommended over {}/, the paper's kept demos + kept rollouts, which trained worse policies in docs/experiments.md)",
+                out.join(set.dir_name()).display(),
+                demo_score_curate::TrainingSet::DemosPlusRollouts.dir_name()
+            );
+        }
         if a.report {
             println!("report: {}", out.join("report.html").display());
         }

@@ -238,11 +238,16 @@ pub fn print_summary(out: &Path, results: &[MethodResult]) {
     );
     for r in results {
         println!(
-            "  {:<18} {:5.1}%  [{:.1}%, {:.1}%]",
+            "  {:<18} {:5.1}%  [{:.1}%, {:.1}%]{}",
             r.method.name(),
             100.0 * r.success.rate,
             100.0 * r.success.ci90_low,
-            100.0 * r.success.ci90_high
+            100.0 * r.success.ci90_high,
+            if r.method == Method::RECOMMENDED {
+                "  <- recommended: the kept demos alone"
+            } else {
+                ""
+            }
         );
     }
     // One block per curation (demo-score and demo-score-demos share one).

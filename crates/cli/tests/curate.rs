@@ -61,6 +61,7 @@ fn lerobot_end_to_end() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(s["candidates"].as_array().unwrap().len(), 3);
+    assert_eq!(s["train_on"], "demos", "the recommended training set");
     assert!(
         s["demos_per_strategy"]["unreliable"]["keep_rate"]
             .as_f64()
@@ -261,7 +262,11 @@ fn report_draws_every_section() {
     let out = dir.path().join("curated");
     let o = run(&curate_args(&demos, &rollouts, &out, &["--report"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let train_on = format!("train on {} (", out.join("demos").display());
+    assert!(text.contains(&train_on), "{text}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("Train on <code>demos/</code>"));
     for section in [
         "Can this keep set be trusted?",
         "What was kept",
@@ -333,7 +338,12 @@ fn report_draws_every_section() {
         &["--dry-run", "--report", "--stability", "2"],
     ));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("stability: over 2 curations"));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("stability: over 2 curations"), "{text}");
+    assert!(
+        !text.contains("train on"),
+        "a dry run writes no training set: {text}"
+    );
     assert!(dry.join("report.html").is_file() && !dry.join("demos").exists());
     let page = std::fs::read_to_string(dry.join("report.html")).unwrap();
     assert!(

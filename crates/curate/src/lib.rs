@@ -67,4 +67,4 @@ pub use config::{
 pub use engine::{
     curate, CandidateReport, CurateResult, Progress, RolloutScore, RolloutSet, Window,
 };
-pub use summary::{ScoresFile, ScoresSummary};
+pub use summary::{ScoresFile, ScoresSummary, TrainingSet};

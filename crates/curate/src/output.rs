@@ -219,6 +219,7 @@ pub fn write_outputs(
                     "new"
                 };
                 summary.demos_plus_rollouts_written_as = Some(mode.into());
+                summary.train_on = Some(crate::summary::TrainingSet::RECOMMENDED);
             }
             write_loss_curves_csv(&tmp.join("loss_curves.csv"), r, None)?;
             if r.signal.constant_bce > 0.0 {

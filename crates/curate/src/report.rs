@@ -546,6 +546,15 @@ fn page(
         s.successful_rollouts_kept,
         s.successful_rollouts
     ));
+    if let Some(set) = s.train_on {
+        h.push_str(&format!(
+            "<p><b>Train on <code>{}/</code></b>: the kept demos alone, recommended over \
+             <code>{}/</code> (the paper's kept demos + kept successful rollouts, which trained \
+             worse policies in our measurements, docs/experiments.md).</p>",
+            set.dir_name(),
+            crate::summary::TrainingSet::DemosPlusRollouts.dir_name()
+        ));
+    }
     if !s.demos_per_strategy.is_empty() {
         h.push_str("<table><tr><th>strategy</th><th>kept</th><th>dropped</th><th>keep rate</th><th>distance to rollouts</th></tr>");
         for (name, v) in &s.demos_per_strategy {

@@ -120,6 +120,34 @@ pub struct CoverageSummary {
     pub demos_extrapolated_per_strategy: BTreeMap<String, ExtrapolatedCount>,
 }
 
+/// The training sets a curation writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrainingSet {
+    /// `demos/`: the kept demos alone.
+    Demos,
+    /// `demos_plus_rollouts/`: the kept demos and the kept successful
+    /// rollouts, the paper's Algorithm 1.
+    DemosPlusRollouts,
+}
+
+impl TrainingSet {
+    /// What to train on. The kept demos alone: adding the kept successful
+    /// rollouts, as Algorithm 1 does, trained worse policies on every
+    /// mixture we measured where curation dropped demos, and no lighter way
+    /// of adding them (fewer, down-weighted, filtered) did better than none
+    /// (docs/experiments.md, "when do rollouts help").
+    pub const RECOMMENDED: TrainingSet = TrainingSet::Demos;
+
+    /// Its folder under the output.
+    pub fn dir_name(self) -> &'static str {
+        match self {
+            TrainingSet::Demos => "demos",
+            TrainingSet::DemosPlusRollouts => "demos_plus_rollouts",
+        }
+    }
+}
+
 /// The run summary of `scores.json` (and `curate --json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScoresSummary {
@@ -179,6 +207,10 @@ pub struct ScoresSummary {
     /// How `demos_plus_rollouts/` was written: `copy`, `common-features` or `new`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub demos_plus_rollouts_written_as: Option<String>,
+    /// The output folder to train on ([`TrainingSet::RECOMMENDED`]); absent
+    /// when no training set was written (a dry run, or no demo kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_on: Option<TrainingSet>,
     /// The rollouts' outcomes per set and what to collect more of (absent in
     /// files written before it was checked).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -491,6 +523,7 @@ impl ScoresSummary {
                 demos_extrapolated_per_strategy,
             },
             demos_plus_rollouts_written_as: None,
+            train_on: None,
             readiness: Some(crate::readiness::check(sets)),
             signal: Some(r.signal.clone()),
             warning: None,

@@ -150,6 +150,24 @@ impl Curation {
 }
 
 impl Method {
+    /// Demo-SCORE's recommended output: the kept demos alone. Wherever
+    /// curation dropped demos they trained better policies than the paper's
+    /// kept demos + kept successful rollouts (`demo-score`, kept under the
+    /// paper's name), and policies at least as good as every lighter way of
+    /// adding the rollouts we measured; only where it kept every demo did rollouts add a few points
+    /// (docs/experiments.md, "when do rollouts help"). `curate`'s `demos/`
+    /// (`demo_score_curate::TrainingSet::RECOMMENDED`).
+    pub const RECOMMENDED: Method = Method::DemoScoreDemos;
+
+    /// The line results pages carry beside a table with [`Method::RECOMMENDED`].
+    pub fn recommended_note() -> String {
+        format!(
+            "`{}` (the kept demos alone) is Demo-SCORE's recommended output; `{}` is the paper's Algorithm 1 (kept demos + kept successful rollouts).",
+            Method::RECOMMENDED,
+            Method::DemoScore
+        )
+    }
+
     /// Every method, in report order.
     pub const ALL: [Method; 16] = [
         Method::Base,

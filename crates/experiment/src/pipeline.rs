@@ -1048,6 +1048,9 @@ impl Ctx<'_> {
             cfg.seed
         );
         let mut md = markdown_table(&heading, &rows, &warnings);
+        if results.iter().any(|r| r.method == Method::RECOMMENDED) {
+            md.push_str(&format!("\n{}\n", Method::recommended_note()));
+        }
         for (c, rho) in &correlations {
             md.push_str(&format!(
                 "\nSpearman correlation of `{c}`'s demo scores with episode length: {}.\n",

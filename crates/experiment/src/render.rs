@@ -245,6 +245,12 @@ fn markdown(root: &Path, inp: &Inputs, command: &str) -> String {
         },
         commits_text(&inp.commits)
     );
+    if b.rows
+        .iter()
+        .any(|r| r.result.method == Method::RECOMMENDED)
+    {
+        md.push_str(&format!("{}\n\n", Method::recommended_note()));
+    }
     md.push_str(&crate::aggregate::markdown(&b.over_seeds));
     md.push_str("\n## Demos kept per strategy (summed over seeds)\n\n| mixture | method | kept / total per strategy |\n|---|---|---|\n");
     for ((m, method), per) in keep_rates(b) {
