@@ -73,7 +73,7 @@ fn read(root: &Path) -> Result<Inputs> {
         let commit = rec
             .versions
             .commit
-            .unwrap_or_else(|| "not recorded".to_string());
+            .unwrap_or_else(|| NOT_RECORDED.to_string());
         *commits.entry(commit).or_insert(0) += 1;
     }
     let mut kept_rollouts = BTreeMap::new();
@@ -107,6 +107,9 @@ fn read(root: &Path) -> Result<Inputs> {
     })
 }
 
+/// What the page says of runs whose `run.json` has no commit.
+const NOT_RECORDED: &str = "not recorded (built before 6f7c3af)";
+
 /// "Runs by binary commit: 75fc23d (4)", from the runs' `run.json`.
 fn commits_text(commits: &BTreeMap<String, usize>) -> String {
     if commits.is_empty() {
@@ -114,11 +117,11 @@ fn commits_text(commits: &BTreeMap<String, usize>) -> String {
     }
     let parts: Vec<String> = commits
         .iter()
-        .map(|(c, n)| format!("{c} ({n} run{})", if *n == 1 { "" } else { "s" }))
+        .map(|(c, n)| format!("{c}: {n} run{}", if *n == 1 { "" } else { "s" }))
         .collect();
     format!(
         "Runs by the binary's commit (from `run.json`): {}.",
-        parts.join(", ")
+        parts.join("; ")
     )
 }
 
@@ -469,10 +472,10 @@ mod tests {
     #[test]
     fn the_page_names_the_commits_its_runs_were_made_with() {
         let c: BTreeMap<String, usize> =
-            [("75fc23d".to_string(), 4), ("not recorded".to_string(), 1)].into();
+            [("75fc23d".to_string(), 4), (NOT_RECORDED.to_string(), 1)].into();
         assert_eq!(
             commits_text(&c),
-            "Runs by the binary's commit (from `run.json`): 75fc23d (4 runs), not recorded (1 run)."
+            "Runs by the binary's commit (from `run.json`): 75fc23d: 4 runs; not recorded (built before 6f7c3af): 1 run."
         );
     }
 }
