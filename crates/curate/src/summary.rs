@@ -133,9 +133,9 @@ pub enum TrainingSet {
 
 impl TrainingSet {
     /// What to train on. The kept demos alone: adding the kept successful
-    /// rollouts, as Algorithm 1 does, trained worse policies on every
-    /// mixture we measured where curation dropped demos, and no lighter way
-    /// of adding them (fewer, down-weighted, filtered) did better than none
+    /// rollouts, as Algorithm 1 does, trained worse policies wherever
+    /// curation had a signal and dropped demos, and no lighter way of adding
+    /// them (fewer, down-weighted, filtered) did better on average
     /// (docs/experiments.md, "when do rollouts help").
     pub const RECOMMENDED: TrainingSet = TrainingSet::Demos;
 

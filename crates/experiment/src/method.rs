@@ -151,11 +151,12 @@ impl Curation {
 
 impl Method {
     /// Demo-SCORE's recommended output: the kept demos alone. Wherever
-    /// curation dropped demos they trained better policies than the paper's
-    /// kept demos + kept successful rollouts (`demo-score`, kept under the
-    /// paper's name), and policies at least as good as every lighter way of
-    /// adding the rollouts we measured; only where it kept every demo did rollouts add a few points
-    /// (docs/experiments.md, "when do rollouts help"). `curate`'s `demos/`
+    /// curation had a signal and dropped demos, they trained better policies
+    /// than the paper's kept demos + kept successful rollouts (`demo-score`,
+    /// kept under the paper's name), and on average over our runs better
+    /// than every lighter way of adding the rollouts; rollouts helped only
+    /// where curation kept every demo or had no signal (docs/experiments.md,
+    /// "when do rollouts help"). `curate`'s `demos/`
     /// (`demo_score_curate::TrainingSet::RECOMMENDED`).
     pub const RECOMMENDED: Method = Method::DemoScoreDemos;
 
