@@ -104,9 +104,7 @@ class Curation:
         """The output folder to train on: ``out/demos``, the kept demos alone
         (recommended over ``demos_plus_rollouts``, the paper's kept demos + kept
         rollouts; docs/experiments.md). None when nothing was written."""
-        name = {"demos": "demos", "demos_plus_rollouts": "demos_plus_rollouts"}.get(
-            self.summary.get("train_on") or ""
-        )
+        name = self.summary.get("train_on")  # the folder's name, as scores.json writes it
         return self.out / name if (self.out is not None and name) else None
 
     @property

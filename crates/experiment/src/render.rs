@@ -54,43 +54,22 @@ fn read(root: &Path) -> Result<Inputs> {
     let bench: BenchResults = read_json(&root.join("results.json"))?;
     let mut rho = BTreeMap::new();
     let mut commits = BTreeMap::new();
+    let mut kept_rollouts = BTreeMap::new();
     let runs: std::collections::BTreeSet<(&str, u64)> = bench
         .rows
         .iter()
         .map(|r| (r.mixture.as_str(), r.seed))
         .collect();
     for (mixture, seed) in runs {
-        let run = root
-            .join(mixture)
-            .join(format!("seed{seed}"))
-            .join("run.json");
-        let Ok(rec) = read_json::<RunRecord>(&run) else {
-            continue;
-        };
-        if let Some(Some(v)) = rec.score_length_correlation.get("demo-score") {
-            rho.insert((mixture.to_string(), seed), *v);
-        }
-        let commit = rec
-            .versions
-            .commit
-            .unwrap_or_else(|| NOT_RECORDED.to_string());
-        *commits.entry(commit).or_insert(0) += 1;
-    }
-    let mut kept_rollouts = BTreeMap::new();
-    for r in &bench.rows {
-        let key = (r.mixture.clone(), r.seed);
-        if kept_rollouts.contains_key(&key) {
-            continue;
-        }
-        let scores = root
-            .join(&r.mixture)
-            .join(format!("seed{}", r.seed))
+        let dir = root.join(mixture).join(format!("seed{seed}"));
+        let key = (mixture.to_string(), seed);
+        let scores = dir
             .join("curate")
             .join(crate::method::Curation::Standard.dir_name())
             .join("scores.json");
         if let Ok(f) = ScoresFile::read(&scores) {
             kept_rollouts.insert(
-                key,
+                key.clone(),
                 KeptRollouts {
                     kept: f.summary.successful_rollouts_kept,
                     successful: f.summary.successful_rollouts,
@@ -98,6 +77,17 @@ fn read(root: &Path) -> Result<Inputs> {
                 },
             );
         }
+        let Ok(rec) = read_json::<RunRecord>(&dir.join("run.json")) else {
+            continue;
+        };
+        if let Some(Some(v)) = rec.score_length_correlation.get("demo-score") {
+            rho.insert(key, *v);
+        }
+        let commit = rec
+            .versions
+            .commit
+            .unwrap_or_else(|| NOT_RECORDED.to_string());
+        *commits.entry(commit).or_insert(0) += 1;
     }
     Ok(Inputs {
         bench,
@@ -169,11 +159,10 @@ fn rollouts_section(inp: &Inputs) -> String {
     for (m, ss) in &seeds {
         // Per-mixture means over the seeds that have both figures.
         let mut sums = vec![(0.0, 0.0, 0usize); cols.len()];
-        let (mut alone_sum, mut n_alone) = (0.0, 0usize);
+        let mut alone_sum = 0.0;
         for &s in ss {
             let alone = rate[&(*m, s, Method::DemoScoreDemos)];
             alone_sum += alone;
-            n_alone += 1;
             let (kept, dist) = match inp.kept_rollouts.get(&(m.to_string(), s)) {
                 Some(k) => (
                     format!("{} of {}", k.kept, k.successful),
@@ -201,7 +190,7 @@ fn rollouts_section(inp: &Inputs) -> String {
             md.push_str(&format!(
                 "| {m} | mean of {} | | | {:.1}% |",
                 ss.len(),
-                100.0 * alone_sum / n_alone as f64
+                100.0 * alone_sum / ss.len() as f64
             ));
             for (w, d, n) in &sums {
                 if *n == 0 {
