@@ -18,7 +18,15 @@ nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES"
   --methods base,auto-il,demo-score,demo-score-demos,random,length \
   --out evidence >> runs/evidence-log-aloha.txt 2>&1
 echo "=== aloha 3 seeds done $(date -u)" >> runs/evidence-log-aloha.txt
-nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 1 \
+# The oracle on seed 0: one method more on runs recorded whole, whose stage
+# files may be gone (a new machine). A binary from before bench completed a
+# run from its records (75fc23d among them) retrains all six methods there,
+# and trained the Demo-SCORE methods on a curation folder that was not there
+# (recorded as "kept no demos"); a later one trains the oracle alone, after
+# the base policy and its rollouts again (the report checks they reproduce).
+# The oracle's own training is the same in both.
+ORACLE_BIN=${DEMO_SCORE_ORACLE_BIN:?set DEMO_SCORE_ORACLE_BIN to a frozen binary built at or after the commit that added bench completing a run from its records}
+nice -n 19 "$ORACLE_BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 1 \
   --methods base,auto-il,demo-score,demo-score-demos,random,length,oracle \
   --out evidence >> runs/evidence-log-aloha.txt 2>&1
 echo "=== aloha oracle done $(date -u)" >> runs/evidence-log-aloha.txt

@@ -410,3 +410,88 @@ fn a_curation_that_keeps_nothing_is_recorded_not_fatal() {
     assert!(again.status.success());
     assert!(!String::from_utf8_lossy(&again.stderr).contains("nothing to train"));
 }
+
+/// A run completes from its committed records alone (`run.json`,
+/// `results.json`, the curation's `scores.json`: what the evidence runs keep
+/// in git), as on a new machine: the methods it lacks are trained, the
+/// recorded ones are kept, not retrained; the curation the new method needs
+/// is redone, not mistaken for one that kept nothing; and the base policy,
+/// retrained from the same seed, reproduces the recorded rollouts.
+#[test]
+fn a_run_completes_from_its_records_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\"]\n[curate]\nepochs = 200\nselect = \"auc\"\n",
+    )
+    .unwrap();
+    let pipeline = |out: &std::path::Path, extra: &[&str]| {
+        let o = bin()
+            .args(["pipeline", "--config", config.to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        err
+    };
+    let first = dir.path().join("first");
+    pipeline(&first, &[]);
+    // The records alone, in a new folder.
+    let second = dir.path().join("second");
+    for f in ["run.json", "results.json", "curate/demo-score/scores.json"] {
+        let to = second.join(f);
+        std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+        std::fs::copy(first.join(f), to).unwrap();
+    }
+    let err = pipeline(&second, &["--methods", "demo-score-last-rollouts,oracle"]);
+    assert!(
+        !err.contains("kept no demos") && !err.contains("curate/demo-score: done, skipped"),
+        "{err}"
+    );
+    assert!(!err.contains("demo-score-demos: training"), "{err}");
+    assert!(!err.contains("did not reproduce"), "{err}");
+    let rows = |out: &std::path::Path| -> Vec<serde_json::Value> {
+        read(&out.join("results.json"))["results"]
+            .as_array()
+            .unwrap()
+            .clone()
+    };
+    let (before, after) = (rows(&first), rows(&second));
+    let methods: Vec<&str> = after
+        .iter()
+        .map(|r| r["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        methods,
+        [
+            "base",
+            "demo-score-demos",
+            "oracle",
+            "demo-score-last-rollouts"
+        ]
+    );
+    assert_eq!(
+        &after[..2],
+        &before[..],
+        "the recorded rows are kept as they were"
+    );
+    assert!(
+        after[3]["train_episodes"].as_u64().unwrap() > 0,
+        "{}",
+        after[3]
+    );
+    let record = read(&second.join("run.json"));
+    let earlier = read(&first.join("run.json"))["versions"]["commit"].clone();
+    assert_eq!(record["versions"]["earlier_commits"][0], earlier);
+    assert_eq!(
+        record["rollouts_per_checkpoint"],
+        read(&first.join("run.json"))["rollouts_per_checkpoint"]
+    );
+    // The redone curation scores the demos as the recorded one did.
+    let scores =
+        |out: &std::path::Path| read(&out.join("curate/demo-score/scores.json"))["demos"].clone();
+    assert_eq!(scores(&second), scores(&first));
+}

@@ -486,7 +486,23 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
                 ));
                 results
             }
-            None => r.pipeline.run(log)?,
+            None => match still_to_run(&r.pipeline) {
+                Some(rest) => {
+                    log(&format!(
+                        "[bench] {}/seed{}: run.json records this config with some of the methods; running only {}",
+                        r.mixture,
+                        r.seed,
+                        rest.config
+                            .methods
+                            .iter()
+                            .map(|m| m.name())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ));
+                    rest.run(log)?
+                }
+                None => r.pipeline.run(log)?,
+            },
         };
         for result in results {
             rows.push(BenchRow {
@@ -508,19 +524,42 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
 /// (`run.json`, `results.json`) after its stage files are gone, e.g. on a new
 /// machine where only those records were kept.
 fn finished(p: &Pipeline) -> Option<Vec<MethodResult>> {
-    let record: crate::pipeline::RunRecord =
-        crate::results::read_json(&p.out.join("run.json")).ok()?;
+    let record = crate::pipeline::earlier_record(&p.out, &p.config)?;
     if !p.out.join("results.json").is_file() {
         return None;
     }
-    let mut recorded = record.config.clone();
-    recorded.methods = p.config.methods.clone();
     let every_method = p
         .config
         .methods
         .iter()
         .all(|m| record.results.iter().any(|r| r.method == *m));
-    (recorded == p.config && every_method).then_some(record.results)
+    every_method.then_some(record.results)
+}
+
+/// A run whose `run.json` records this config with only some of the methods
+/// (a method added later, e.g. the oracle on seed 0): the pipeline for the
+/// methods it lacks. Their stages run (the base policy and its rollouts
+/// again, where their files are gone: same seed, same rollouts, which the
+/// report checks), the recorded methods are not retrained, and the report
+/// keeps their rows. `None`: nothing recorded, or stages are forced.
+fn still_to_run(p: &Pipeline) -> Option<Pipeline> {
+    if !p.force.is_empty() || !p.out.join("results.json").is_file() {
+        return None;
+    }
+    let record = crate::pipeline::earlier_record(&p.out, &p.config)?;
+    let missing: Vec<Method> = p
+        .config
+        .methods
+        .iter()
+        .copied()
+        .filter(|m| !record.results.iter().any(|r| r.method == *m))
+        .collect();
+    if missing.is_empty() || missing.len() == p.config.methods.len() {
+        return None;
+    }
+    let mut rest = p.clone();
+    rest.config.methods = missing;
+    Some(rest)
 }
 
 /// This invocation's rows plus the earlier invocations' (other mixture ×
@@ -698,6 +737,7 @@ mod tests {
                 demo_score: "test".into(),
                 libtorch: "test".into(),
                 commit: None,
+                earlier_commits: vec![],
             },
             seeds: crate::pipeline::Seeds {
                 demos: 0,
@@ -730,6 +770,12 @@ mod tests {
         // A method it lacks, or any other difference of config: rerun.
         write(&record(cfg.clone(), &[Method::Base]));
         assert!(finished(&p).is_none());
+        // ... only the lacking method, when the config is the same.
+        let rest = still_to_run(&p).expect("partly recorded");
+        assert_eq!(rest.config.methods, [Method::Random]);
+        let mut forced = p.clone();
+        forced.force = vec![crate::stage::Stage::Eval];
+        assert!(still_to_run(&forced).is_none(), "forced: rerun whole");
         let mut other = cfg.clone();
         other.steps += 1;
         write(&record(
@@ -737,6 +783,7 @@ mod tests {
             &[Method::Random, Method::Base, Method::Length],
         ));
         assert!(finished(&p).is_none());
+        assert!(still_to_run(&p).is_none(), "another config: rerun whole");
         std::fs::write(p.out.join("run.json"), "not json").unwrap();
         assert!(finished(&p).is_none());
     }

@@ -301,10 +301,22 @@ fn is_done(ctx: &Ctx, node: &StageNode) -> bool {
             let untrained = read_json::<TrainRecord>(&record).is_ok_and(|r| r.untrained.is_some());
             record.is_file() && (untrained || saved_checkpoints(run).last() == Some(&cfg.steps))
         }
-        Job::Curate { .. } => node.outputs[0].join("scores.json").is_file(),
+        Job::Curate { .. } => curation_complete(&node.outputs[0]),
         Job::Evaluate { .. } => node.outputs[0].is_file(),
         Job::Report => false,
     }
+}
+
+/// A curation folder is written whole (atomically), so its `scores.csv`
+/// beside `scores.json`, and `demos/` where it kept any, show it was written
+/// here. A lone `scores.json` is a committed record (the evidence runs track
+/// it) whose datasets are on another machine: the curation reruns (same
+/// seed, same scores) rather than training on a folder that is not there.
+fn curation_complete(dir: &Path) -> bool {
+    let Ok(s) = ScoresFile::read(&dir.join("scores.json")) else {
+        return false;
+    };
+    dir.join("scores.csv").is_file() && (s.summary.demos_kept == 0 || dir.join("demos").is_dir())
 }
 
 fn has_both_outcomes(d: &Dataset) -> bool {
@@ -763,7 +775,7 @@ impl Ctx<'_> {
                 } else {
                     dir.join("demos_plus_rollouts")
                 };
-                if !train_path.exists() {
+                if s.summary.demos_kept == 0 {
                     let why = format!(
                         "Demo-SCORE kept no demos (see {})",
                         dir.join("scores.json").display()
@@ -786,7 +798,7 @@ impl Ctx<'_> {
                     .as_ref()
                     .ok_or_else(|| Error::runtime("curation missing"))?;
                 let kept_path = dir.join("demos");
-                if !kept_path.exists() {
+                if s.summary.demos_kept == 0 {
                     let why = format!(
                         "Demo-SCORE kept no demos (see {})",
                         dir.join("scores.json").display()
@@ -1015,7 +1027,37 @@ impl Ctx<'_> {
                 );
             }
         }
-        let results = with_earlier_results(&out, self.method_results()?, self.p.force.is_empty())?;
+        let earlier = earlier_record(&out, self.cfg());
+        let keep_earlier = self.p.force.is_empty();
+        let results =
+            with_earlier_results(&out, self.method_results()?, keep_earlier, earlier.as_ref())?;
+        let mut earlier_commits = Vec::new();
+        if let Some(e) = earlier.as_ref().filter(|_| keep_earlier) {
+            // Kept rows came from that invocation's base policy: the same
+            // seed must give the same rollouts, or the rows do not belong
+            // together.
+            if e.rollouts_per_checkpoint != rates {
+                let w = format!(
+                    "the rollouts ({}) differ from those run.json recorded earlier ({}): the base policy did not reproduce, so the results kept from the earlier invocation came from another base policy",
+                    successes_text(&rates),
+                    successes_text(&e.rollouts_per_checkpoint)
+                );
+                (self.log)(&format!("warning: {w}"));
+                warnings.push(w);
+            }
+            for (c, rho) in &e.score_length_correlation {
+                correlations.entry(c.clone()).or_insert(*rho);
+            }
+            earlier_commits = e.versions.earlier_commits.clone();
+            let c = e
+                .versions
+                .commit
+                .clone()
+                .unwrap_or_else(|| "not recorded".into());
+            if !earlier_commits.contains(&c) {
+                earlier_commits.push(c);
+            }
+        }
         let cfg = self.cfg().clone();
         write_json(
             &out.join("results.json"),
@@ -1043,7 +1085,7 @@ impl Ctx<'_> {
             cfg.steps,
             cfg.checkpoints,
             cfg.rollouts,
-            rates.iter().map(|r| r.successes.to_string()).collect::<Vec<_>>().join(", "),
+            successes_text(&rates),
             cfg.eval_episodes,
             cfg.seed
         );
@@ -1067,6 +1109,7 @@ impl Ctx<'_> {
                     demo_score: env!("CARGO_PKG_VERSION").into(),
                     libtorch: "2.13.0 (PyPI torch wheel)".into(),
                     commit: Some(env!("DEMO_SCORE_COMMIT").into()),
+                    earlier_commits,
                 },
                 seeds: Seeds {
                     demos: cfg.seed,
@@ -1094,6 +1137,12 @@ impl Ctx<'_> {
         crate::report::write(&out, &demos, &set_data, &curated, &results, &cfg)?;
         Ok(results)
     }
+}
+
+/// "25, 45, 54, 61": successful rollouts per checkpoint.
+fn successes_text(rates: &[CheckpointRollouts]) -> String {
+    let s: Vec<String> = rates.iter().map(|r| r.successes.to_string()).collect();
+    s.join(", ")
 }
 
 /// The demos' description in tables: the mixture, or the user's path.
@@ -1142,6 +1191,22 @@ pub struct Versions {
     /// changes); absent in runs recorded before it was.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub commit: Option<String>,
+    /// The commits of the earlier invocations whose results this record
+    /// keeps beside this one's (a run completed from its record by a later
+    /// binary); "not recorded" for one that predates `commit`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub earlier_commits: Vec<String>,
+}
+
+/// The record an earlier invocation left in `out/run.json`, when it ran
+/// `cfg` (its methods aside): its results are results of this run, whether
+/// or not their stage files are still on disk (on a new machine only the
+/// committed records are).
+pub fn earlier_record(out: &Path, cfg: &PipelineConfig) -> Option<RunRecord> {
+    let record: RunRecord = read_json(&out.join("run.json")).ok()?;
+    let mut recorded = record.config.clone();
+    recorded.methods = cfg.methods.clone();
+    (recorded == *cfg).then_some(record)
 }
 
 /// Seeds recorded in run.json.
@@ -1161,11 +1226,13 @@ pub struct Seeds {
 /// evaluated in the same run folder (so `--methods rcp` after a full run adds
 /// a row instead of replacing the table), in report order. Earlier results
 /// are kept only when nothing was forced (a forced stage may have made them
-/// stale) and their evaluation is still on disk.
+/// stale), and only when their evaluation is still on disk or `earlier` (the
+/// run's record under this same config) holds them.
 fn with_earlier_results(
     out: &Path,
     mut results: Vec<MethodResult>,
     keep_earlier: bool,
+    earlier: Option<&RunRecord>,
 ) -> Result<Vec<MethodResult>> {
     let path = out.join("results.json");
     if keep_earlier && path.is_file() {
@@ -1176,6 +1243,13 @@ fn with_earlier_results(
                 .is_file();
             if evaluated && !results.iter().any(|x| x.method == r.method) {
                 results.push(r);
+            }
+        }
+    }
+    if keep_earlier {
+        for r in earlier.iter().flat_map(|e| &e.results) {
+            if !results.iter().any(|x| x.method == r.method) {
+                results.push(r.clone());
             }
         }
     }
@@ -1220,7 +1294,7 @@ mod tests {
         )
         .unwrap();
         let now = vec![result(Method::DemoScore, 5), result(Method::Base, 4)];
-        let merged = with_earlier_results(out, now.clone(), true).unwrap();
+        let merged = with_earlier_results(out, now.clone(), true, None).unwrap();
         let got: Vec<(Method, usize)> = merged
             .iter()
             .map(|r| (r.method, r.success.successes))
@@ -1229,6 +1303,9 @@ mod tests {
             got,
             [(Method::Base, 4), (Method::Rcp, 2), (Method::DemoScore, 5)]
         );
-        assert_eq!(with_earlier_results(out, now, false).unwrap().len(), 2);
+        assert_eq!(
+            with_earlier_results(out, now, false, None).unwrap().len(),
+            2
+        );
     }
 }

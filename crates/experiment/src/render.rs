@@ -4,7 +4,7 @@
 //! with intervals, keep rate per strategy, how Demo-SCORE's scores track
 //! episode length, and what adding the kept rollouts to the kept demos costs.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use demo_score_curate::ScoresFile;
@@ -29,6 +29,9 @@ struct Inputs {
     kept_rollouts: BTreeMap<(String, u64), KeptRollouts>,
     /// The binary commit each run's `run.json` records → how many runs.
     commits: BTreeMap<String, usize>,
+    /// How many runs' `run.json` were read (a run completed by a later
+    /// binary counts under two commits).
+    runs_recorded: usize,
 }
 
 /// A curation's kept successful rollouts: what the rollout-adding methods
@@ -54,6 +57,7 @@ fn read(root: &Path) -> Result<Inputs> {
     let bench: BenchResults = read_json(&root.join("results.json"))?;
     let mut rho = BTreeMap::new();
     let mut commits = BTreeMap::new();
+    let mut runs_recorded = 0;
     let mut kept_rollouts = BTreeMap::new();
     let runs: std::collections::BTreeSet<(&str, u64)> = bench
         .rows
@@ -83,17 +87,35 @@ fn read(root: &Path) -> Result<Inputs> {
         if let Some(Some(v)) = rec.score_length_correlation.get("demo-score") {
             rho.insert(key, *v);
         }
+        // A run completed by a later binary counts under each commit.
         let commit = rec
             .versions
             .commit
             .unwrap_or_else(|| NOT_RECORDED.to_string());
-        *commits.entry(commit).or_insert(0) += 1;
+        let mut made_by: BTreeSet<String> = rec
+            .versions
+            .earlier_commits
+            .into_iter()
+            .map(|c| {
+                if c == "not recorded" {
+                    NOT_RECORDED.to_string()
+                } else {
+                    c
+                }
+            })
+            .collect();
+        made_by.insert(commit);
+        runs_recorded += 1;
+        for c in made_by {
+            *commits.entry(c).or_insert(0) += 1;
+        }
     }
     Ok(Inputs {
         bench,
         rho,
         kept_rollouts,
         commits,
+        runs_recorded,
     })
 }
 
@@ -101,7 +123,7 @@ fn read(root: &Path) -> Result<Inputs> {
 const NOT_RECORDED: &str = "not recorded (built before 6f7c3af)";
 
 /// "Runs by binary commit: 75fc23d (4)", from the runs' `run.json`.
-fn commits_text(commits: &BTreeMap<String, usize>) -> String {
+fn commits_text(commits: &BTreeMap<String, usize>, runs: usize) -> String {
     if commits.is_empty() {
         return "No run's `run.json` was found.".to_string();
     }
@@ -109,8 +131,14 @@ fn commits_text(commits: &BTreeMap<String, usize>) -> String {
         .iter()
         .map(|(c, n)| format!("{c}: {n} run{}", if *n == 1 { "" } else { "s" }))
         .collect();
+    let counted: usize = commits.values().sum();
     format!(
-        "Runs by the binary's commit (from `run.json`): {}.",
+        "Runs by the binary's commit (from `run.json`{}): {}.",
+        if counted > runs {
+            "; a run completed by a later binary counts under each of its commits"
+        } else {
+            ""
+        },
         parts.join("; ")
     )
 }
@@ -235,7 +263,7 @@ fn markdown(root: &Path, inp: &Inputs, command: &str) -> String {
         } else {
             format!(" Curation: `{}`.", b.curation)
         },
-        commits_text(&inp.commits)
+        commits_text(&inp.commits, inp.runs_recorded)
     );
     if b.rows
         .iter()
@@ -292,7 +320,7 @@ pub fn render(root: &Path, md_out: &Path, html_out: Option<&Path>, command: &str
          <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}}svg{{max-width:100%;height:auto}}\
          pre{{white-space:pre-wrap;background:#f6f6f6;padding:1em}}</style></head><body><h1>{t}, {s} scale: success over seeds</h1>\
          <p>Mean success over training seeds with 90% bootstrap intervals over seeds and evaluation episodes. Rendered by <code>{c}</code>. {k}</p>",
-        k = esc(&commits_text(&inp.commits)),
+        k = esc(&commits_text(&inp.commits, inp.runs_recorded)),
         t = esc(&inp.bench.task),
         s = inp.bench.scale.name(),
         c = esc(command)
@@ -463,8 +491,15 @@ mod tests {
         let c: BTreeMap<String, usize> =
             [("75fc23d".to_string(), 4), (NOT_RECORDED.to_string(), 1)].into();
         assert_eq!(
-            commits_text(&c),
+            commits_text(&c, 5),
             "Runs by the binary's commit (from `run.json`): 75fc23d: 4 runs; not recorded (built before 6f7c3af): 1 run."
+        );
+        // The oracle added to one of the 4 by a later binary.
+        let c: BTreeMap<String, usize> =
+            [("75fc23d".to_string(), 4), ("9a1b2c3".to_string(), 1)].into();
+        assert_eq!(
+            commits_text(&c, 4),
+            "Runs by the binary's commit (from `run.json`; a run completed by a later binary counts under each of its commits): 75fc23d: 4 runs; 9a1b2c3: 1 run."
         );
     }
 }
