@@ -93,7 +93,18 @@ fn mean(v: &[bool]) -> f64 {
 type SeedOutcomes = BTreeMap<u64, (Vec<bool>, bool)>;
 
 /// Aggregate `rows` (mixture × seed × method) of the bench at `root`.
-pub fn aggregate(root: &Path, rows: &[BenchRow]) -> Vec<MethodAggregate> {
+///
+/// The per-episode outcomes come from each run's `eval/<method>.json`. Where
+/// they are gone (a new machine, for runs whose evaluation records were not
+/// kept in git), a figure of `earlier` (the aggregate written before, which
+/// had them) is kept for a (mixture, method) whose seeds' figures, and
+/// base's, are unchanged: the paired comparison is not lost, and a changed
+/// run is never covered by an old figure.
+pub fn aggregate(
+    root: &Path,
+    rows: &[BenchRow],
+    earlier: &[MethodAggregate],
+) -> Vec<MethodAggregate> {
     let mut by: BTreeMap<(String, Method), SeedOutcomes> = BTreeMap::new();
     for r in rows {
         let run = root.join(&r.mixture).join(format!("seed{}", r.seed));
@@ -102,17 +113,44 @@ pub fn aggregate(root: &Path, rows: &[BenchRow]) -> Vec<MethodAggregate> {
             .insert(r.seed, outcomes(&run, r));
     }
     let mut out = Vec::new();
-    for ((mixture, method), seeds) in &by {
-        let mut rng = Xoshiro256pp::new(0xA66_2E6A7E);
-        let list: Vec<(&u64, &(Vec<bool>, bool))> = seeds.iter().collect();
-        let figures: Vec<SeedFigure> = list
+    let recorded = |key: &(String, Method)| {
+        by.get(key)
+            .is_some_and(|seeds| seeds.values().all(|(_, rec)| *rec))
+    };
+    let figures_of = |seeds: &SeedOutcomes| -> Vec<SeedFigure> {
+        seeds
             .iter()
             .map(|(s, (o, _))| SeedFigure {
-                seed: **s,
+                seed: *s,
                 rate: mean(o),
                 episodes: o.len(),
             })
-            .collect();
+            .collect()
+    };
+    let earlier_figure = |mixture: &str, method: Method| {
+        earlier
+            .iter()
+            .find(|e| e.mixture == mixture && e.method == method)
+    };
+    for ((mixture, method), seeds) in &by {
+        let base_key = (mixture.clone(), Method::Base);
+        if !recorded(&(mixture.clone(), *method)) || !recorded(&base_key) {
+            let unchanged = |m: Method, s: &SeedOutcomes| {
+                earlier_figure(mixture, m).is_some_and(|e| e.seeds == figures_of(s))
+            };
+            let base_unchanged = by
+                .get(&base_key)
+                .is_some_and(|b| unchanged(Method::Base, b));
+            if let Some(e) = earlier_figure(mixture, *method)
+                .filter(|_| unchanged(*method, seeds) && base_unchanged)
+            {
+                out.push(e.clone());
+                continue;
+            }
+        }
+        let mut rng = Xoshiro256pp::new(0xA66_2E6A7E);
+        let list: Vec<(&u64, &(Vec<bool>, bool))> = seeds.iter().collect();
+        let figures = figures_of(seeds);
         let m = figures.iter().map(|f| f.rate).sum::<f64>() / figures.len().max(1) as f64;
         let boot: Vec<f64> = (0..RESAMPLES)
             .map(|_| {
@@ -269,7 +307,7 @@ mod tests {
         s1[1] = true;
         s1[2] = true;
         rows.push(row("m", 1, Method::DemoScore, &s1, root));
-        let aggs = aggregate(root, &rows);
+        let aggs = aggregate(root, &rows, &[]);
         let base = aggs.iter().find(|a| a.method == Method::Base).unwrap();
         assert!((base.mean - 0.375).abs() < 1e-12);
         assert!(
@@ -288,5 +326,28 @@ mod tests {
         assert!(base.vs_base.is_none());
         let md = markdown(&aggs);
         assert!(md.contains("| m | demo-score | 2 |"), "{md}");
+
+        // The evaluation records gone (a new machine): the earlier figures
+        // stand while every seed's figure is the same, and not after a change.
+        std::fs::remove_dir_all(root.join("m")).unwrap();
+        let lost = aggregate(root, &rows, &[]);
+        let without = lost.iter().find(|a| a.method == Method::DemoScore).unwrap();
+        assert!(without.vs_base.is_none(), "no outcomes, no pairs");
+        assert_eq!(aggregate(root, &rows, &aggs), aggs);
+        let mut changed = rows.clone();
+        changed[3].result.success = crate::rollout::wilson90(11, 40);
+        let again = aggregate(root, &changed, &aggs);
+        let ds = again
+            .iter()
+            .find(|a| a.method == Method::DemoScore)
+            .unwrap();
+        assert!(
+            ds.vs_base.is_none(),
+            "a changed seed is not covered by the old figure"
+        );
+        assert_eq!(
+            again.iter().find(|a| a.method == Method::Base),
+            aggs.iter().find(|a| a.method == Method::Base)
+        );
     }
 }

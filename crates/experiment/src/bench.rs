@@ -26,7 +26,7 @@ use crate::error::{Error, Result};
 use crate::method::Method;
 use crate::pipeline::Pipeline;
 use crate::results::{
-    csv_table, markdown_table, write_json, write_text, MethodResult, Row, RunResults,
+    csv_table, markdown_table, read_json, write_json, write_text, MethodResult, Row, RunResults,
 };
 use crate::stage::StageGraph;
 
@@ -627,7 +627,13 @@ fn write(root: &Path, b: &BenchConfig, rows: &[BenchRow]) -> Result<String> {
             result: &r.result,
         })
         .collect();
-    let over_seeds = crate::aggregate::aggregate(root, rows);
+    // What the aggregate said before, for the runs whose per-episode
+    // outcomes are no longer on disk.
+    let earlier: Vec<crate::aggregate::MethodAggregate> =
+        read_json::<BenchResults>(&root.join("results.json"))
+            .map(|b| b.over_seeds)
+            .unwrap_or_default();
+    let over_seeds = crate::aggregate::aggregate(root, rows, &earlier);
     let md =
         markdown_table(&heading, &table, &[]) + "\n" + &crate::aggregate::markdown(&over_seeds);
     std::fs::create_dir_all(root)

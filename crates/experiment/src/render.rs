@@ -434,7 +434,7 @@ mod tests {
             row(1, Method::DemoScoreDemos, 9, 0),
             row(1, Method::DemoScore, 7, 0),
         ];
-        let over_seeds = crate::aggregate::aggregate(&root, &rows);
+        let over_seeds = crate::aggregate::aggregate(&root, &rows, &[]);
         let bench = BenchResults {
             task: "gap-reach".into(),
             scale: ScaleName::Quick,
