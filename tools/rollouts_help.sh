@@ -31,10 +31,33 @@ LINKED=(curate/demo-score train/auto-il train/demo-score train/demo-score-demos
   eval/auto-il eval/demo-score eval/demo-score-demos
   eval/auto-il.json eval/demo-score.json eval/demo-score-demos.json)
 for run in "$SRC"/even/seed0 "$SRC"/even/seed1 "$SRC"/even/seed2 "$SRC"/center100_steep100_off3-50/seed0; do
-  [ -f "$run/results.json" ] && [ -d "$run/base" ] && [ -d "$run/curate/demo-score" ] || {
-    echo "=== $run: not finished, skipped"; continue; }
+  [ -f "$run/results.json" ] || { echo "=== $run: not finished, skipped"; continue; }
   m=$(basename "$(dirname "$run")"); s=${run##*seed}
   to="$OUT/aloha-insertion/cpu/$m/seed$s"
+  methods=$(join base auto-il demo-score demo-score-demos "${VARIANTS[@]}")
+  if grep -q demo-score-strict-rollouts "$to/results.json" 2>/dev/null; then
+    echo "=== $m seed $s: finished"; continue
+  fi
+  if [ ! -d "$run/base" ] || [ ! -d "$run/curate/demo-score/demos" ]; then
+    # The run's stage files are gone (a new machine): start the variants'
+    # run from its committed records, and let bench train only the methods
+    # they lack (after the base policy, its rollouts and the curation again,
+    # which the report checks reproduce). Needs a binary at or after
+    # a1ab520; 75fc23d would retrain every method.
+    if [ -z "${RECORDS_BIN:-}" ]; then
+      echo "=== $run: stage files gone; set RECORDS_BIN to a binary at or after a1ab520"; continue
+    fi
+    if [ ! -f "$to/run.json" ]; then
+      for f in run.json results.json curate/demo-score/scores.json; do
+        mkdir -p "$(dirname "$to/$f")"; cp "$run/$f" "$to/$f"
+      done
+      mkdir -p "$to/eval"; cp "$run"/eval/*.json "$to/eval/" 2>/dev/null
+    fi
+    echo "=== $m seed $s from its records $(date -u)"
+    nice -n 10 "$RECORDS_BIN" bench --task aloha-insertion --scale cpu --mixture "$m" \
+      --seeds $((s + 1)) --methods "$methods" --out "$OUT" || echo "FAILED: $m seed $s"
+    continue
+  fi
   if [ ! -d "$to" ]; then
     link_run "$run" "$to"
     for p in "${LINKED[@]}"; do
@@ -43,7 +66,6 @@ for run in "$SRC"/even/seed0 "$SRC"/even/seed1 "$SRC"/even/seed2 "$SRC"/center10
       cp -al "$run/$p" "$to/$p"
     done
   fi
-  methods=$(join base auto-il demo-score demo-score-demos "${VARIANTS[@]}")
   for v in "${VARIANTS[@]}"; do
     for node in "train/$v" "eval/$v"; do
       echo "=== $m seed $s node $node $(date -u)"
