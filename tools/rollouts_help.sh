@@ -66,16 +66,18 @@ for run in "$SRC"/even/seed0 "$SRC"/even/seed1 "$SRC"/even/seed2 "$SRC"/center10
       cp -al "$run/$p" "$to/$p"
     done
   fi
+  # The report after each variant (over the methods done so far, as the
+  # report needs every method it lists evaluated), so that a session that
+  # stops mid-way leaves records of the variants it finished.
+  so_far=(base auto-il demo-score demo-score-demos)
   for v in "${VARIANTS[@]}"; do
-    for node in "train/$v" "eval/$v"; do
+    so_far+=("$v")
+    for node in "train/$v" "eval/$v" report; do
       echo "=== $m seed $s node $node $(date -u)"
       nice -n 10 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" \
-        --seeds $((s + 1)) --methods "$methods" --out "$OUT" \
+        --seeds $((s + 1)) --methods "$(join "${so_far[@]}")" --out "$OUT" \
         --run "$m/seed$s" --node "$node" || echo "FAILED: $m seed $s $node"
     done
   done
-  nice -n 10 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" \
-    --seeds $((s + 1)) --methods "$methods" --out "$OUT" \
-    --run "$m/seed$s" --node report || echo "FAILED: $m seed $s report"
 done
 echo "=== rollouts-help done $(date -u)"
