@@ -40,8 +40,10 @@ python: setup
 	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --quiet --manifest-path python/Cargo.toml
 
 # pytest of the Python package; DEMO_SCORE_BIN lets it compare against the CLI.
+# `--workspace --bins`: the binary `cargo test --workspace` built, with the
+# same features (`-p demo-score` alone resolves others and recompiles half the tree).
 test-python: python
-	cargo build --quiet -p demo-score
+	cargo build --quiet --workspace --bins
 	DEMO_SCORE_BIN=$(abspath target/debug/demo-score) $(VENV)/bin/python -m pytest -q python/tests
 
 bench-io: setup
