@@ -4,9 +4,10 @@
 # rules re-curated (tools/selection_rules_aloha.sh), the rollouts-needed sweep
 # (tools/rollouts_needed_sweep.py, k = 10, 25, 50, 75, 100, three draws), and
 # `curate --stability 4` on all rollouts. No policy is trained; each step is
-# skipped where its output exists, so rerun it as runs finish. Then the tables:
-#   tools/rules_table.py runs/rules-aloha > docs/results/rules-aloha.md
-#   tools/rollouts_needed_sweep.py --table runs/rollouts-sweep/*.jsonl > docs/results/rollouts-needed-aloha.md
+# skipped where its output exists, so rerun it as runs finish. The outputs go to
+# evidence/ (the small ones tracked: the tables re-render on any machine). Then:
+#   tools/rules_table.py evidence/rules-aloha > docs/results/rules-aloha.md
+#   tools/rollouts_needed_sweep.py --table evidence/rollouts-sweep/*.jsonl > docs/results/rollouts-needed-aloha.md
 # Usage: tools/aloha_followups.sh   (DEMO_SCORE_BIN: the evidence run's binary
 #        for the rules; the stability curation uses STABILITY_BIN, default
 #        ./target/release/demo-score, since --stability is newer)
@@ -14,13 +15,13 @@ set -u
 cd "$(dirname "$0")/.."
 STABILITY_BIN=${STABILITY_BIN:-./target/release/demo-score}
 nice -n 15 tools/selection_rules_aloha.sh
-mkdir -p runs/rollouts-sweep runs/stability
+mkdir -p evidence/rollouts-sweep evidence/stability
 for run in evidence/aloha-insertion/cpu/*/seed*; do
   [ -f "$run/results.json" ] && [ -d "$run/rollouts" ] || continue
   m=$(basename "$(dirname "$run")"); s=${run##*seed}
   nice -n 15 .venv/bin/python tools/rollouts_needed_sweep.py "$run" \
-    "runs/rollouts-sweep/$m-seed$s.jsonl" --k 100,10,25,50,75
-  out="runs/stability/$m-seed$s"
+    "evidence/rollouts-sweep/$m-seed$s.jsonl" --k 100,10,25,50,75
+  out="evidence/stability/$m-seed$s"
   [ -f "$out/scores.json" ] && continue
   rollouts=()
   for r in "$run"/rollouts/step_*; do rollouts+=(--rollouts "$r"); done

@@ -4,7 +4,8 @@
 # rollouts is re-curated with each rule (the paper's held-out BCE `loss`,
 # `loss-refit`, `auc`), with the run's own curation options and seed, so the
 # keep sets can be compared strategy by strategy. `tools/rules_table.py`
-# renders the table from the scores.json files. Resumable: a curation whose
+# renders the table from the scores.json files, which go to evidence/rules-aloha/
+# (tracked, so the table re-renders on any machine). Resumable: a curation whose
 # scores.json exists is skipped.
 # Usage: tools/selection_rules_aloha.sh   (DEMO_SCORE_BIN: the evidence run's binary)
 set -u
@@ -12,7 +13,7 @@ cd "$(dirname "$0")/.."
 . tools/lib.sh
 BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 SRC=evidence/aloha-insertion/cpu
-OUT=runs/rules-aloha
+OUT=evidence/rules-aloha
 for run in "$SRC"/*/seed*; do
   [ -f "$run/curate/demo-score/scores.json" ] || continue
   [ -d "$run/rollouts" ] || continue
@@ -51,13 +52,13 @@ for run in "$SRC"/*/seed*; do
     f="$OUT/$m/seed$s/$rule/scores.json"
     [ -f "$f" ] || continue
     same_keep "$f" "$OUT/$m/seed$s/loss/scores.json" && continue
-    to="runs/rules/$rule/aloha-insertion/cpu/$m/seed$s"
+    to="evidence/rules/$rule/aloha-insertion/cpu/$m/seed$s"
     link_run "$run" "$to"
     for node in curate/demo-score train/demo-score-demos eval/demo-score-demos report; do
       echo "=== retrain $m seed $s rule $rule node $node $(date -u)"
       nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" \
         --seeds $((s + 1)) --methods base,demo-score-demos "--curate-arg=--select=$rule" \
-        --out "runs/rules/$rule" --run "$m/seed$s" --node "$node" || echo "FAILED: $node"
+        --out "evidence/rules/$rule" --run "$m/seed$s" --node "$node" || echo "FAILED: $node"
     done
   done
 done
