@@ -14,9 +14,19 @@ cd "$(dirname "$0")/.."
 BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 mkdir -p runs evidence
 MIXTURES=even,center100_steep100_off3-50,center100_off2-50_steep100,paper
-nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 3 \
-  --methods base,auto-il,demo-score,demo-score-demos,random,length \
-  --out evidence >> runs/evidence-log-aloha.txt 2>&1
+# One seed at a time (--seeds S+1: the seeds below S are finished and
+# skipped), so that the curation follow-ups (selection rules, rollouts needed,
+# stability: tools/aloha_followups.sh, no training) run on each finished run
+# while its rollouts are still on this machine.
+for m in ${MIXTURES//,/ }; do
+  for s in 0 1 2; do
+    nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" --seeds $((s + 1)) \
+      --methods base,auto-il,demo-score,demo-score-demos,random,length \
+      --out evidence >> runs/evidence-log-aloha.txt 2>&1
+    DEMO_SCORE_BIN="$BIN" STABILITY_BIN="${DEMO_SCORE_ORACLE_BIN:-$BIN}" \
+      tools/aloha_followups.sh >> runs/evidence-log-aloha.txt 2>&1
+  done
+done
 echo "=== aloha 3 seeds done $(date -u)" >> runs/evidence-log-aloha.txt
 # The oracle on seed 0: one method more on runs recorded whole, whose stage
 # files may be gone (a new machine). A binary from before bench completed a
