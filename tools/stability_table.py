@@ -1,0 +1,61 @@
+#!/usr/bin/env python3
+"""Render the pre-registered stability test (docs/experiments.md, 2026-12-22,
+"does the keep set's stability predict a miss?") from the records: per ALOHA
+evidence run with a stability curation (evidence/stability/MIXTURE-seedS),
+its agreement across rollout subsamples, the paper-rule verdict, base,
+the recommended output (demo-score-demos) and `random`, the outcome (a gain:
+at least 5 points over base and not below random), the prediction (a gain
+exactly when agreement >= 0.80) and whether the run counts (the two runs the
+threshold was chosen from do not; neither do no-signal verdicts).
+Usage: tools/stability_table.py [EVIDENCE] > docs/results/stability-aloha.md
+"""
+import json
+import pathlib
+import sys
+
+THRESHOLD = 0.80
+# The runs the threshold was read from (not units of the test).
+CHOSEN_FROM = {("center100_steep100_off3-50", 0), ("center100_steep100_off3-50", 1)}
+
+root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "evidence")
+rows, right, counted, above = [], 0, 0, 0
+for f in sorted((root / "stability").glob("*-seed*/scores.json")):
+    name = f.parent.name
+    mix, seed = name.rsplit("-seed", 1)
+    seed = int(seed)
+    run = root / "aloha-insertion" / "cpu" / mix / f"seed{seed}" / "results.json"
+    if not run.exists():
+        continue
+    summary = json.load(open(f))["summary"]
+    agreement = summary["stability"]["agreement"]
+    verdict = summary["signal"]["verdict"]
+    rate = {r["method"]: 100 * r["success"]["rate"] for r in json.load(open(run))["results"]}
+    base, kept, rnd = rate["base"], rate["demo-score-demos"], rate["random"]
+    gain = kept >= base + 5 and kept >= rnd
+    predicted = agreement >= THRESHOLD
+    unit = (mix, seed) not in CHOSEN_FROM and verdict != "no-signal"
+    if unit:
+        counted += 1
+        right += gain == predicted
+        above += predicted
+    rows.append(
+        f"| {mix} | {seed} | {100 * agreement:.1f}% | {verdict} | {base:.1f} | {kept:.1f} "
+        f"({kept - base:+.1f}) | {rnd:.1f} | {'gain' if gain else 'no gain'} | "
+        f"{'gain' if predicted else 'no gain'} | {'yes' if unit else 'no (threshold read from it)' if (mix, seed) in CHOSEN_FROM else 'no (no signal)'} |"
+    )
+
+print("# Does the keep set's stability predict a miss? (ALOHA insertion, cpu)\n")
+print(
+    "Rendered by `tools/stability_table.py evidence > docs/results/stability-aloha.md` from "
+    "`evidence/stability/*/scores.json` (`curate --stability 4`, 80% of the rollouts) and the "
+    "runs' `results.json`; do not edit by hand. Pre-registered in docs/experiments.md "
+    f"(2026-12-22): a gain (the kept demos ≥ base + 5 and ≥ `random`) is predicted exactly when "
+    f"agreement ≥ {THRESHOLD:.2f}.\n"
+)
+print("| mixture | seed | agreement | verdict | base | kept demos (Δ) | random | outcome | predicted | counted |")
+print("|---|---|---|---|---|---|---|---|---|---|")
+print("\n".join(rows))
+print(
+    f"\nPredicted right on {right} of {counted} counted runs ({above} at or above "
+    f"{THRESHOLD:.2f}, {counted - above} below)."
+)
