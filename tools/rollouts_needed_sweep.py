@@ -94,7 +94,7 @@ def sweep(run, out, ks, draws):
 
 
 def table(paths):
-    print("| run | rollouts per checkpoint | draw | successes per checkpoint | verdict | skill | AUROC [90%] | kept per strategy (of 100) |")
+    print("| run | rollouts per checkpoint | draw | successes per checkpoint | verdict | skill | AUROC [90%] | demos kept per strategy (of the mixture's counts) |")
     print("|---|---|---|---|---|---|---|---|")
     for p in paths:
         for r in sorted(map(json.loads, open(p)), key=lambda r: (r["k"], r["draw"])):
