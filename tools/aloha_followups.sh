@@ -5,9 +5,12 @@
 # (tools/rollouts_needed_sweep.py, k = 10, 25, 50, 75, 100, three draws), and
 # `curate --stability 4` on all rollouts. No policy is trained; each step is
 # skipped where its output exists, so rerun it as runs finish. The outputs go to
-# evidence/ (the small ones tracked: the tables re-render on any machine). Then:
-#   tools/rules_table.py evidence/rules-aloha > docs/results/rules-aloha.md
-#   tools/rollouts_needed_sweep.py --table evidence/rollouts-sweep/*.jsonl > docs/results/rollouts-needed-aloha.md
+# evidence/ (the small ones tracked: the tables re-render on any machine). Then
+# (the `-evidence` pages: rules-aloha.md and rollouts-needed-aloha.md hold the
+# `even` rows, whose inputs went with their machine):
+#   tools/rules_table.py evidence/rules-aloha > docs/results/rules-aloha-evidence.md
+#   tools/rollouts_needed_sweep.py --table evidence/rollouts-sweep/*.jsonl > docs/results/rollouts-needed-aloha-evidence.md
+#   tools/stability_table.py evidence > docs/results/stability-aloha.md
 # Usage: tools/aloha_followups.sh   (DEMO_SCORE_BIN: the evidence run's binary
 #        for the rules; the stability curation uses STABILITY_BIN, default
 #        ./target/release/demo-score, since --stability is newer)

@@ -33,15 +33,20 @@ for f in sorted((root / "stability").glob("*-seed*/scores.json")):
     base, kept, rnd = rate["base"], rate["demo-score-demos"], rate["random"]
     gain = kept >= base + 5 and kept >= rnd
     predicted = agreement >= THRESHOLD
-    unit = (mix, seed) not in CHOSEN_FROM and verdict != "no-signal"
-    if unit:
+    # Why a run is not a unit of the test (None: it is one).
+    left_out = (
+        "threshold read from it" if (mix, seed) in CHOSEN_FROM
+        else "no signal" if verdict == "no-signal"
+        else None
+    )
+    if left_out is None:
         counted += 1
         right += gain == predicted
         above += predicted
     rows.append(
         f"| {mix} | {seed} | {100 * agreement:.1f}% | {verdict} | {base:.1f} | {kept:.1f} "
         f"({kept - base:+.1f}) | {rnd:.1f} | {'gain' if gain else 'no gain'} | "
-        f"{'gain' if predicted else 'no gain'} | {'yes' if unit else 'no (threshold read from it)' if (mix, seed) in CHOSEN_FROM else 'no (no signal)'} |"
+        f"{'gain' if predicted else 'no gain'} | {'yes' if left_out is None else f'no ({left_out})'} |"
     )
 
 print("# Does the keep set's stability predict a miss? (ALOHA insertion, cpu)\n")
