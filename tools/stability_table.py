@@ -6,7 +6,10 @@ its agreement across rollout subsamples, the paper-rule verdict, base,
 the recommended output (demo-score-demos) and `random`, the outcome (a gain:
 at least 5 points over base and not below random), the prediction (a gain
 exactly when agreement >= 0.80) and whether the run counts (the two runs the
-threshold was chosen from do not; neither do no-signal verdicts).
+threshold was chosen from do not; neither do no-signal verdicts, nor the
+`even` runs, whose outcomes were known when the test was registered: their
+stability is measured only when a later phase, the oracle, brings their
+rollouts back onto a machine).
 Usage: tools/stability_table.py [EVIDENCE] > docs/results/stability-aloha.md
 """
 import json
@@ -16,6 +19,8 @@ import sys
 THRESHOLD = 0.80
 # The runs the threshold was read from (not units of the test).
 CHOSEN_FROM = {("center100_steep100_off3-50", 0), ("center100_steep100_off3-50", 1)}
+# Runs finished before the test was registered (their outcomes were known).
+BEFORE = {"even"}
 
 root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "evidence")
 rows, right, counted, above = [], 0, 0, 0
@@ -36,6 +41,7 @@ for f in sorted((root / "stability").glob("*-seed*/scores.json")):
     # Why a run is not a unit of the test (None: it is one).
     left_out = (
         "threshold read from it" if (mix, seed) in CHOSEN_FROM
+        else "finished before the test" if mix in BEFORE
         else "no signal" if verdict == "no-signal"
         else None
     )
