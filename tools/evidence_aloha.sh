@@ -6,7 +6,8 @@
 # and finished stages are skipped, and a run whose committed records
 # (evidence/.../seedS/run.json) show it finished is skipped whole, on any
 # machine. Runs niced; the log goes to runs/evidence-log-aloha.txt.
-# Usage: tools/evidence_aloha.sh   (after `make setup` and a release build)
+# Usage: tools/evidence_aloha.sh   (after `make setup` and tools/frozen_bins.sh;
+#        DEMO_SCORE_BIN and DEMO_SCORE_ORACLE_BIN as that script prints)
 set -u
 cd "$(dirname "$0")/.."
 # A frozen copy of the binary (DEMO_SCORE_BIN), so that rebuilding during a

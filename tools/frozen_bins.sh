@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Build the frozen binaries the ALOHA evidence run names (docs/experiments.md):
+# 75fc23d, the method of the pre-registered runs, and 79c8264, which completes a
+# run from its records (the oracle phase), aggregates, and curates with
+# --stability. Each commit is checked out in its own worktree (runs/wt-COMMIT),
+# built release into this checkout's target/ with this checkout's native tools
+# (absolute paths, so every build sees the same environment and the
+# dependencies, most of the build, compile once for all of them), and copied to
+# runs/bin/demo-score-COMMIT. A binary already there is kept. target/release/
+# demo-score is then the last frozen build: `cargo build --release` restores it.
+# Usage: tools/frozen_bins.sh [COMMIT ...]   (after `make setup`)
+# Then:  DEMO_SCORE_BIN=runs/bin/demo-score-75fc23d \
+#        DEMO_SCORE_ORACLE_BIN=runs/bin/demo-score-79c8264 \
+#        setsid nohup tools/evidence_aloha.sh < /dev/null > /dev/null 2>&1 &
+set -eu
+cd "$(dirname "$0")/.."
+[ -f .venv/.installed ] || { echo "run \`make setup\` first" >&2; exit 1; }
+root=$(pwd)
+commits=("$@")
+[ $# -gt 0 ] || commits=(75fc23d 79c8264)
+# What .cargo/config.toml sets relative to each worktree, set here once
+# (the environment wins over [env]): a changed path would rebuild HDF5 and
+# tch's C++ wrapper.
+export CMAKE="$root/.venv/bin/cmake" DEMO_SCORE_PYTHON="$root/.venv/bin/python" \
+  LIBTORCH="$root/.deps/libtorch" LIBTORCH_CXX11_ABI=1 \
+  MUJOCO_DYNAMIC_LINK_DIR="$root/.deps/mujoco/lib" CARGO_TARGET_DIR="$root/target"
+mkdir -p runs/bin
+git worktree prune
+for c in "${commits[@]}"; do
+  bin="runs/bin/demo-score-$c"
+  [ -x "$bin" ] && { echo "kept $bin"; continue; }
+  wt="runs/wt-$c"
+  [ -d "$wt" ] || git worktree add --detach "$wt" "$c"
+  echo "building $c ($(date -u))"
+  (cd "$wt" && cargo build --release -p demo-score)
+  cp target/release/demo-score "$bin.tmp-$$"
+  mv "$bin.tmp-$$" "$bin"
+  echo "built $bin"
+done
