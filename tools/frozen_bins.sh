@@ -37,3 +37,4 @@ for c in "${commits[@]}"; do
   mv "$bin.tmp-$$" "$bin"
   echo "built $bin"
 done
+echo "then: DEMO_SCORE_BIN=runs/bin/demo-score-75fc23d DEMO_SCORE_ORACLE_BIN=runs/bin/demo-score-79c8264 setsid nohup tools/evidence_aloha.sh < /dev/null > /dev/null 2>&1 &"
