@@ -19,8 +19,30 @@ MIXTURES=even,center100_steep100_off3-50,center100_off2-50_steep100,paper
 # skipped), so that the curation follow-ups (selection rules, rollouts needed,
 # stability: tools/aloha_followups.sh, no training) run on each finished run
 # while its rollouts are still on this machine.
+# Seeds 0..S of mixture M all recorded whole (run.json with a result for each
+# of the six methods)? Checked here, not left to the binary: once the oracle
+# phase's newer binary has rewritten a run.json (adding the curation fields it
+# knows), 75fc23d no longer parses it, would take the run as not started, and
+# would train it again. So the oracle may touch a mixture only after its three
+# seeds are done (as below; by hand too).
+recorded() {
+  python3 - "$1" "$2" <<'PY'
+import json, sys
+m, s = sys.argv[1], int(sys.argv[2])
+six = {"base", "auto-il", "demo-score", "demo-score-demos", "random", "length"}
+for seed in range(s + 1):
+    try:
+        run = json.load(open(f"evidence/aloha-insertion/cpu/{m}/seed{seed}/run.json"))
+        open(f"evidence/aloha-insertion/cpu/{m}/seed{seed}/results.json").close()
+    except OSError:
+        sys.exit(1)
+    if not six <= {r["method"] for r in run["results"]}:
+        sys.exit(1)
+PY
+}
 for m in ${MIXTURES//,/ }; do
   for s in 0 1 2; do
+    recorded "$m" "$s" && continue
     nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" --seeds $((s + 1)) \
       --methods base,auto-il,demo-score,demo-score-demos,random,length \
       --out evidence >> runs/evidence-log-aloha.txt 2>&1
