@@ -17,17 +17,24 @@
 set -u
 cd "$(dirname "$0")/.."
 STABILITY_BIN=${STABILITY_BIN:-./target/release/demo-score}
-nice -n 15 tools/selection_rules_aloha.sh
 mkdir -p evidence/rollouts-sweep evidence/stability
+# Stability first (a pre-registered test's unit, and the quickest), then the
+# rules, then the sweep (which needs the Python package, `make python`): a
+# session that ends early loses the least.
 for run in evidence/aloha-insertion/cpu/*/seed*; do
   [ -f "$run/results.json" ] && [ -d "$run/rollouts" ] || continue
   m=$(basename "$(dirname "$run")"); s=${run##*seed}
-  nice -n 15 .venv/bin/python tools/rollouts_needed_sweep.py "$run" \
-    "evidence/rollouts-sweep/$m-seed$s.jsonl" --k 100,10,25,50,75
   out="evidence/stability/$m-seed$s"
   [ -f "$out/scores.json" ] && continue
   rollouts=()
   for r in "$run"/rollouts/step_*; do rollouts+=(--rollouts "$r"); done
   nice -n 15 "$STABILITY_BIN" curate --demos "$run/demos" "${rollouts[@]}" --seed "$s" \
     --stability 4 --dry-run --out "$out" > "$out.log" 2>&1 || echo "FAILED: stability $m seed $s"
+done
+nice -n 15 tools/selection_rules_aloha.sh
+for run in evidence/aloha-insertion/cpu/*/seed*; do
+  [ -f "$run/results.json" ] && [ -d "$run/rollouts" ] || continue
+  m=$(basename "$(dirname "$run")"); s=${run##*seed}
+  nice -n 15 .venv/bin/python tools/rollouts_needed_sweep.py "$run" \
+    "evidence/rollouts-sweep/$m-seed$s.jsonl" --k 100,10,25,50,75
 done
