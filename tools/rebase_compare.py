@@ -5,7 +5,7 @@ correlation of the demo scores, and each curation's signal verdict. Used for
 a second draw of a base policy (evidence/rebase/), where the same seed did not
 reproduce the base, to say how much of a keep set the base policy's draw
 decides.
-Usage: tools/rebase_compare.py A/scores.json B/scores.json [LABEL_A LABEL_B]
+Usage: tools/rebase_compare.py A/scores.json B/scores.json [LABEL_A LABEL_B] > PAGE.md
 """
 import json
 import sys
@@ -45,6 +45,9 @@ def main():
         sys.exit(f"{sys.argv[1]} and {sys.argv[2]}: the demos differ (episode indices)")
     same = sum(x["keep"] == y["keep"] for x, y in zip(da, db))
     rho = pearson(ranks([d["score"] for d in da]), ranks([d["score"] for d in db]))
+    command = " ".join(["tools/rebase_compare.py"] + [f'"{x}"' if " " in x else x for x in sys.argv[1:]])
+    print("# Two curations of the same demos\n")
+    print(f"Rendered by `{command}`; do not edit by hand.\n")
     print(f"| | {labels[0]} | {labels[1]} |")
     print("|---|---|---|")
     for s in sorted({d.get("strategy") or "?" for d in da}):
