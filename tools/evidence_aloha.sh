@@ -43,12 +43,18 @@ PY
 for m in ${MIXTURES//,/ }; do
   for s in 0 1 2; do
     recorded "$m" "$s" && continue
+    # A run that fails (a missing file, not a miss) stops the script: the
+    # next seed would fail the same way, and the oracle must not start.
     nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" --seeds $((s + 1)) \
       --methods base,auto-il,demo-score,demo-score-demos,random,length \
-      --out evidence >> runs/evidence-log-aloha.txt 2>&1
+      --out evidence >> runs/evidence-log-aloha.txt 2>&1 ||
+      { echo "=== $m seed $s failed $(date -u); stopped" >> runs/evidence-log-aloha.txt; exit 1; }
     DEMO_SCORE_BIN="$BIN" STABILITY_BIN="${DEMO_SCORE_ORACLE_BIN:-$BIN}" \
       tools/aloha_followups.sh >> runs/evidence-log-aloha.txt 2>&1
   done
+done
+for m in ${MIXTURES//,/ }; do
+  recorded "$m" 2 || { echo "=== $m is not recorded whole; no oracle" >> runs/evidence-log-aloha.txt; exit 1; }
 done
 echo "=== aloha 3 seeds done $(date -u)" >> runs/evidence-log-aloha.txt
 # The oracle on seed 0: one method more on runs recorded whole, whose stage

@@ -28,9 +28,15 @@ mkdir -p runs/bin
 git worktree prune
 for c in "${commits[@]}"; do
   bin="runs/bin/demo-score-$c"
-  [ -x "$bin" ] && { echo "kept $bin"; continue; }
   wt="runs/wt-$c"
   [ -d "$wt" ] || git worktree add --detach "$wt" "$c"
+  # The binary finds the venv, gym-aloha's scenes and the tools through
+  # paths fixed at compile time under its own checkout (CARGO_MANIFEST_DIR):
+  # the worktree's, so they point at this checkout's from there.
+  for d in .deps .venv .venv-ref; do
+    [ -e "$root/$d" ] && [ ! -e "$wt/$d" ] && ln -s "$root/$d" "$wt/$d"
+  done
+  [ -x "$bin" ] && { echo "kept $bin"; continue; }
   echo "building $c ($(date -u))"
   (cd "$wt" && cargo build --release -p demo-score)
   cp target/release/demo-score "$bin.tmp-$$"
