@@ -745,6 +745,7 @@ mod tests {
                 commit: None,
                 earlier_commits: vec![],
             },
+            machine: None,
             seeds: crate::pipeline::Seeds {
                 demos: 0,
                 training: 0,

@@ -17,6 +17,8 @@
 //! - [`results`] and [`report`]: the tables and the self-contained HTML report;
 //!   [`render`]: a benchmark's pages for `docs/`, from its results files.
 //! - [`rollout`]: rolling out a checkpoint in simulation, Wilson intervals.
+//! - [`machine`]: the CPU a run trained on, which decides whether a
+//!   retrained stage reproduces.
 //!
 //! Dependencies point one way: this crate uses `data`, `curate`, `sim`,
 //! `policy` and `plot`; only the CLI uses this crate.
@@ -41,6 +43,7 @@ pub mod aggregate;
 pub mod bench;
 pub mod config;
 pub mod error;
+pub mod machine;
 pub mod method;
 pub mod pipeline;
 pub mod render;

@@ -1032,6 +1032,7 @@ impl Ctx<'_> {
         let results =
             with_earlier_results(&out, self.method_results()?, keep_earlier, earlier.as_ref())?;
         let mut earlier_commits = Vec::new();
+        let machine = crate::machine::Machine::this();
         if let Some(e) = earlier.as_ref().filter(|_| keep_earlier) {
             // Kept rows came from that invocation's base policy: the same
             // seed must give the same rollouts, or the rows do not belong
@@ -1042,6 +1043,7 @@ impl Ctx<'_> {
                     successes_text(&rates),
                     successes_text(&e.rollouts_per_checkpoint)
                 );
+                let w = format!("{w} ({})", machine_note(e.machine.as_ref(), &machine));
                 (self.log)(&format!("warning: {w}"));
                 warnings.push(w);
             }
@@ -1111,6 +1113,7 @@ impl Ctx<'_> {
                     commit: Some(env!("DEMO_SCORE_COMMIT").into()),
                     earlier_commits,
                 },
+                machine: Some(machine),
                 seeds: Seeds {
                     demos: cfg.seed,
                     training: cfg.seed,
@@ -1160,6 +1163,11 @@ pub struct RunRecord {
     pub config: PipelineConfig,
     /// Tool and LibTorch versions.
     pub versions: Versions,
+    /// The machine this invocation ran on (its CPU decides LibTorch's code
+    /// paths, so whether a retrained stage reproduces); absent in runs
+    /// recorded before it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub machine: Option<crate::machine::Machine>,
     /// How each stage was seeded.
     pub seeds: Seeds,
     /// Rollout success per base checkpoint.
@@ -1177,6 +1185,28 @@ pub struct RunRecord {
     pub score_length_correlation: BTreeMap<String, Option<f64>>,
     /// The results table.
     pub results: Vec<MethodResult>,
+}
+
+/// Why a retrained base may differ, as far as the records tell.
+fn machine_note(
+    earlier: Option<&crate::machine::Machine>,
+    this: &crate::machine::Machine,
+) -> String {
+    match earlier {
+        None => format!(
+            "the earlier machine was not recorded; this one: {}",
+            this.describe()
+        ),
+        Some(e) if e.same_kernels(this) => format!(
+            "the same instruction sets and kernel pins as the earlier machine ({}): the CPU does not explain it",
+            this.describe()
+        ),
+        Some(e) => format!(
+            "another machine: earlier {}, now {}; LibTorch's CPU kernels differ between them",
+            e.describe(),
+            this.describe()
+        ),
+    }
 }
 
 /// Versions recorded in run.json.
