@@ -486,6 +486,14 @@ fn a_run_completes_from_its_records_alone() {
     let record = read(&second.join("run.json"));
     let earlier = read(&first.join("run.json"))["versions"]["commit"].clone();
     assert_eq!(record["versions"]["earlier_commits"][0], earlier);
+    // The machine is recorded, so a base that does not reproduce elsewhere
+    // can be traced to the CPU.
+    assert!(
+        record["machine"]["logical_cpus"].as_u64().unwrap_or(0) >= 1
+            && record["machine"]["isa"].is_array(),
+        "{}",
+        record["machine"]
+    );
     assert_eq!(
         record["rollouts_per_checkpoint"],
         read(&first.join("run.json"))["rollouts_per_checkpoint"]
