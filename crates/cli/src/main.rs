@@ -395,22 +395,25 @@ fn exit_with_parent() {
     });
 }
 
-/// LibTorch's OpenMP threads spin for about 300,000 iterations before they
-/// sleep (libgomp's default), so a training starves anything else on the
-/// same cores: a second training or a build makes it, and itself, many
-/// times slower. libgomp reads its settings when it is loaded, before
-/// `main`, so unless the user chose a wait policy, run this binary again
-/// with a short spin (`GOMP_SPINCOUNT=3000`: 14% slower alone, two
-/// trainings at once each about 2.2× their solo time instead of 16×;
-/// `bench policy --contention` measures it). Numerics are unchanged: only
-/// how idle threads wait.
-fn short_openmp_spin() {
+/// The environment LibTorch must find when it starts, set by running this
+/// binary again with it (exec; ~0.15 s, only for the commands that run
+/// LibTorch), where the user has not set it:
+///
+/// - a short OpenMP spin. LibTorch's OpenMP threads spin for about 300,000
+///   iterations before they sleep (libgomp's default, read when it is
+///   loaded, before `main`), so a training starves anything else on the
+///   same cores: a second training or a build makes it, and itself, many
+///   times slower. `GOMP_SPINCOUNT=3000`: 14% slower alone, two trainings at
+///   once each about 2.2× their solo time instead of 16×; `bench policy
+///   --contention` measures it. Numerics are unchanged: only how idle
+///   threads wait.
+/// - the kernel pins of [`demo_score_experiment::machine::kernel_pins`]:
+///   the same seed trains the same policy on every AVX2 x86-64 machine,
+///   not another draw per instruction set. `DEMO_SCORE_NATIVE_KERNELS=1`
+///   opts out.
+fn restart_with_libtorch_env() {
     use std::os::unix::process::CommandExt;
-    if std::env::var_os("GOMP_SPINCOUNT").is_some() || std::env::var_os("OMP_WAIT_POLICY").is_some()
-    {
-        return;
-    }
-    // Only the commands that train or run policies pay the restart (~0.15 s).
+    // Only the commands that train or run policies pay the restart.
     const LIBTORCH: [&str; 7] = [
         "train", "rollout", "eval", "losses", "pipeline", "demo", "bench",
     ];
@@ -418,15 +421,27 @@ fn short_openmp_spin() {
     if !LIBTORCH.contains(&command.as_str()) {
         return;
     }
+    let is_set = |k: &str| std::env::var_os(k).is_some();
+    let mut env: Vec<(&str, &str)> = Vec::new();
+    if !is_set("GOMP_SPINCOUNT") && !is_set("OMP_WAIT_POLICY") {
+        env.push(("GOMP_SPINCOUNT", "3000"));
+    }
+    let machine = demo_score_experiment::machine::Machine::this();
+    env.extend(demo_score_experiment::machine::kernel_pins(
+        &machine, is_set,
+    ));
+    if env.is_empty() {
+        return;
+    }
     let Ok(exe) = std::env::current_exe() else {
         return;
     };
     let err = std::process::Command::new(exe)
         .args(std::env::args_os().skip(1))
-        .env("GOMP_SPINCOUNT", "3000")
+        .envs(env.iter().copied())
         .exec();
-    // Only reached when exec failed: carry on with libgomp's default.
-    eprintln!("demo-score: could not restart with a short OpenMP spin ({err}); continuing");
+    // Only reached when exec failed: carry on with LibTorch's defaults.
+    eprintln!("demo-score: could not restart with LibTorch's environment ({err}); continuing");
 }
 
 fn main() -> ExitCode {
@@ -438,7 +453,7 @@ fn main() -> ExitCode {
             default_hook(info);
         }
     }));
-    short_openmp_spin();
+    restart_with_libtorch_env();
     exit_with_parent();
     let cli = Cli::parse();
     let result = match cli.command {

@@ -21,6 +21,40 @@ pub const KERNEL_ENV: [&str; 5] = [
     "OMP_NUM_THREADS",
 ];
 
+/// Opt-out of [`kernel_pins`]: set (to anything) to let LibTorch pick its
+/// CPU's fastest code paths, at the cost of results that differ by machine.
+pub const NATIVE_KERNELS_ENV: &str = "DEMO_SCORE_NATIVE_KERNELS";
+
+/// The pins that make LibTorch compute as on any x86-64 CPU with AVX2 and
+/// FMA: ATen's vectorized kernels at `avx2`, MKL's conditional numerical
+/// reproducibility branch at `AVX2`, oneDNN at most `AVX2`.
+///
+/// Why these: on an AVX2 machine (the 2-core machines the evidence ran on)
+/// each equals the path LibTorch picks by itself, bit for bit
+/// (docs/experiments.md, "does LibTorch's CPU code path change a policy?"),
+/// so pinning changes nothing there; an AVX-512 machine would otherwise take
+/// other paths, whose rounding turns the same seed into another policy.
+/// Returned only for what is not set already (a user's own pin wins), on
+/// x86-64 CPUs that have AVX2 and FMA (elsewhere the pins would not exist or
+/// would select instructions the CPU lacks), and not at all when
+/// [`NATIVE_KERNELS_ENV`] is set. They must be in the environment before
+/// LibTorch starts: the CLI restarts itself with them.
+pub fn kernel_pins(
+    machine: &Machine,
+    is_set: impl Fn(&str) -> bool,
+) -> Vec<(&'static str, &'static str)> {
+    const PINS: [(&str, &str); 3] = [
+        ("ATEN_CPU_CAPABILITY", "avx2"),
+        ("MKL_CBWR", "AVX2"),
+        ("ONEDNN_MAX_CPU_ISA", "AVX2"),
+    ];
+    let has = |f: &str| machine.isa.iter().any(|i| i == f);
+    if is_set(NATIVE_KERNELS_ENV) || machine.arch != "x86_64" || !has("avx2") || !has("fma") {
+        return vec![];
+    }
+    PINS.into_iter().filter(|(k, _)| !is_set(k)).collect()
+}
+
 /// The instruction-set extensions the kernels dispatch on, as
 /// `/proc/cpuinfo` names them (x86 `flags`, Arm `Features`).
 const DISPATCH_FLAGS: [&str; 14] = [
@@ -154,6 +188,38 @@ mod tests {
             .insert("ATEN_CPU_CAPABILITY".into(), "default".into());
         assert!(!a.same_kernels(&b));
         assert!(b.describe().contains("ATEN_CPU_CAPABILITY=default"));
+    }
+
+    #[test]
+    fn pins_only_what_is_unset_on_avx2_x86_and_not_when_opted_out() {
+        let mut m = Machine::from_cpuinfo(EPYC, BTreeMap::new());
+        m.arch = "x86_64".into();
+        let none = |_: &str| false;
+        fn keys(p: Vec<(&'static str, &'static str)>) -> Vec<&'static str> {
+            p.into_iter().map(|(k, _)| k).collect()
+        }
+        assert_eq!(
+            keys(kernel_pins(&m, none)),
+            ["ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA"]
+        );
+        // The user's own pin wins.
+        assert_eq!(
+            keys(kernel_pins(&m, |k| k == "MKL_CBWR")),
+            ["ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA"]
+        );
+        assert!(kernel_pins(&m, |k| k == NATIVE_KERNELS_ENV).is_empty());
+        // No AVX2: pinning avx2 would select instructions the CPU lacks.
+        let old = Machine::from_cpuinfo("model name : Old\nflags : sse4_2 avx\n", BTreeMap::new());
+        assert!(kernel_pins(
+            &Machine {
+                arch: "x86_64".into(),
+                ..old
+            },
+            none
+        )
+        .is_empty());
+        m.arch = "aarch64".into();
+        assert!(kernel_pins(&m, none).is_empty());
     }
 
     #[test]
