@@ -478,7 +478,7 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
             r.seed,
             r.pipeline.out.display()
         ));
-        let results = match finished(&r.pipeline) {
+        let results = match finished(&r.pipeline)? {
             Some(results) => {
                 log(&format!(
                     "[bench] {}/seed{}: finished earlier (run.json records this config and every method), skipped",
@@ -486,7 +486,7 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
                 ));
                 results
             }
-            None => match still_to_run(&r.pipeline) {
+            None => match still_to_run(&r.pipeline)? {
                 Some(rest) => {
                     log(&format!(
                         "[bench] {}/seed{}: run.json records this config with some of the methods; running only {}",
@@ -523,17 +523,19 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
 /// run is skipped whole, so a benchmark resumes from its small records alone
 /// (`run.json`, `results.json`) after its stage files are gone, e.g. on a new
 /// machine where only those records were kept.
-fn finished(p: &Pipeline) -> Option<Vec<MethodResult>> {
-    let record = crate::pipeline::earlier_record(&p.out, &p.config)?;
+fn finished(p: &Pipeline) -> Result<Option<Vec<MethodResult>>> {
+    let Some(record) = crate::pipeline::earlier_record(&p.out, &p.config)? else {
+        return Ok(None);
+    };
     if !p.out.join("results.json").is_file() {
-        return None;
+        return Ok(None);
     }
     let every_method = p
         .config
         .methods
         .iter()
         .all(|m| record.results.iter().any(|r| r.method == *m));
-    every_method.then_some(record.results)
+    Ok(every_method.then_some(record.results))
 }
 
 /// A run whose `run.json` records this config with only some of the methods
@@ -542,11 +544,13 @@ fn finished(p: &Pipeline) -> Option<Vec<MethodResult>> {
 /// again, where their files are gone: same seed, same rollouts, which the
 /// report checks), the recorded methods are not retrained, and the report
 /// keeps their rows. `None`: nothing recorded, or stages are forced.
-fn still_to_run(p: &Pipeline) -> Option<Pipeline> {
+fn still_to_run(p: &Pipeline) -> Result<Option<Pipeline>> {
     if !p.force.is_empty() || !p.out.join("results.json").is_file() {
-        return None;
+        return Ok(None);
     }
-    let record = crate::pipeline::earlier_record(&p.out, &p.config)?;
+    let Some(record) = crate::pipeline::earlier_record(&p.out, &p.config)? else {
+        return Ok(None);
+    };
     let missing: Vec<Method> = p
         .config
         .methods
@@ -555,11 +559,11 @@ fn still_to_run(p: &Pipeline) -> Option<Pipeline> {
         .filter(|m| !record.results.iter().any(|r| r.method == *m))
         .collect();
     if missing.is_empty() || missing.len() == p.config.methods.len() {
-        return None;
+        return Ok(None);
     }
     let mut rest = p.clone();
     rest.config.methods = missing;
-    Some(rest)
+    Ok(Some(rest))
 }
 
 /// This invocation's rows plus the earlier invocations' (other mixture ×
@@ -738,6 +742,7 @@ mod tests {
             eval_seconds: 1.0,
         };
         let record = |config: PipelineConfig, methods: &[Method]| crate::pipeline::RunRecord {
+            schema: crate::pipeline::RUN_RECORD_SCHEMA,
             config,
             versions: crate::pipeline::Versions {
                 demo_score: "test".into(),
@@ -770,29 +775,55 @@ mod tests {
             cfg.clone(),
             &[Method::Random, Method::Base, Method::Length],
         ));
-        assert!(finished(&p).is_none(), "no results.json: not finished");
+        assert!(
+            finished(&p).unwrap().is_none(),
+            "no results.json: not finished"
+        );
         std::fs::write(p.out.join("results.json"), "{}").unwrap();
-        let got = finished(&p).expect("finished");
+        let got = finished(&p).unwrap().expect("finished");
         assert_eq!(got.len(), 3);
         // A method it lacks, or any other difference of config: rerun.
         write(&record(cfg.clone(), &[Method::Base]));
-        assert!(finished(&p).is_none());
+        assert!(finished(&p).unwrap().is_none());
         // ... only the lacking method, when the config is the same.
-        let rest = still_to_run(&p).expect("partly recorded");
+        let rest = still_to_run(&p).unwrap().expect("partly recorded");
         assert_eq!(rest.config.methods, [Method::Random]);
         let mut forced = p.clone();
         forced.force = vec![crate::stage::Stage::Eval];
-        assert!(still_to_run(&forced).is_none(), "forced: rerun whole");
+        assert!(
+            still_to_run(&forced).unwrap().is_none(),
+            "forced: rerun whole"
+        );
         let mut other = cfg.clone();
         other.steps += 1;
         write(&record(
             other,
             &[Method::Random, Method::Base, Method::Length],
         ));
-        assert!(finished(&p).is_none());
-        assert!(still_to_run(&p).is_none(), "another config: rerun whole");
+        assert!(finished(&p).unwrap().is_none());
+        assert!(
+            still_to_run(&p).unwrap().is_none(),
+            "another config: rerun whole"
+        );
+        // A record it cannot read is an error, not "not started": a rerun
+        // would overwrite the results it holds.
         std::fs::write(p.out.join("run.json"), "not json").unwrap();
-        assert!(finished(&p).is_none());
+        let err = finished(&p).unwrap_err().to_string();
+        assert!(err.contains("run.json: not JSON"), "{err}");
+        let mut newer = serde_json::to_value(record(cfg.clone(), &[Method::Base])).unwrap();
+        newer["schema"] = serde_json::json!(crate::pipeline::RUN_RECORD_SCHEMA + 1);
+        std::fs::write(p.out.join("run.json"), newer.to_string()).unwrap();
+        let err = finished(&p).unwrap_err().to_string();
+        assert!(err.contains("written by a newer demo-score"), "{err}");
+        // A record from before `schema` existed (schema 1) still reads.
+        let mut old = serde_json::to_value(record(cfg.clone(), &[Method::Base])).unwrap();
+        old.as_object_mut().unwrap().remove("schema");
+        std::fs::write(p.out.join("run.json"), old.to_string()).unwrap();
+        assert!(finished(&p).unwrap().is_none(), "lacks methods");
+        assert_eq!(
+            still_to_run(&p).unwrap().unwrap().config.methods,
+            [Method::Random]
+        );
     }
 
     #[test]

@@ -1027,7 +1027,7 @@ impl Ctx<'_> {
                 );
             }
         }
-        let earlier = earlier_record(&out, self.cfg());
+        let earlier = earlier_record(&out, self.cfg())?;
         let keep_earlier = self.p.force.is_empty();
         let results =
             with_earlier_results(&out, self.method_results()?, keep_earlier, earlier.as_ref())?;
@@ -1106,6 +1106,7 @@ impl Ctx<'_> {
         write_json(
             &out.join("run.json"),
             &RunRecord {
+                schema: RUN_RECORD_SCHEMA,
                 config: cfg.clone(),
                 versions: Versions {
                     demo_score: env!("CARGO_PKG_VERSION").into(),
@@ -1159,6 +1160,10 @@ fn mixture_label(cfg: &PipelineConfig) -> String {
 /// `run.json`: everything needed to know what this run was.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunRecord {
+    /// The record's layout ([`RUN_RECORD_SCHEMA`] when written by this
+    /// binary), so a binary meets a newer record with a clear error.
+    #[serde(default = "schema_1")]
+    pub schema: u32,
     /// The whole config.
     pub config: PipelineConfig,
     /// Tool and LibTorch versions.
@@ -1232,11 +1237,53 @@ pub struct Versions {
 /// `cfg` (its methods aside): its results are results of this run, whether
 /// or not their stage files are still on disk (on a new machine only the
 /// committed records are).
-pub fn earlier_record(out: &Path, cfg: &PipelineConfig) -> Option<RunRecord> {
-    let record: RunRecord = read_json(&out.join("run.json")).ok()?;
+pub fn earlier_record(out: &Path, cfg: &PipelineConfig) -> Result<Option<RunRecord>> {
+    let Some(record) = read_record(&out.join("run.json"))? else {
+        return Ok(None);
+    };
     let mut recorded = record.config.clone();
     recorded.methods = cfg.methods.clone();
-    (recorded == *cfg).then_some(record)
+    Ok((recorded == *cfg).then_some(record))
+}
+
+/// The layout of `run.json` this binary writes: 2 added `schema` and
+/// `machine`; a record without `schema` is 1.
+pub const RUN_RECORD_SCHEMA: u32 = 2;
+
+fn schema_1() -> u32 {
+    1
+}
+
+/// A run's `run.json`, `None` where there is none. One that exists but does
+/// not parse is an error, not "no record": taking it for a run not started
+/// would train the run again and overwrite its results (an older binary
+/// meeting a newer record did exactly that).
+pub fn read_record(path: &Path) -> Result<Option<RunRecord>> {
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::runtime(format!("{}: {e}", path.display())))?;
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        Error::bad(format!(
+            "{}: not JSON ({e}); move it aside to run this folder again",
+            path.display()
+        ))
+    })?;
+    let schema = value.get("schema").and_then(|v| v.as_u64()).unwrap_or(1);
+    if schema > u64::from(RUN_RECORD_SCHEMA) {
+        return Err(Error::bad(format!(
+            "{}: written by a newer demo-score (record schema {schema}; this one, {}, reads up to {RUN_RECORD_SCHEMA}): run that version, or move the record aside to run this folder again",
+            path.display(),
+            env!("CARGO_PKG_VERSION")
+        )));
+    }
+    serde_json::from_value(value).map(Some).map_err(|e| {
+        Error::bad(format!(
+            "{}: not a run record this demo-score reads ({e}); move it aside to run this folder again",
+            path.display()
+        ))
+    })
 }
 
 /// Seeds recorded in run.json.
