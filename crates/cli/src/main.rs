@@ -449,6 +449,18 @@ fn main() -> ExitCode {
     // and reported as bad input; its panic message would only confuse.
     let default_hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
+        // `demo-score tasks | head`: the reader closed the pipe, which ends
+        // the output as Unix tools end it (status 141, SIGPIPE's), not with
+        // a panic. Only stdout's printing: a write to a dead worker's pipe
+        // stays an error the caller reports.
+        let message = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .unwrap_or("");
+        if message.starts_with("failed printing to stdout") && message.contains("Broken pipe") {
+            std::process::exit(141);
+        }
         if !demo_score_data::panic_is_quiet() {
             default_hook(info);
         }

@@ -12,6 +12,23 @@ fn demo_score(args: &[&str]) -> std::process::Output {
 }
 
 #[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    // `demo-score tasks | head -1`: the reader is gone before the first
+    // write (closed here before the spawn, so no race).
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_demo-score"))
+        .arg("tasks")
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(o.status.code(), Some(141), "{stderr}");
+}
+
+#[test]
 fn tasks_json_lists_strategies() {
     let o = demo_score(&["tasks", "--json"]);
     assert!(o.status.success());
