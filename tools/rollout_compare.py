@@ -34,26 +34,27 @@ def episodes(root):
     return {k: (v[0], v[1], np.asarray(v[2], dtype=np.float64)) for k, v in out.items()}
 
 
-def compare(ref, other):
-    a, b = episodes(ref), episodes(other)
+def compare(a, b, other):
+    """Episodes `a` (the reference) against `b`, read from `other`."""
     if a.keys() != b.keys():
-        sys.exit(f"{other}: other episodes than {ref}")
-    flipped = [k for k in a if a[k][0] != b[k][0]]
-    longer = [k for k in a if a[k][1] != b[k][1]]
-    diff = max(
-        float(np.abs(a[k][2][: min(a[k][1], b[k][1])] - b[k][2][: min(a[k][1], b[k][1])]).max())
-        for k in a
-    )
-    first = [
-        int(np.argmax(np.any(a[k][2][: min(a[k][1], b[k][1])] != b[k][2][: min(a[k][1], b[k][1])], axis=1)))
-        for k in a
-        if np.any(a[k][2][: min(a[k][1], b[k][1])] != b[k][2][: min(a[k][1], b[k][1])])
-    ]
+        sys.exit(f"{other}: other episodes than the reference")
+    flipped = longer = 0
+    diff = 0.0
+    first = []  # per episode whose actions differ: the first frame that does
+    for k, (ok_a, len_a, act_a) in a.items():
+        ok_b, len_b, act_b = b[k]
+        flipped += ok_a != ok_b
+        longer += len_a != len_b
+        n = min(len_a, len_b)  # the frames both episodes have
+        differs = np.any(act_a[:n] != act_b[:n], axis=1)
+        if differs.any():
+            first.append(int(np.argmax(differs)))
+            diff = max(diff, float(np.abs(act_a[:n] - act_b[:n]).max()))
     return {
         "successes": (sum(v[0] for v in a.values()), sum(v[0] for v in b.values())),
         "episodes": len(a),
-        "success_flipped": len(flipped),
-        "length_differs": len(longer),
+        "success_flipped": flipped,
+        "length_differs": longer,
         "actions_differ": len(first),
         "first_differing_frame_median": float(np.median(first)) if first else None,
         "max_action_diff": diff,
@@ -63,6 +64,6 @@ def compare(ref, other):
 if __name__ == "__main__":
     if len(sys.argv) < 3:
         sys.exit(__doc__)
+    reference = episodes(sys.argv[1])
     for other in sys.argv[2:]:
-        r = compare(sys.argv[1], other)
-        print(f"{other}: {r}")
+        print(f"{other}: {compare(reference, episodes(other), other)}")

@@ -10,7 +10,8 @@ def load(p):
     out={}
     for k,v in h.items():
         if k=='__metadata__': continue
-        assert v['dtype']=='F32', v['dtype']
+        if v['dtype'] != 'F32':
+            sys.exit(f"{p}: tensor {k} is {v['dtype']}, not F32")
         s,e=v['data_offsets']; out[k]=np.frombuffer(d[s:e],dtype=np.float32)
     return out
 a=load(sys.argv[1]); b=load(sys.argv[2])
