@@ -478,31 +478,29 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
             r.seed,
             r.pipeline.out.display()
         ));
-        let results = match finished(&r.pipeline)? {
-            Some(results) => {
+        let results = match resume(&r.pipeline)? {
+            Resume::Finished(results) => {
                 log(&format!(
                     "[bench] {}/seed{}: finished earlier (run.json records this config and every method), skipped",
                     r.mixture, r.seed
                 ));
                 results
             }
-            None => match still_to_run(&r.pipeline)? {
-                Some(rest) => {
-                    log(&format!(
-                        "[bench] {}/seed{}: run.json records this config with some of the methods; running only {}",
-                        r.mixture,
-                        r.seed,
-                        rest.config
-                            .methods
-                            .iter()
-                            .map(|m| m.name())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ));
-                    rest.run(log)?
-                }
-                None => r.pipeline.run(log)?,
-            },
+            Resume::Partly(rest) => {
+                log(&format!(
+                    "[bench] {}/seed{}: run.json records this config with some of the methods; running only {}",
+                    r.mixture,
+                    r.seed,
+                    rest.config
+                        .methods
+                        .iter()
+                        .map(|m| m.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+                rest.run(log)?
+            }
+            Resume::Whole => r.pipeline.run(log)?,
         };
         for result in results {
             rows.push(BenchRow {
@@ -518,38 +516,35 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
     write_aggregate(&root, b, &rows)
 }
 
-/// The results of a run that an earlier invocation finished: its `run.json`
-/// records the same config and a result for every method asked for. Such a
-/// run is skipped whole, so a benchmark resumes from its small records alone
-/// (`run.json`, `results.json`) after its stage files are gone, e.g. on a new
-/// machine where only those records were kept.
-fn finished(p: &Pipeline) -> Result<Option<Vec<MethodResult>>> {
-    let Some(record) = crate::pipeline::earlier_record(&p.out, &p.config)? else {
-        return Ok(None);
-    };
-    if !p.out.join("results.json").is_file() {
-        return Ok(None);
-    }
-    let every_method = p
-        .config
-        .methods
-        .iter()
-        .all(|m| record.results.iter().any(|r| r.method == *m));
-    Ok(every_method.then_some(record.results))
+/// Where a run stands against the records an earlier invocation left.
+#[derive(Debug)]
+enum Resume {
+    /// Its `run.json` records the same config and a result for every method
+    /// asked for: skipped whole, so a benchmark resumes from its small
+    /// records alone (`run.json`, `results.json`) after its stage files are
+    /// gone, e.g. on a new machine where only those records were kept.
+    Finished(Vec<MethodResult>),
+    /// Its `run.json` records this config with only some of the methods (a
+    /// method added later, e.g. the oracle on seed 0): the pipeline for the
+    /// methods it lacks. Their stages run (the base policy and its rollouts
+    /// again, where their files are gone: same seed, same rollouts, which
+    /// the report checks), the recorded methods are not retrained, and the
+    /// report keeps their rows.
+    Partly(Pipeline),
+    /// Nothing recorded, another config, or stages forced: the whole run.
+    Whole,
 }
 
-/// A run whose `run.json` records this config with only some of the methods
-/// (a method added later, e.g. the oracle on seed 0): the pipeline for the
-/// methods it lacks. Their stages run (the base policy and its rollouts
-/// again, where their files are gone: same seed, same rollouts, which the
-/// report checks), the recorded methods are not retrained, and the report
-/// keeps their rows. `None`: nothing recorded, or stages are forced.
-fn still_to_run(p: &Pipeline) -> Result<Option<Pipeline>> {
-    if !p.force.is_empty() || !p.out.join("results.json").is_file() {
-        return Ok(None);
+/// The run's `run.json` read once and compared with what this invocation
+/// asks for. A record that exists but cannot be read is an error
+/// (`pipeline::earlier_record`), never `Whole`: a rerun would overwrite the
+/// results it holds.
+fn resume(p: &Pipeline) -> Result<Resume> {
+    if !p.out.join("results.json").is_file() {
+        return Ok(Resume::Whole);
     }
     let Some(record) = crate::pipeline::earlier_record(&p.out, &p.config)? else {
-        return Ok(None);
+        return Ok(Resume::Whole);
     };
     let missing: Vec<Method> = p
         .config
@@ -558,12 +553,15 @@ fn still_to_run(p: &Pipeline) -> Result<Option<Pipeline>> {
         .copied()
         .filter(|m| !record.results.iter().any(|r| r.method == *m))
         .collect();
-    if missing.is_empty() || missing.len() == p.config.methods.len() {
-        return Ok(None);
+    if missing.is_empty() {
+        return Ok(Resume::Finished(record.results));
+    }
+    if !p.force.is_empty() || missing.len() == p.config.methods.len() {
+        return Ok(Resume::Whole);
     }
     let mut rest = p.clone();
     rest.config.methods = missing;
-    Ok(Some(rest))
+    Ok(Resume::Partly(rest))
 }
 
 /// This invocation's rows plus the earlier invocations' (other mixture ×
@@ -776,22 +774,25 @@ mod tests {
             &[Method::Random, Method::Base, Method::Length],
         ));
         assert!(
-            finished(&p).unwrap().is_none(),
+            matches!(resume(&p).unwrap(), Resume::Whole),
             "no results.json: not finished"
         );
         std::fs::write(p.out.join("results.json"), "{}").unwrap();
-        let got = finished(&p).unwrap().expect("finished");
+        let Resume::Finished(got) = resume(&p).unwrap() else {
+            panic!("finished")
+        };
         assert_eq!(got.len(), 3);
         // A method it lacks, or any other difference of config: rerun.
         write(&record(cfg.clone(), &[Method::Base]));
-        assert!(finished(&p).unwrap().is_none());
         // ... only the lacking method, when the config is the same.
-        let rest = still_to_run(&p).unwrap().expect("partly recorded");
+        let Resume::Partly(rest) = resume(&p).unwrap() else {
+            panic!("partly recorded")
+        };
         assert_eq!(rest.config.methods, [Method::Random]);
         let mut forced = p.clone();
         forced.force = vec![crate::stage::Stage::Eval];
         assert!(
-            still_to_run(&forced).unwrap().is_none(),
+            matches!(resume(&forced).unwrap(), Resume::Whole),
             "forced: rerun whole"
         );
         let mut other = cfg.clone();
@@ -800,30 +801,28 @@ mod tests {
             other,
             &[Method::Random, Method::Base, Method::Length],
         ));
-        assert!(finished(&p).unwrap().is_none());
         assert!(
-            still_to_run(&p).unwrap().is_none(),
+            matches!(resume(&p).unwrap(), Resume::Whole),
             "another config: rerun whole"
         );
         // A record it cannot read is an error, not "not started": a rerun
         // would overwrite the results it holds.
         std::fs::write(p.out.join("run.json"), "not json").unwrap();
-        let err = finished(&p).unwrap_err().to_string();
+        let err = resume(&p).unwrap_err().to_string();
         assert!(err.contains("run.json: not JSON"), "{err}");
         let mut newer = serde_json::to_value(record(cfg.clone(), &[Method::Base])).unwrap();
         newer["schema"] = serde_json::json!(crate::pipeline::RUN_RECORD_SCHEMA + 1);
         std::fs::write(p.out.join("run.json"), newer.to_string()).unwrap();
-        let err = finished(&p).unwrap_err().to_string();
+        let err = resume(&p).unwrap_err().to_string();
         assert!(err.contains("written by a newer demo-score"), "{err}");
         // A record from before `schema` existed (schema 1) still reads.
         let mut old = serde_json::to_value(record(cfg.clone(), &[Method::Base])).unwrap();
         old.as_object_mut().unwrap().remove("schema");
         std::fs::write(p.out.join("run.json"), old.to_string()).unwrap();
-        assert!(finished(&p).unwrap().is_none(), "lacks methods");
-        assert_eq!(
-            still_to_run(&p).unwrap().unwrap().config.methods,
-            [Method::Random]
-        );
+        let Resume::Partly(rest) = resume(&p).unwrap() else {
+            panic!("lacks methods")
+        };
+        assert_eq!(rest.config.methods, [Method::Random]);
     }
 
     #[test]
