@@ -23,10 +23,14 @@ strategies on the line between their centres (0 at the first's, 1 at the
 second's; the demos' own 5–95% ranges are printed) and counts successes by
 position: whether rollouts that drift toward a strategy fail more often.
 
-Usage: tools/rollout_strategies.py RUN_DIR [RUN_DIR ...]
-RUN_DIR is a bench run (`demos/` and `rollouts/step_*/`, LeRobot v3). Prints a
-Markdown table per run. Needs numpy and pyarrow (.venv has both).
+Usage: tools/rollout_strategies.py RUN_DIR OUT.json
+       tools/rollout_strategies.py --table OUT.json [OUT.json ...]
+RUN_DIR is a bench run (`demos/` and `rollouts/step_*/`, LeRobot v3). The first
+form measures and writes every rollout's attribution to OUT.json (small: commit
+it, the rollouts are not) and prints its tables; `--table` prints the Markdown
+tables from such files. Needs numpy and pyarrow (.venv has both).
 """
+import json
 import sys
 from pathlib import Path
 
@@ -140,7 +144,8 @@ class Attribution:
         return best, dist[best]
 
 
-def analyse(run):
+def measure(run):
+    """The attribution of every rollout of a bench run, as a JSON-ready dict."""
     run = Path(run)
     demos, _, labels = read_lerobot(run / "demos")
     if labels is None:
@@ -155,86 +160,115 @@ def analyse(run):
         model = Attribution([demos[i] for i in train], [labels[i] for i in train])
         for i in range(fold, len(demos), FOLDS):
             confusion[labels[i]][model.nearest(demos[i])[0]] += 1
-    right = sum(confusion[s][s] for s in names)
     model = Attribution(demos, labels)
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
 
-    print(f"## {run}\n")
-    print(
-        f"Attribution checked on the demos: {FOLDS}-fold cross-validated accuracy "
-        f"{right / len(demos):.1%} ({right}/{len(demos)})."
-    )
-    wrong = [f"{s} → {t} {n}" for s in names for t, n in confusion[s].items() if t != s and n]
-    if wrong:
-        print(f"Demos attributed to another strategy: {', '.join(wrong)}.")
-    print()
-    extra = ["peg never lifted"]
-    head = " | ".join(f"{s}: ok / n" for s in names + extra)
-    print(f"| checkpoint | rollouts ok | {head} |")
-    print("|---|---|" + "---|" * (len(names) + len(extra)))
+    def position(e, a, b):
+        axis = model.centres[b] - model.centres[a]
+        return float((e - model.centres[a]) @ axis / (axis @ axis))
+
+    demo_emb = [model.embed(e) for e in demos]
+    ranges = {}
+    for a, b in pairs:
+        for s in (a, b):
+            t = [position(e, a, b) for e, l in zip(demo_emb, labels) if l == s]
+            ranges[f"{a}|{b}|{s}"] = [float(x) for x in np.percentile(t, [5, 95])]
     sets = sorted((run / "rollouts").glob("step_*"))
     if not sets:
         sys.exit(f"{run / 'rollouts'}: no step_* rollout sets")
-    total = {s: [0, 0] for s in names + extra}
-    spread = []
-    placed = []  # (embedding, attributed strategy, success) of every lifted rollout
+    rollouts = []
     for step in sets:
-        rollouts, ok, _ = read_lerobot(step)
-        count = {s: [0, 0] for s in names + extra}
-        for frames, success in zip(rollouts, ok):
+        episodes, ok, _ = read_lerobot(step)
+        for i, (frames, success) in enumerate(zip(episodes, ok)):
             s, dist = model.nearest(frames)
-            if s is None:
-                s = extra[0]
-            else:
-                spread.append(dist)
-                placed.append((model.embed(frames), s, bool(success)))
-            for c in (count, total):
-                c[s][0] += int(success)
-                c[s][1] += 1
-        cells = " | ".join(cell(*count[s]) for s in names + extra)
-        print(f"| {step.name} | {int(ok.sum())}/{len(ok)} | {cells} |")
-    cells = " | ".join(cell(*total[s]) for s in names + extra)
-    print(f"| all | {sum(v[0] for v in total.values())}/{sum(v[1] for v in total.values())} | {cells} |")
-    print()
-    if spread:
-        print(
-            f"Median distance to the attributed strategy's centre (discriminant units): "
-            f"rollouts {np.median(spread):.2f}, demos {model.own:.2f}; between centres: "
-            + ", ".join(
-                f"{a}–{b} {np.linalg.norm(model.centres[a] - model.centres[b]):.2f}"
-                for i, a in enumerate(names)
-                for b in names[i + 1 :]
+            e = model.embed(frames) if s is not None else None
+            rollouts.append(
+                {
+                    "checkpoint": step.name,
+                    "episode": i,
+                    "success": bool(success),
+                    "strategy": s,
+                    # Four decimals: the tables bin at 0.25, and the file stays small.
+                    "distance": None if s is None else round(float(dist), 4),
+                    "positions": {}
+                    if e is None
+                    else {f"{a}|{b}": round(position(e, a, b), 4) for a, b in pairs},
+                }
             )
-            + ".\n"
-        )
-    demo_emb = [model.embed(e) for e in demos]
-    for i, a in enumerate(names):
-        for b in names[i + 1 :]:
-            axis_table(model, a, b, demo_emb, labels, placed)
+    return {
+        "run": str(run),
+        "method": {"lifted_m": LIFTED, "folds": FOLDS, "features": FEATURES},
+        "strategies": names,
+        "demo_confusion": confusion,
+        "demo_distance_median": model.own,
+        "centre_distances": {
+            f"{a}|{b}": float(np.linalg.norm(model.centres[a] - model.centres[b]))
+            for a, b in pairs
+        },
+        "demo_position_ranges": ranges,
+        "rollouts": rollouts,
+    }
 
 
+NEVER = "peg never lifted"
 BINS = [(-np.inf, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, np.inf)]
 
 
-def axis_table(model, a, b, demo_emb, labels, placed):
-    ca, axis = model.centres[a], model.centres[b] - model.centres[a]
-
-    def position(e):
-        return float((e - ca) @ axis / (axis @ axis))
-
-    ranges = []
-    for s in (a, b):
-        t = [position(e) for e, l in zip(demo_emb, labels) if l == s]
-        lo, hi = np.percentile(t, [5, 95])
-        ranges.append(f"{s} demos {lo:.2f} to {hi:.2f}")
-    on = [(position(e), ok) for e, s, ok in placed if s in (a, b)]
-    print(f"Rollouts attributed to {a} or {b}, by position from {a} (0) to {b} (1); {', '.join(ranges)}:\n")
-    print("| position | " + " | ".join(label(lo, hi) for lo, hi in BINS) + " |")
-    print("|---|" + "---|" * len(BINS))
-    cells = []
-    for lo, hi in BINS:
-        inside = [ok for t, ok in on if lo <= t < hi]
-        cells.append(cell(sum(inside), len(inside)))
-    print("| rollouts ok / n | " + " | ".join(cells) + " |\n")
+def render(m):
+    names = m["strategies"]
+    conf = m["demo_confusion"]
+    total_demos = sum(sum(row.values()) for row in conf.values())
+    right = sum(conf[s][s] for s in names)
+    print(f"## {m['run']}\n")
+    print(
+        f"Attribution checked on the demos: {m['method']['folds']}-fold cross-validated accuracy "
+        f"{right / total_demos:.1%} ({right}/{total_demos})."
+    )
+    wrong = [f"{s} → {t} {n}" for s in names for t, n in conf[s].items() if t != s and n]
+    if wrong:
+        print(f"Demos attributed to another strategy: {', '.join(wrong)}.")
+    print()
+    cols = names + [NEVER]
+    print("| checkpoint | rollouts ok | " + " | ".join(f"{s}: ok / n" for s in cols) + " |")
+    print("|---|---|" + "---|" * len(cols))
+    rows = m["rollouts"]
+    for step in sorted({r["checkpoint"] for r in rows}) + ["all"]:
+        these = [r for r in rows if step in ("all", r["checkpoint"])]
+        cells = []
+        for s in cols:
+            k = [r["success"] for r in these if (r["strategy"] or NEVER) == s]
+            cells.append(cell(sum(k), len(k)))
+        ok = sum(r["success"] for r in these)
+        print(f"| {step} | {ok}/{len(these)} | " + " | ".join(cells) + " |")
+    print()
+    spread = [r["distance"] for r in rows if r["distance"] is not None]
+    if spread:
+        print(
+            "Median distance to the attributed strategy's centre (discriminant units): "
+            f"rollouts {np.median(spread):.2f}, demos {m['demo_distance_median']:.2f}; "
+            "between centres: "
+            + ", ".join(f"{k.replace('|', '–')} {v:.2f}" for k, v in m["centre_distances"].items())
+            + ".\n"
+        )
+    for key in m["centre_distances"]:
+        a, b = key.split("|")
+        ranges = ", ".join(
+            f"{s} demos {lo:.2f} to {hi:.2f}"
+            for s in (a, b)
+            for lo, hi in [m["demo_position_ranges"][f"{key}|{s}"]]
+        )
+        on = [(r["positions"][key], r["success"]) for r in rows if r["strategy"] in (a, b)]
+        print(
+            f"Rollouts attributed to {a} or {b}, by position from {a} (0) to {b} (1); "
+            f"{ranges}:\n"
+        )
+        print("| position | " + " | ".join(label(lo, hi) for lo, hi in BINS) + " |")
+        print("|---|" + "---|" * len(BINS))
+        cells = []
+        for lo, hi in BINS:
+            inside = [ok for t, ok in on if lo <= t < hi]
+            cells.append(cell(sum(inside), len(inside)))
+        print("| rollouts ok / n | " + " | ".join(cells) + " |\n")
 
 
 def label(lo, hi):
@@ -250,10 +284,19 @@ def cell(ok, n):
 
 
 def main():
-    if len(sys.argv) < 2:
+    args = sys.argv[1:]
+    if len(args) >= 2 and args[0] == "--table":
+        for f in args[1:]:
+            render(json.loads(Path(f).read_text()))
+    elif len(args) == 2:
+        m = measure(args[0])
+        out = Path(args[1])
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps(m, separators=(",", ":")) + "\n")
+        tmp.replace(out)  # whole or not at all
+        render(m)
+    else:
         sys.exit(__doc__)
-    for run in sys.argv[1:]:
-        analyse(run)
 
 
 if __name__ == "__main__":
