@@ -530,7 +530,7 @@ enum Resume {
     /// again, where their files are gone: same seed, same rollouts, which
     /// the report checks), the recorded methods are not retrained, and the
     /// report keeps their rows.
-    Partly(Pipeline),
+    Partly(Box<Pipeline>),
     /// Nothing recorded, another config, or stages forced: the whole run.
     Whole,
 }
@@ -561,7 +561,7 @@ fn resume(p: &Pipeline) -> Result<Resume> {
     }
     let mut rest = p.clone();
     rest.config.methods = missing;
-    Ok(Resume::Partly(rest))
+    Ok(Resume::Partly(Box::new(rest)))
 }
 
 /// This invocation's rows plus the earlier invocations' (other mixture ×
