@@ -2,8 +2,10 @@
 # The curation-level follow-ups of every finished ALOHA evidence run
 # (docs/experiments.md, "selection rules and rollout counts"): the selection
 # rules re-curated (tools/selection_rules_aloha.sh), the rollouts-needed sweep
-# (tools/rollouts_needed_sweep.py, k = 10, 25, 50, 75, 100, three draws), and
-# `curate --stability 4` on all rollouts. No policy is trained; each step is
+# (tools/rollouts_needed_sweep.py, k = 10, 25, 50, 75, 100, three draws),
+# `curate --stability 4` on all rollouts, and which strategy each rollout
+# follows (tools/rollout_strategies.py; seconds, so first: the rollouts are not
+# tracked and go with the machine). No policy is trained; each step is
 # skipped where its output exists, so rerun it as runs finish. The outputs go to
 # evidence/ (the small ones tracked: the tables re-render on any machine). Then
 # (the `-evidence` pages: rules-aloha.md and rollouts-needed-aloha.md hold the
@@ -11,13 +13,23 @@
 #   tools/rules_table.py evidence/rules-aloha > docs/results/rules-aloha-evidence.md
 #   tools/rollouts_needed_sweep.py --table evidence/rollouts-sweep/*.jsonl > docs/results/rollouts-needed-aloha-evidence.md
 #   tools/stability_table.py evidence > docs/results/stability-aloha.md
+#   tools/rollout_strategies.py --table evidence/rollout-strategies/*.json (below the header of docs/results/rollout-strategies-aloha.md)
 # Usage: tools/aloha_followups.sh   (DEMO_SCORE_BIN: the evidence run's binary
 #        for the rules; the stability curation uses STABILITY_BIN, default
 #        ./target/release/demo-score, since --stability is newer)
 set -u
 cd "$(dirname "$0")/.."
 STABILITY_BIN=${STABILITY_BIN:-./target/release/demo-score}
-mkdir -p evidence/rollouts-sweep evidence/stability
+mkdir -p evidence/rollouts-sweep evidence/stability evidence/rollout-strategies
+# A run's curation exists once all its rollouts do: no need to wait for its methods.
+for run in evidence/aloha-insertion/cpu/*/seed*; do
+  [ -f "$run/curate/demo-score/scores.json" ] && [ -d "$run/rollouts" ] || continue
+  m=$(basename "$(dirname "$run")"); s=${run##*seed}
+  out="evidence/rollout-strategies/$m-seed$s.json"
+  [ -f "$out" ] && continue
+  nice -n 15 .venv/bin/python tools/rollout_strategies.py "$run" "$out" > /dev/null \
+    || echo "FAILED: rollout strategies $m seed $s"
+done
 # Stability first (a pre-registered test's unit, and the quickest), then the
 # rules, then the sweep (which needs the Python package, `make python`): a
 # session that ends early loses the least.
