@@ -40,15 +40,39 @@ for seed in range(s + 1):
         sys.exit(1)
 PY
 }
+# The benchmark's aggregate (results.{json,md,csv} over every mixture): 75fc23d
+# rewrites it after each run without the paired comparisons whose per-episode
+# outcomes are gone (`even`'s), so it is set aside before each run, put back
+# after it, and written again by the newer binary, which keeps those figures
+# and adds the new run's.
+AGG=evidence/aloha-insertion/cpu
+KEPT=runs/aggregate-kept
+set_aside() {
+  mkdir -p "$KEPT"
+  for f in results.json results.md results.csv; do
+    [ -f "$AGG/$f" ] && cp "$AGG/$f" "$KEPT/$f"
+  done
+}
+aggregate_again() {
+  for f in results.json results.md results.csv; do
+    [ -f "$KEPT/$f" ] && cp "$KEPT/$f" "$AGG/$f"
+  done
+  [ -n "${DEMO_SCORE_ORACLE_BIN:-}" ] || return 0
+  "$DEMO_SCORE_ORACLE_BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 3 \
+    --methods base,auto-il,demo-score,demo-score-demos,random,length --out evidence \
+    --aggregate-only > /dev/null 2>> runs/evidence-log-aloha.txt
+}
 for m in ${MIXTURES//,/ }; do
   for s in 0 1 2; do
     recorded "$m" "$s" && continue
+    set_aside
     # A run that fails (a missing file, not a miss) stops the script: the
     # next seed would fail the same way, and the oracle must not start.
     nice -n 19 "$BIN" bench --task aloha-insertion --scale cpu --mixture "$m" --seeds $((s + 1)) \
       --methods base,auto-il,demo-score,demo-score-demos,random,length \
       --out evidence >> runs/evidence-log-aloha.txt 2>&1 ||
-      { echo "=== $m seed $s failed $(date -u); stopped" >> runs/evidence-log-aloha.txt; exit 1; }
+      { aggregate_again; echo "=== $m seed $s failed $(date -u); stopped" >> runs/evidence-log-aloha.txt; exit 1; }
+    aggregate_again
     DEMO_SCORE_BIN="$BIN" STABILITY_BIN="${DEMO_SCORE_ORACLE_BIN:-$BIN}" \
       tools/aloha_followups.sh >> runs/evidence-log-aloha.txt 2>&1
   done
