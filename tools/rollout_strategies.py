@@ -52,10 +52,10 @@ def read_lerobot(root):
     cols = FEATURES + ["episode_index", "next.success"]
     frames = {}
     for f in files:
-        t = pq.read_table(f)
-        missing = [c for c in cols if c not in t.schema.names]
+        missing = [c for c in cols if c not in pq.read_schema(f).names]
         if missing:
             sys.exit(f"{f}: no column {missing[0]}")
+        t = pq.read_table(f, columns=cols)
         ep = t.column("episode_index").to_numpy()
         ok = t.column("next.success").to_numpy(zero_copy_only=False)
         x = np.concatenate(
@@ -124,8 +124,9 @@ class Attribution:
         vals, vecs = np.linalg.eig(np.linalg.solve(within, between))
         order = np.argsort(-vals.real)[: len(names) - 1]
         self.w = vecs[:, order].real
-        self.names = names
-        emb = np.asarray([self.embed(e) for e in episodes])
+        # The fitted episodes' own embeddings, kept: the demo tables use them.
+        self.embedded = np.asarray([self.embed(e) for e in episodes])
+        emb = self.embedded
         self.centres = {s: emb[[i for i, l in enumerate(labels) if l == s]].mean(0) for s in names}
         self.own = float(
             np.median([np.linalg.norm(emb[i] - self.centres[l]) for i, l in enumerate(labels)])
@@ -135,13 +136,14 @@ class Attribution:
         return (((frames - self.mean) / self.std) @ self.w).mean(0)
 
     def nearest(self, frames):
-        """(strategy, distance to its centre), or (None, inf) for no lifted frame."""
+        """(strategy, distance to its centre, embedding), or (None, inf, None)
+        for an episode with no lifted frame."""
         if len(frames) == 0:
-            return None, np.inf
+            return None, np.inf, None
         e = self.embed(frames)
         dist = {s: np.linalg.norm(e - c) for s, c in self.centres.items()}
         best = min(dist, key=dist.get)
-        return best, dist[best]
+        return best, dist[best], e
 
 
 def measure(run):
@@ -167,7 +169,7 @@ def measure(run):
         axis = model.centres[b] - model.centres[a]
         return float((e - model.centres[a]) @ axis / (axis @ axis))
 
-    demo_emb = [model.embed(e) for e in demos]
+    demo_emb = model.embedded
     ranges = {}
     for a, b in pairs:
         for s in (a, b):
@@ -180,8 +182,7 @@ def measure(run):
     for step in sets:
         episodes, ok, _ = read_lerobot(step)
         for i, (frames, success) in enumerate(zip(episodes, ok)):
-            s, dist = model.nearest(frames)
-            e = model.embed(frames) if s is not None else None
+            s, dist, e = model.nearest(frames)
             rollouts.append(
                 {
                     "checkpoint": step.name,
