@@ -54,10 +54,11 @@ set_aside() {
   done
 }
 aggregate_again() {
+  # Without the newer binary the old one's aggregate is the only one with the new run.
+  [ -n "${DEMO_SCORE_ORACLE_BIN:-}" ] || return 0
   for f in results.json results.md results.csv; do
     [ -f "$KEPT/$f" ] && cp "$KEPT/$f" "$AGG/$f"
   done
-  [ -n "${DEMO_SCORE_ORACLE_BIN:-}" ] || return 0
   "$DEMO_SCORE_ORACLE_BIN" bench --task aloha-insertion --scale cpu --mixture "$MIXTURES" --seeds 3 \
     --methods base,auto-il,demo-score,demo-score-demos,random,length --out evidence \
     --aggregate-only > /dev/null 2>> runs/evidence-log-aloha.txt
