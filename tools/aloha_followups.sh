@@ -4,7 +4,8 @@
 # rules re-curated (tools/selection_rules_aloha.sh), the rollouts-needed sweep
 # (tools/rollouts_needed_sweep.py, k = 10, 25, 50, 75, 100, three draws),
 # `curate --stability 4` on all rollouts, and which strategy each rollout
-# follows (tools/rollout_strategies.py; seconds, so first: the rollouts are not
+# follows (tools/rollout_strategies.py) with the label-free discriminant beside
+# it (tools/visit_discriminant.py; seconds, so first: the rollouts are not
 # tracked and go with the machine). No policy is trained; each step is
 # skipped where its output exists, so rerun it as runs finish. The outputs go to
 # evidence/ (the small ones tracked: the tables re-render on any machine). Then
@@ -14,13 +15,14 @@
 #   tools/rollouts_needed_sweep.py --table evidence/rollouts-sweep/*.jsonl > docs/results/rollouts-needed-aloha-evidence.md
 #   tools/stability_table.py evidence > docs/results/stability-aloha.md
 #   tools/rollout_strategies.py --table evidence/rollout-strategies/*.json (below the header of docs/results/rollout-strategies-aloha.md)
+#   tools/visit_discriminant.py --table evidence/visit-discriminant/*.json (below the header of docs/results/visit-discriminant-aloha.md)
 # Usage: tools/aloha_followups.sh   (DEMO_SCORE_BIN: the evidence run's binary
 #        for the rules; the stability curation uses STABILITY_BIN, default
 #        ./target/release/demo-score, since --stability is newer)
 set -u
 cd "$(dirname "$0")/.."
 STABILITY_BIN=${STABILITY_BIN:-./target/release/demo-score}
-mkdir -p evidence/rollouts-sweep evidence/stability evidence/rollout-strategies
+mkdir -p evidence/rollouts-sweep evidence/stability evidence/rollout-strategies evidence/visit-discriminant
 # A run's curation exists once all its rollouts do: no need to wait for its methods.
 for run in evidence/aloha-insertion/cpu/*/seed*; do
   [ -f "$run/curate/demo-score/scores.json" ] && [ -d "$run/rollouts" ] || continue
@@ -29,6 +31,15 @@ for run in evidence/aloha-insertion/cpu/*/seed*; do
   [ -f "$out" ] && continue
   nice -n 15 .venv/bin/python tools/rollout_strategies.py "$run" "$out" > /dev/null \
     || echo "FAILED: rollout strategies $m seed $s"
+done
+# The label-free discriminant beside it (also seconds, also needs the rollouts).
+for run in evidence/aloha-insertion/cpu/*/seed*; do
+  [ -f "$run/curate/demo-score/scores.json" ] && [ -d "$run/rollouts" ] || continue
+  m=$(basename "$(dirname "$run")"); s=${run##*seed}
+  out="evidence/visit-discriminant/$m-seed$s.json"
+  [ -f "$out" ] && continue
+  nice -n 15 .venv/bin/python tools/visit_discriminant.py "$run" "$out" > /dev/null \
+    || echo "FAILED: visit discriminant $m seed $s"
 done
 # Stability first (a pre-registered test's unit, and the quickest), then the
 # rules, then the sweep (which needs the Python package, `make python`): a
