@@ -6,7 +6,8 @@
 # `curate --stability 4` on all rollouts, and which strategy each rollout
 # follows (tools/rollout_strategies.py) with the label-free discriminant beside
 # it (tools/visit_discriminant.py; seconds, so first: the rollouts are not
-# tracked and go with the machine). No policy is trained; each step is
+# tracked and go with the machine), then curate with other features
+# (tools/features_aloha.sh). No policy is trained; each step is
 # skipped where its output exists, so rerun it as runs finish. The outputs go to
 # evidence/ (the small ones tracked: the tables re-render on any machine). Then
 # (the `-evidence` pages: rules-aloha.md and rollouts-needed-aloha.md hold the
@@ -16,6 +17,7 @@
 #   tools/stability_table.py evidence > docs/results/stability-aloha.md
 #   tools/rollout_strategies.py --table evidence/rollout-strategies/*.json (below the header of docs/results/rollout-strategies-aloha.md)
 #   tools/visit_discriminant.py --table evidence/visit-discriminant/*.json (below the header of docs/results/visit-discriminant-aloha.md)
+#   tools/features_table.py (below the header of docs/results/features-aloha.md)
 # Usage: tools/aloha_followups.sh   (DEMO_SCORE_BIN: the evidence run's binary
 #        for the rules; the stability curation uses STABILITY_BIN, default
 #        ./target/release/demo-score, since --stability is newer)
@@ -40,6 +42,12 @@ for run in evidence/aloha-insertion/cpu/*/seed*; do
   [ -f "$out" ] && continue
   nice -n 15 .venv/bin/python tools/visit_discriminant.py "$run" "$out" > /dev/null \
     || echo "FAILED: visit discriminant $m seed $s"
+done
+# curate with other features (about a minute each; a pre-registered test on `paper`).
+for run in evidence/aloha-insertion/cpu/*/seed*; do
+  [ -f "$run/curate/demo-score/scores.json" ] && [ -d "$run/rollouts" ] || continue
+  m=$(basename "$(dirname "$run")"); s=${run##*seed}
+  tools/features_aloha.sh "$m" "$s" || echo "FAILED: features $m seed $s"
 done
 # Stability first (a pre-registered test's unit, and the quickest), then the
 # rules, then the sweep (which needs the Python package, `make python`): a
