@@ -94,3 +94,14 @@ nice -n 19 "$ORACLE_BIN" bench --task aloha-insertion --scale cpu --mixture "$MI
   --methods base,auto-il,demo-score,demo-score-demos,random,length,oracle \
   --out evidence >> runs/evidence-log-aloha.txt 2>&1
 echo "=== aloha oracle done $(date -u)" >> runs/evidence-log-aloha.txt
+# After the pre-registered runs: `demo-score-demos` with the object poses among
+# the classifier's features, on each `paper` seed's own base policy and rollouts
+# (docs/experiments.md, "which features see the grasp?"). Each needs its run's
+# stage files on this machine; a seed whose files went with another machine is
+# reported and skipped.
+for s in 0 1 2; do
+  [ -f evidence/features-retrain/paper/seed$s/results.json ] && continue
+  tools/features_retrain_aloha.sh paper $s >> runs/evidence-log-aloha.txt 2>&1 \
+    || echo "=== features retrain paper seed $s not run or failed $(date -u)" >> runs/evidence-log-aloha.txt
+done
+echo "=== aloha features retrain done $(date -u)" >> runs/evidence-log-aloha.txt
