@@ -43,13 +43,18 @@ FEATURES = ["observation.state", "observation.environment_state"]
 PEG_Z = 14 + 2  # environment_state[2], the peg's height, after the 14 robot dims
 
 
-def read_lerobot(root):
-    """(lifted frames per episode [list of frames x dims, maybe empty], success
-    per episode, strategy per episode or None) of a LeRobot v3 dataset."""
+def read_lerobot(root, features=FEATURES, lifted=LIFTED):
+    """(frames per episode [list of frames x dims, maybe empty], success per
+    episode, strategy per episode or None) of a LeRobot v3 dataset: the
+    `features` concatenated, on the frames where the peg is above `lifted` m
+    (every frame when `lifted` is None; otherwise `features` must start with
+    FEATURES, whose PEG_Z column is the peg's height)."""
     files = sorted(Path(root, "data").glob("chunk-*/file-*.parquet"))
     if not files:
         sys.exit(f"{root}: no data/chunk-*/file-*.parquet (a LeRobot v3 dataset?)")
-    cols = FEATURES + ["episode_index", "next.success"]
+    if lifted is not None and features[: len(FEATURES)] != FEATURES:
+        raise ValueError(f"selecting lifted frames needs the features {FEATURES}")
+    cols = features + ["episode_index", "next.success"]
     frames = {}
     for f in files:
         missing = [c for c in cols if c not in pq.read_schema(f).names]
@@ -59,17 +64,17 @@ def read_lerobot(root):
         ep = t.column("episode_index").to_numpy()
         ok = t.column("next.success").to_numpy(zero_copy_only=False)
         x = np.concatenate(
-            [np.asarray(t.column(c).to_pylist(), dtype=np.float64) for c in FEATURES], axis=1
+            [np.asarray(t.column(c).to_pylist(), dtype=np.float64) for c in features], axis=1
         )
         for e in np.unique(ep):
             m = ep == e
-            lifted = x[m][x[m][:, PEG_Z] > LIFTED]
+            sel = x[m] if lifted is None else x[m][x[m][:, PEG_Z] > lifted]
             prev = frames.get(int(e))
             if prev is not None:
-                lifted, oks = np.concatenate([prev[0], lifted]), prev[1] or bool(ok[m].any())
+                sel, oks = np.concatenate([prev[0], sel]), prev[1] or bool(ok[m].any())
             else:
                 oks = bool(ok[m].any())
-            frames[int(e)] = (lifted, oks)
+            frames[int(e)] = (sel, oks)
     strategies = read_strategies(root)
     order = sorted(frames)
     if strategies is not None:

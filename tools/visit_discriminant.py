@@ -41,11 +41,7 @@ FOLDS = 5
 
 
 def episodes(root, features, lifted):
-    rs.FEATURES = features
-    rs.LIFTED = -np.inf if lifted is None else lifted
-    # The peg's height is read only when frames are selected by it.
-    rs.PEG_Z = 0 if lifted is None else 14 + 2
-    frames, ok, strategy = rs.read_lerobot(root)[:3]
+    frames, _, strategy = rs.read_lerobot(root, features=features, lifted=lifted)
     return frames, strategy
 
 
