@@ -25,28 +25,19 @@ set -u
 cd "$(dirname "$0")/.."
 STABILITY_BIN=${STABILITY_BIN:-./target/release/demo-score}
 mkdir -p evidence/rollouts-sweep evidence/stability evidence/rollout-strategies evidence/visit-discriminant
-# A run's curation exists once all its rollouts do: no need to wait for its methods.
+# A run's curation exists once all its rollouts do: no need to wait for its
+# methods. Per run: which strategy each rollout follows and the label-free
+# discriminant (seconds each), then curate with other features (about a minute
+# each; a pre-registered test on `paper`).
 for run in evidence/aloha-insertion/cpu/*/seed*; do
   [ -f "$run/curate/demo-score/scores.json" ] && [ -d "$run/rollouts" ] || continue
   m=$(basename "$(dirname "$run")"); s=${run##*seed}
-  out="evidence/rollout-strategies/$m-seed$s.json"
-  [ -f "$out" ] && continue
-  nice -n 15 .venv/bin/python tools/rollout_strategies.py "$run" "$out" > /dev/null \
-    || echo "FAILED: rollout strategies $m seed $s"
-done
-# The label-free discriminant beside it (also seconds, also needs the rollouts).
-for run in evidence/aloha-insertion/cpu/*/seed*; do
-  [ -f "$run/curate/demo-score/scores.json" ] && [ -d "$run/rollouts" ] || continue
-  m=$(basename "$(dirname "$run")"); s=${run##*seed}
-  out="evidence/visit-discriminant/$m-seed$s.json"
-  [ -f "$out" ] && continue
-  nice -n 15 .venv/bin/python tools/visit_discriminant.py "$run" "$out" > /dev/null \
-    || echo "FAILED: visit discriminant $m seed $s"
-done
-# curate with other features (about a minute each; a pre-registered test on `paper`).
-for run in evidence/aloha-insertion/cpu/*/seed*; do
-  [ -f "$run/curate/demo-score/scores.json" ] && [ -d "$run/rollouts" ] || continue
-  m=$(basename "$(dirname "$run")"); s=${run##*seed}
+  for tool in rollout_strategies visit_discriminant; do
+    out="evidence/${tool//_/-}/$m-seed$s.json"
+    [ -f "$out" ] && continue
+    nice -n 15 .venv/bin/python "tools/$tool.py" "$run" "$out" > /dev/null \
+      || echo "FAILED: $tool $m seed $s"
+  done
   tools/features_aloha.sh "$m" "$s" || echo "FAILED: features $m seed $s"
 done
 # Stability first (a pre-registered test's unit, and the quickest), then the
