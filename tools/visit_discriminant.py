@@ -32,17 +32,24 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 import rollout_strategies as rs  # noqa: E402
 
+ROBOT_DIMS = 14  # observation.state: the joints, before the object poses
+# (name, leading feature columns kept, only the frames after the lift?)
 SETTINGS = [
-    ("state/all", ["observation.state"], None),
-    ("objects/all", ["observation.state", "observation.environment_state"], None),
-    ("objects/lift", ["observation.state", "observation.environment_state"], rs.LIFTED),
+    ("state/all", ROBOT_DIMS, False),
+    ("objects/all", None, False),
+    ("objects/lift", None, True),
 ]
 FOLDS = 5
 
 
-def episodes(root, features, lifted):
-    frames, _, strategy = rs.read_lerobot(root, features=features, lifted=lifted)
-    return frames, strategy
+def select(frames, dims, lifted):
+    """One setting's view of every frame of every episode (read once)."""
+    out = []
+    for e in frames:
+        if lifted:
+            e = e[e[:, rs.PEG_Z] > rs.LIFTED]
+        out.append(e[:, :dims])
+    return out
 
 
 def auroc(pos, neg):
@@ -91,12 +98,14 @@ def measure(run):
     steps = sorted((run / "rollouts").glob("step_*"))
     if not steps:
         sys.exit(f"{run}: no rollouts/step_* (a bench run whose rollouts are still on disk?)")
+    all_demos, _, strategy = rs.read_lerobot(run / "demos", lifted=None)
+    if strategy is None:
+        sys.exit(f"{run}/demos: no demo_score/strategy labels (scripted demos needed)")
+    all_rollouts = [e for s in steps for e in rs.read_lerobot(s, lifted=None)[0]]
     rows = []
-    for name, features, lifted in SETTINGS:
-        demos, strategy = episodes(run / "demos", features, lifted)
-        if strategy is None:
-            sys.exit(f"{run}/demos: no demo_score/strategy labels (scripted demos needed)")
-        rollouts = [e for s in steps for e in episodes(s, features, lifted)[0] if len(e)]
+    for name, dims, lifted in SETTINGS:
+        demos = select(all_demos, dims, lifted)
+        rollouts = [e for e in select(all_rollouts, dims, lifted) if len(e)]
         keep = [i for i, e in enumerate(demos) if len(e)]
         sc = scores([demos[i] for i in keep], rollouts)
         st = np.array([strategy[i] for i in keep])
