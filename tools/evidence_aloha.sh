@@ -78,17 +78,13 @@ for m in ${MIXTURES//,/ }; do
       tools/aloha_followups.sh >> runs/evidence-log-aloha.txt 2>&1
   done
 done
-# The features retrain (below) on each `paper` seed whose stage files are
-# still on this machine, before the oracle: it then reuses the run's own base
-# policy and rollouts instead of training them again.
+# The features retrain (at the end) on one `paper` seed. It reuses the run's
+# own base policy and rollouts where they are still on this machine.
 features_retrain() {
   [ -f "evidence/features-retrain/paper/seed$1/reproduced.json" ] && return 0
   tools/features_retrain_aloha.sh paper "$1" >> runs/evidence-log-aloha.txt 2>&1 \
     || echo "=== features retrain paper seed $1 failed $(date -u)" >> runs/evidence-log-aloha.txt
 }
-for s in 0 1 2; do
-  [ -d "evidence/aloha-insertion/cpu/paper/seed$s/base/checkpoints" ] && features_retrain "$s"
-done
 for m in ${MIXTURES//,/ }; do
   recorded "$m" 2 || { echo "=== $m is not recorded whole; no oracle" >> runs/evidence-log-aloha.txt; exit 1; }
 done
@@ -110,5 +106,6 @@ echo "=== aloha oracle done $(date -u)" >> runs/evidence-log-aloha.txt
 # (docs/experiments.md, "which features see the grasp?"). A seed whose stage
 # files went with another machine trains its base again and records whether it
 # reproduced (reproduced.json).
-for s in 0 1 2; do features_retrain "$s"; done
+# The seeds with stage files on this machine first.
+for s in 2 0 1; do features_retrain "$s"; done
 echo "=== aloha features retrain done $(date -u)" >> runs/evidence-log-aloha.txt
