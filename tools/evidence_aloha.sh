@@ -16,9 +16,7 @@ BIN=${DEMO_SCORE_BIN:-./target/release/demo-score}
 mkdir -p runs evidence
 MIXTURES=even,center100_steep100_off3-50,center100_off2-50_steep100,paper
 # One seed at a time (--seeds S+1: the seeds below S are finished and
-# skipped), so that the curation follow-ups (selection rules, rollouts needed,
-# stability: tools/aloha_followups.sh, no training) run on each finished run
-# while its rollouts are still on this machine.
+# skipped), so that each run is recorded whole before the next starts.
 # Seeds 0..S of mixture M all recorded whole (run.json with a result for each
 # of the six methods)? Checked here, not left to the binary: once the oracle
 # phase's newer binary has rewritten a run.json (adding the curation fields it
@@ -74,10 +72,15 @@ for m in ${MIXTURES//,/ }; do
       --out evidence >> runs/evidence-log-aloha.txt 2>&1 ||
       { aggregate_again; echo "=== $m seed $s failed $(date -u); stopped" >> runs/evidence-log-aloha.txt; exit 1; }
     aggregate_again
-    DEMO_SCORE_BIN="$BIN" STABILITY_BIN="${DEMO_SCORE_ORACLE_BIN:-$BIN}" \
-      tools/aloha_followups.sh >> runs/evidence-log-aloha.txt 2>&1
   done
 done
+# The curation follow-ups (no training) of each run whose rollouts are on this
+# machine, after the oracle below: the issue's required runs come first, and
+# the oracle leaves the other seeds' stage files where they are.
+followups() {
+  DEMO_SCORE_BIN="$BIN" STABILITY_BIN="${DEMO_SCORE_ORACLE_BIN:-$BIN}" \
+    tools/aloha_followups.sh >> runs/evidence-log-aloha.txt 2>&1
+}
 # The features retrain (at the end) on one `paper` seed. It reuses the run's
 # own base policy and rollouts where they are still on this machine.
 features_retrain() {
@@ -101,6 +104,8 @@ nice -n 19 "$ORACLE_BIN" bench --task aloha-insertion --scale cpu --mixture "$MI
   --methods base,auto-il,demo-score,demo-score-demos,random,length,oracle \
   --out evidence >> runs/evidence-log-aloha.txt 2>&1
 echo "=== aloha oracle done $(date -u)" >> runs/evidence-log-aloha.txt
+followups
+echo "=== aloha follow-ups done $(date -u)" >> runs/evidence-log-aloha.txt
 # After the pre-registered runs: `demo-score-demos` with the object poses among
 # the classifier's features, on each `paper` seed's own base policy and rollouts
 # (docs/experiments.md, "which features see the grasp?"). A seed whose stage
