@@ -6,8 +6,8 @@
 # built release into this checkout's target/ with this checkout's native tools
 # (absolute paths, so every build sees the same environment and the
 # dependencies, most of the build, compile once for all of them), and copied to
-# runs/bin/demo-score-COMMIT. A binary already there is kept. target/release/
-# demo-score is then the last frozen build: `cargo build --release` restores it.
+# runs/bin/demo-score-COMMIT. A binary already there is kept. This checkout's
+# own crates are then cleaned from target/: `cargo build --release` builds them again.
 # Usage: tools/frozen_bins.sh [COMMIT ...]   (after `make setup`)
 # Then:  DEMO_SCORE_BIN=runs/bin/demo-score-75fc23d \
 #        DEMO_SCORE_ORACLE_BIN=runs/bin/demo-score-79c8264 \
@@ -38,9 +38,21 @@ for c in "${commits[@]}"; do
   done
   [ -x "$bin" ] && { echo "kept $bin"; continue; }
   echo "building $c ($(date -u))"
-  (cd "$wt" && cargo build --release -p demo-score)
+  # The workspace's own crates have the same names and versions in every
+  # commit, and cargo checks a path crate's freshness against the files it was
+  # last built from (the other worktree's): without this, a crate unchanged
+  # there counts as fresh and the build links the other commit's copy.
+  # Only these are cleaned; the dependencies stay shared.
+  members=$(cd "$wt" && cargo metadata --no-deps --format-version 1 | python3 -c \
+    'import json, sys; print(" ".join("-p " + p["name"] for p in json.load(sys.stdin)["packages"]))')
+  # shellcheck disable=SC2086
+  (cd "$wt" && cargo clean --release $members && cargo build --release -p demo-score)
   cp target/release/demo-score "$bin.tmp-$$"
   mv "$bin.tmp-$$" "$bin"
   echo "built $bin"
 done
+# And this checkout's own crates, for the same reason: its next build compiles them.
+# shellcheck disable=SC2086
+cargo clean --release $(cargo metadata --no-deps --format-version 1 | python3 -c \
+  'import json, sys; print(" ".join("-p " + p["name"] for p in json.load(sys.stdin)["packages"]))')
 echo "then: DEMO_SCORE_BIN=runs/bin/demo-score-75fc23d DEMO_SCORE_ORACLE_BIN=runs/bin/demo-score-79c8264 setsid nohup tools/evidence_aloha.sh < /dev/null > /dev/null 2>&1 &"
