@@ -44,9 +44,17 @@ lines = [f"{k} = {v(c[k])}" for k in
 lines.append('methods = ["base", "demo-score-demos"]')
 cur = dict(c["curate"], features=["observation.state", "observation.environment_state"], normalize=True)
 lines.append("[curate]")
+# Fields a later binary wrote into the run's record (the oracle phase rewrites
+# run.json) that the frozen binary does not know: left out where they hold the
+# behaviour the run had, refused otherwise.
+LATER = {"on_no_signal": "threshold", "stability": 0, "stability_fraction": 0.8}
 for k, x in cur.items():
     if k == "threshold":
         continue  # the default (gamma), as in the run
+    if k in LATER:
+        if x != LATER[k]:
+            sys.exit(f"{sys.argv[1]}: curate.{k} = {x!r}, which the frozen binary cannot run")
+        continue
     if x is None:
         continue
     lines.append(f"{k} = {v(x)}")
