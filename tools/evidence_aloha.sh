@@ -81,8 +81,8 @@ followups() {
   DEMO_SCORE_BIN="$BIN" STABILITY_BIN="${DEMO_SCORE_ORACLE_BIN:-$BIN}" \
     tools/aloha_followups.sh >> runs/evidence-log-aloha.txt 2>&1
 }
-# The features retrain (at the end) on one `paper` seed. It reuses the run's
-# own base policy and rollouts where they are still on this machine.
+# The features retrain on one `paper` seed (at the end, below), skipped once
+# it has recorded whether its base reproduced.
 features_retrain() {
   [ -f "evidence/features-retrain/paper/seed$1/reproduced.json" ] && return 0
   tools/features_retrain_aloha.sh paper "$1" >> runs/evidence-log-aloha.txt 2>&1 \
@@ -110,7 +110,7 @@ echo "=== aloha follow-ups done $(date -u)" >> runs/evidence-log-aloha.txt
 # the classifier's features, on each `paper` seed's own base policy and rollouts
 # (docs/experiments.md, "which features see the grasp?"). A seed whose stage
 # files went with another machine trains its base again and records whether it
-# reproduced (reproduced.json).
-# The seeds with stage files on this machine first.
+# reproduced (reproduced.json). Seed 2 first: it ran last, so its stage files
+# are the likeliest to still be on this machine.
 for s in 2 0 1; do features_retrain "$s"; done
 echo "=== aloha features retrain done $(date -u)" >> runs/evidence-log-aloha.txt

@@ -26,6 +26,18 @@ export CMAKE="$root/.venv/bin/cmake" DEMO_SCORE_PYTHON="$root/.venv/bin/python" 
   MUJOCO_DYNAMIC_LINK_DIR="$root/.deps/mujoco/lib" CARGO_TARGET_DIR="$root/target"
 mkdir -p runs/bin
 git worktree prune
+# `cargo clean` of a checkout's own crates (DIR's workspace members), leaving
+# the shared dependencies: those crates have the same names and versions in
+# every commit, and cargo checks a path crate's freshness against the files it
+# was last built from (another worktree's), so an unchanged one would count as
+# fresh and the build would link the other commit's copy.
+clean_own_crates() {
+  local members
+  members=$(cd "$1" && cargo metadata --no-deps --format-version 1 | python3 -c \
+    'import json, sys; print(" ".join("-p " + p["name"] for p in json.load(sys.stdin)["packages"]))')
+  # shellcheck disable=SC2086
+  (cd "$1" && cargo clean --release $members)
+}
 for c in "${commits[@]}"; do
   bin="runs/bin/demo-score-$c"
   wt="runs/wt-$c"
@@ -38,21 +50,12 @@ for c in "${commits[@]}"; do
   done
   [ -x "$bin" ] && { echo "kept $bin"; continue; }
   echo "building $c ($(date -u))"
-  # The workspace's own crates have the same names and versions in every
-  # commit, and cargo checks a path crate's freshness against the files it was
-  # last built from (the other worktree's): without this, a crate unchanged
-  # there counts as fresh and the build links the other commit's copy.
-  # Only these are cleaned; the dependencies stay shared.
-  members=$(cd "$wt" && cargo metadata --no-deps --format-version 1 | python3 -c \
-    'import json, sys; print(" ".join("-p " + p["name"] for p in json.load(sys.stdin)["packages"]))')
-  # shellcheck disable=SC2086
-  (cd "$wt" && cargo clean --release $members && cargo build --release -p demo-score)
+  clean_own_crates "$wt"
+  (cd "$wt" && cargo build --release -p demo-score)
   cp target/release/demo-score "$bin.tmp-$$"
   mv "$bin.tmp-$$" "$bin"
   echo "built $bin"
 done
-# And this checkout's own crates, for the same reason: its next build compiles them.
-# shellcheck disable=SC2086
-cargo clean --release $(cargo metadata --no-deps --format-version 1 | python3 -c \
-  'import json, sys; print(" ".join("-p " + p["name"] for p in json.load(sys.stdin)["packages"]))')
+# And this checkout's, for the same reason: its next build compiles them.
+clean_own_crates .
 echo "then: DEMO_SCORE_BIN=runs/bin/demo-score-75fc23d DEMO_SCORE_ORACLE_BIN=runs/bin/demo-score-79c8264 setsid nohup tools/evidence_aloha.sh < /dev/null > /dev/null 2>&1 &"
