@@ -15,7 +15,8 @@ use demo_score_curate::job::{InputPaths, Inputs};
 use demo_score_curate::output::OutputOptions;
 use demo_score_curate::signal::Verdict;
 use demo_score_curate::{
-    ClassifierKind, CurateConfig, CurateResult, Level, Progress, ScoresFile, Selection, Threshold,
+    ClassifierKind, CurateConfig, CurateResult, Level, OnNoSignal, Progress, Scorer, ScoresFile,
+    Selection, Threshold,
 };
 use demo_score_data::keys::STATE;
 use demo_score_data::{DataError, Dataset, Episode, FeatureSpec, Format, Location};
@@ -59,7 +60,11 @@ fn bad_option(key: &str, message: impl std::fmt::Display) -> PyErr {
 /// A [`CurateConfig`] from the CLI's options as keyword arguments
 /// (`lr=3e-4`, `hidden=[8, 8]`, `select="auc"`), validated as the CLI does.
 fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
-    let mut cfg = CurateConfig::default();
+    // As `demo-score curate`: a signal that is not informative keeps every demo.
+    let mut cfg = CurateConfig {
+        on_no_signal: OnNoSignal::RECOMMENDED,
+        ..CurateConfig::default()
+    };
     let Some(options) = options else {
         return Ok(cfg);
     };
@@ -138,10 +143,31 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
             "stability_fraction" => {
                 cfg.stability_fraction = v.extract().map_err(|_| get("a number"))?
             }
+            "on_no_signal" => {
+                cfg.on_no_signal = match v.extract::<String>().map_err(|_| get("a string"))?.as_str() {
+                    "threshold" => OnNoSignal::Threshold,
+                    "keep-all" | "keep_all" => OnNoSignal::KeepAll,
+                    "keep-all-unless-informative" | "keep_all_unless_informative" => {
+                        OnNoSignal::KeepAllUnlessInformative
+                    }
+                    _ => return Err(get("'threshold', 'keep-all' or 'keep-all-unless-informative'")),
+                }
+            }
+            "scorer" => {
+                let name: String = v.extract().map_err(|_| get("a string"))?;
+                cfg.scorer = Scorer::parse(&name.replace('_', "-")).ok_or_else(|| {
+                    get("'demo-score', 'bagged', 'rollout-similarity', 'mutual-info', 'ensemble', 'length', 'random' or 'auto'")
+                })?
+            }
+            "compare_scorers" => cfg.compare_scorers = v.extract().map_err(|_| get("a bool"))?,
+            "bags" => cfg.bags = v.extract().map_err(|_| get("a positive integer"))?,
+            "bag_keep_frequency" => {
+                cfg.bag_keep_frequency = v.extract().map_err(|_| get("a number"))?
+            }
             _ => {
                 return Err(bad_option(
                     &key,
-                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads, stability, stability_fraction",
+                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads, stability, stability_fraction, on_no_signal, scorer, compare_scorers, bags, bag_keep_frequency",
                 ))
             }
         }

@@ -6,7 +6,9 @@ use std::time::Instant;
 use clap::Args;
 use demo_score_curate::job::InputPaths;
 use demo_score_curate::output::OutputOptions;
-use demo_score_curate::{ClassifierKind, CurateConfig, Level, Selection, Threshold};
+use demo_score_curate::{
+    ClassifierKind, CurateConfig, Level, OnNoSignal, Scorer, Selection, Threshold,
+};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::exit::CliError;
@@ -129,11 +131,31 @@ pub struct CurateOptions {
     /// per-state reference (same results to float rounding, several times slower).
     #[arg(long, value_enum, default_value_t = KernelArg::Lanes)]
     pub kernel: KernelArg,
-    /// When the chosen classifier has no signal: keep the demos above γ
-    /// anyway (threshold, the paper's rule, with a warning) or keep every
-    /// demo and successful rollout (keep-all).
-    #[arg(long, value_enum, default_value_t = OnNoSignalArg::Threshold)]
-    pub on_no_signal: OnNoSignalArg,
+    /// When the deciding signal is not to be trusted: keep every demo and
+    /// successful rollout unless it is informative (`curate`'s default: weak
+    /// and no-signal keep sets landed from −96 to +31 points against base on
+    /// the recorded runs, a draw), keep every one only on no signal (keep-all), or keep the demos
+    /// above γ regardless (threshold, the paper's rule, with a warning;
+    /// the default of `pipeline` and `bench`, whose records were made with it).
+    #[arg(long, value_enum)]
+    pub on_no_signal: Option<OnNoSignalArg>,
+    /// Which signal decides the keep set: demo-score (the paper's), bagged,
+    /// rollout-similarity, mutual-info, ensemble, the nulls length and
+    /// random, or auto (the scorer that best predicts the held-out
+    /// checkpoint's rollout outcomes, or every demo if none is informative).
+    #[arg(long, value_parser = parse_scorer, default_value = "demo-score")]
+    pub scorer: Scorer,
+    /// Also score the demos with every other scorer, side by side in
+    /// scores.json, scores.csv and the report (seconds each; bagged costs
+    /// --bags curations).
+    #[arg(long)]
+    pub compare_scorers: bool,
+    /// bagged: classifiers, each on a stratified half of the training rollouts.
+    #[arg(long, default_value_t = 8)]
+    pub bags: usize,
+    /// bagged: keep a demo when at least this share of the bags keep it.
+    #[arg(long, default_value_t = 0.5)]
+    pub bag_keep_frequency: f32,
     /// Also curate N times on seeded subsamples of the rollouts, each with
     /// its own classifier seed, and report how often each demo keeps its flag
     /// (N more curations' time): a keep set that moves with the draw of
@@ -149,8 +171,31 @@ pub struct CurateOptions {
 pub enum OnNoSignalArg {
     /// The demos above γ regardless (the paper's rule), with a warning.
     Threshold,
-    /// Every demo and every successful rollout: nothing is known to be worth dropping.
+    /// Every demo and every successful rollout on no signal: nothing is known to be worth dropping.
     KeepAll,
+    /// Every demo and every successful rollout unless the signal is informative.
+    KeepAllUnlessInformative,
+}
+
+impl OnNoSignalArg {
+    fn rule(self) -> OnNoSignal {
+        match self {
+            OnNoSignalArg::Threshold => OnNoSignal::Threshold,
+            OnNoSignalArg::KeepAll => OnNoSignal::KeepAll,
+            OnNoSignalArg::KeepAllUnlessInformative => OnNoSignal::KeepAllUnlessInformative,
+        }
+    }
+}
+
+fn parse_scorer(s: &str) -> Result<Scorer, String> {
+    Scorer::parse(s).ok_or_else(|| {
+        let names: Vec<&str> = Scorer::ALL
+            .iter()
+            .chain([Scorer::Auto].iter())
+            .map(|k| k.name())
+            .collect();
+        format!("expected one of {}", names.join(", "))
+    })
 }
 
 /// `--curate-arg` lists: the curate options alone, parsed as `curate` would.
@@ -166,7 +211,10 @@ pub fn config_from_flags(flags: &[String]) -> Result<CurateConfig, CliError> {
     use clap::Parser;
     let parsed = CurateFlags::try_parse_from(flags)
         .map_err(|e| CliError::bad_input(format!("--curate-arg {flags:?}: {e}")))?;
-    parsed.options.config()
+    // The pipeline's and bench's default stays the paper's rule: their
+    // committed records were made with it, and a run is the same run only
+    // under the same config.
+    parsed.options.config(CurateConfig::default().on_no_signal)
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -215,7 +263,8 @@ pub enum LevelArg {
 
 impl CurateOptions {
     /// The validated config these flags describe.
-    pub fn config(&self) -> Result<CurateConfig, CliError> {
+    /// The config, `on_no_signal` defaulting to `default_rule` where the flag is not given.
+    pub fn config(&self, default_rule: OnNoSignal) -> Result<CurateConfig, CliError> {
         let threshold = match &self.threshold {
             None => Threshold::Gamma,
             Some(t) => Threshold::parse(t).ok_or_else(|| {
@@ -257,12 +306,13 @@ impl CurateOptions {
             seed: self.seed,
             threads: self.threads,
             kernel: self.kernel.kernel(),
-            on_no_signal: match self.on_no_signal {
-                OnNoSignalArg::Threshold => demo_score_curate::OnNoSignal::Threshold,
-                OnNoSignalArg::KeepAll => demo_score_curate::OnNoSignal::KeepAll,
-            },
+            on_no_signal: self.on_no_signal.map_or(default_rule, OnNoSignalArg::rule),
             stability: self.stability,
             stability_fraction: self.stability_fraction,
+            scorer: self.scorer,
+            compare_scorers: self.compare_scorers,
+            bags: self.bags,
+            bag_keep_frequency: self.bag_keep_frequency,
         };
         cfg.validate()
             .map_err(|e| CliError::bad_input(e.to_string()))?;
@@ -271,7 +321,7 @@ impl CurateOptions {
 }
 
 pub fn run(a: CurateArgs) -> Result<(), CliError> {
-    let cfg = a.options.config()?;
+    let cfg = a.options.config(OnNoSignal::RECOMMENDED)?;
     let paths = InputPaths {
         demos: a.demos.clone(),
         rollouts: a.rollouts.clone(),
@@ -334,23 +384,30 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
         eprintln!("warning: {}", st.line());
     }
     let verdict = result.signal.verdict;
-    if verdict == demo_score_curate::signal::Verdict::NoSignal {
-        if cfg.on_no_signal == demo_score_curate::OnNoSignal::KeepAll {
+    let deciding_is_demo_score = result
+        .scorers
+        .as_ref()
+        .is_none_or(|c| c.chosen == Scorer::DemoScore && cfg.scorer != Scorer::Auto);
+    if deciding_is_demo_score && verdict != demo_score_curate::signal::Verdict::Informative {
+        if result.kept_all_for_no_signal {
             eprintln!(
-                "warning: the chosen classifier has no signal, so every demo and successful rollout is kept (--on-no-signal keep-all). {}",
+                "warning: the chosen classifier's signal is {}, so every demo and successful rollout is kept (--on-no-signal {}): on the recorded runs with such a verdict, its keep set landed anywhere from −96 to +31 points against base, a draw; every demo is base's own training set. {}",
+                verdict.name(),
+                cfg.on_no_signal.name(),
                 result.signal.line()
             );
         } else {
             eprintln!(
-                "warning: the chosen classifier has no signal: its keep set is noise around γ (--on-no-signal keep-all keeps every demo instead). {}",
+                "warning: the chosen classifier's signal is {}: its keep set may be noise around γ: on the recorded runs with such a verdict it landed anywhere from −96 to +31 points against base (--on-no-signal keep-all-unless-informative keeps every demo instead). {}",
+                verdict.name(),
                 result.signal.line()
             );
         }
-        if a.require_signal {
-            return Err(CliError::runtime(
-                "--require-signal: the chosen classifier has no signal; nothing was written (more rollouts per checkpoint, or checkpoints with both outcomes, give it something to learn)",
-            ));
-        }
+    }
+    if verdict == demo_score_curate::signal::Verdict::NoSignal && a.require_signal {
+        return Err(CliError::runtime(
+            "--require-signal: the chosen classifier has no signal; nothing was written (more rollouts per checkpoint, or checkpoints with both outcomes, give it something to learn)",
+        ));
     }
     let written = inputs.write(
         &out,
@@ -438,19 +495,68 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
                 result.windows_total
             );
         }
+        if let Some(c) = &s.scorers {
+            print_scorers(c);
+        }
         println!("curated in {elapsed:.1} s; outputs in {}", out.display());
         if let Some(set) = s.train_on {
-            println!(
-                "train on {} (the kept demos alone: recommended over {}/, the paper's kept demos + kept rollouts, which trained worse policies in docs/experiments.md)",
-                out.join(set.dir_name()).display(),
-                demo_score_curate::TrainingSet::DemosPlusRollouts.dir_name()
-            );
+            let what = if s.kept_all_for_no_signal {
+                "every demo: the deciding signal was not informative, so nothing is known to be worth dropping"
+            } else {
+                "the kept demos alone: recommended over the paper's kept demos + kept rollouts, which trained worse policies in docs/experiments.md"
+            };
+            println!("train on {} ({what})", out.join(set.dir_name()).display());
         }
         if a.report {
             println!("report: {}", out.join("report.html").display());
         }
     }
     Ok(())
+}
+
+/// The scorers side by side: keep counts, held-out check, ρ with length.
+fn print_scorers(c: &demo_score_curate::summary::ScorersSummary) {
+    println!("scorers (held-out check: AUROC of each scorer's ranking of the held-out rollouts, first frames only):");
+    for s in &c.scorers {
+        let held = s
+            .held_out
+            .as_ref()
+            .map(|h| {
+                format!(
+                    "AUROC {:.3} [{:.3}, {:.3}] on {} rollouts",
+                    h.auroc, h.auroc_ci90.0, h.auroc_ci90.1, h.rollouts
+                )
+            })
+            .unwrap_or_else(|| "no held-out check".into());
+        let rho = s
+            .length_spearman
+            .map(|r| format!("ρ with length {r:+.2}"))
+            .unwrap_or_default();
+        let per: Vec<String> = s
+            .demos_per_strategy
+            .iter()
+            .map(|(k, v)| format!("{k} {:.0}%", 100.0 * v.keep_rate))
+            .collect();
+        let per = if per.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", per.join(", "))
+        };
+        println!(
+            "  {:<19} kept {:>4}{per}; {held}; {rho}{}",
+            s.scorer.name(),
+            s.demos_kept,
+            if s.scorer == c.chosen && !c.kept_all {
+                "  <- decides"
+            } else {
+                ""
+            }
+        );
+    }
+    for (scorer, why) in &c.skipped {
+        println!("  {:<19} not run: {why}", scorer.name());
+    }
+    println!("choice: {}", c.reason);
 }
 
 /// `curate --check`: the rollouts' readiness and the features, before

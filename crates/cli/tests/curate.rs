@@ -698,3 +698,59 @@ fn check_reports_readiness_without_training() {
         .collect::<Vec<_>>());
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn scorers_side_by_side_and_auto_decides() {
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, rollouts) = write_synthetic(dir.path(), Format::LeRobot, 11);
+    let out = dir.path().join("curated");
+    let o = run(&curate_args(
+        &demos,
+        &rollouts,
+        &out,
+        &["--scorer", "auto", "--bags", "3"],
+    ));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for name in [
+        "demo-score",
+        "bagged",
+        "rollout-similarity",
+        "ensemble",
+        "length",
+        "random",
+    ] {
+        assert!(
+            stdout.contains(name),
+            "{name} missing from the printout:\n{stdout}"
+        );
+    }
+    assert!(stdout.contains("choice: auto:"), "{stdout}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scores.json")).unwrap()).unwrap();
+    let c = &s["summary"]["scorers"];
+    assert_eq!(c["asked"], "auto", "{c}");
+    assert_eq!(c["kept_all"], false, "{c}");
+    // Six of seven: the synthetic demos carry no actions for mutual-info.
+    assert_eq!(c["scorers"].as_array().unwrap().len(), 6, "{c}");
+    assert_eq!(c["skipped"][0][0], "mutual-info", "{c}");
+    assert!(
+        s["scorers"]["scorers"][1]["keep_frequency"].is_array(),
+        "bagged's frequencies"
+    );
+    let csv = std::fs::read_to_string(out.join("scores.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.contains("bagged_score") && header.contains("rollout_similarity_keep"),
+        "{header}"
+    );
+    // An unknown scorer is a usage error naming the choices.
+    let bad = run(&curate_args(
+        &demos,
+        &rollouts,
+        &dir.path().join("x"),
+        &["--scorer", "best"],
+    ));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("rollout-similarity"));
+}

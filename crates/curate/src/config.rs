@@ -69,6 +69,78 @@ pub enum Kernel {
     PerState,
 }
 
+/// Which signal ranks the demos and decides the keep set ([`crate::scorers`]).
+/// Every scorer writes the same outputs; `demo-score` is the paper's method
+/// exactly, and the default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scorer {
+    /// The paper's step classifier, thresholded at γ.
+    #[default]
+    DemoScore,
+    /// `bags` Demo-SCORE classifiers, each on a stratified half of the
+    /// training rollouts with its own seed: score = mean rank over bags,
+    /// kept where the bags keep it at least `bag_keep_frequency` of the time.
+    Bagged,
+    /// Nearest-neighbour closeness to the successful rollouts' frames minus
+    /// closeness to the failed ones' (CUPID's success-similarity baseline).
+    RolloutSimilarity,
+    /// DemInf's KSG estimate of each frame's contribution to I(state; action),
+    /// from the demos alone.
+    MutualInfo,
+    /// Shortest first: a null (curation scores often reduce to length).
+    Length,
+    /// A seeded random ranking: a null.
+    Random,
+    /// The rank average of demo-score, bagged, rollout-similarity and mutual-info.
+    Ensemble,
+    /// The rule: the scorer whose ranking best predicts the held-out
+    /// checkpoint's rollout outcomes, if its check is informative; else
+    /// every demo ([`crate::scorers::choose`]).
+    Auto,
+}
+
+impl Scorer {
+    /// Every scorer that ranks demos itself, in the order they are compared
+    /// (and ties broken); [`Scorer::Auto`] chooses among them.
+    pub const ALL: [Scorer; 7] = [
+        Scorer::DemoScore,
+        Scorer::Bagged,
+        Scorer::RolloutSimilarity,
+        Scorer::MutualInfo,
+        Scorer::Ensemble,
+        Scorer::Length,
+        Scorer::Random,
+    ];
+
+    /// Its name as the command line and `scores.json` spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scorer::DemoScore => "demo-score",
+            Scorer::Bagged => "bagged",
+            Scorer::RolloutSimilarity => "rollout-similarity",
+            Scorer::MutualInfo => "mutual-info",
+            Scorer::Length => "length",
+            Scorer::Random => "random",
+            Scorer::Ensemble => "ensemble",
+            Scorer::Auto => "auto",
+        }
+    }
+
+    /// Parse [`Scorer::name`].
+    pub fn parse(s: &str) -> Option<Scorer> {
+        Scorer::ALL
+            .into_iter()
+            .chain([Scorer::Auto])
+            .find(|k| k.name() == s)
+    }
+
+    /// A null: never chosen by [`Scorer::Auto`], there to measure against.
+    pub fn is_null(self) -> bool {
+        matches!(self, Scorer::Length | Scorer::Random)
+    }
+}
+
 /// The tagged form [`Threshold`] is written in.
 #[derive(Deserialize)]
 #[serde(rename_all = "kebab-case", tag = "kind", content = "value")]
@@ -185,6 +257,28 @@ pub struct CurateConfig {
     /// Share of every rollout set each stability subsample keeps, in (0, 1).
     #[serde(default = "default_stability_fraction")]
     pub stability_fraction: f32,
+    /// Which scorer decides the keep set (`demo-score`, the paper's, by default).
+    #[serde(default)]
+    pub scorer: Scorer,
+    /// Score the demos with every scorer, side by side in `scores.json` and
+    /// the report, whichever one decides (the other scorers cost seconds,
+    /// `bagged` `bags` curations).
+    #[serde(default)]
+    pub compare_scorers: bool,
+    /// `bagged`: classifiers, each on its own half of the training rollouts.
+    #[serde(default = "default_bags")]
+    pub bags: usize,
+    /// `bagged`: a demo is kept when at least this share of the bags keep it.
+    #[serde(default = "default_bag_keep_frequency")]
+    pub bag_keep_frequency: f32,
+}
+
+fn default_bags() -> usize {
+    8
+}
+
+fn default_bag_keep_frequency() -> f32 {
+    0.5
 }
 
 fn default_stability_fraction() -> f32 {
@@ -193,7 +287,8 @@ fn default_stability_fraction() -> f32 {
 
 /// What a curation keeps when its chosen classifier has no signal (held-out
 /// skill ≤ 0 or AUROC indistinguishable from chance): its scores then differ
-/// by noise around γ, and the keep set is a random draw.
+/// by noise around γ, and the keep set is a random draw. With
+/// `keep-all-unless-informative`, also when the signal is only *weak*.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum OnNoSignal {
@@ -204,6 +299,41 @@ pub enum OnNoSignal {
     /// known to be worth dropping (on gap-reach `all-reliable`, where the
     /// paper's rule kept no demo on 2 of 5 seeds, docs/experiments.md).
     KeepAll,
+    /// Every demo and every successful rollout unless the verdict is
+    /// *informative*. On the recorded runs whose verdict was weak or no
+    /// signal, the thresholded keep set landed anywhere from −96 to +31
+    /// points against base (a draw, right or wrong for no reason the user
+    /// can check), and on both ALOHA units at or below it; every demo is
+    /// base's own training set, never below it (docs/experiments.md,
+    /// 2026-12-24). What `curate` and the Python package do unless told
+    /// otherwise ([`OnNoSignal::RECOMMENDED`]).
+    KeepAllUnlessInformative,
+}
+
+impl OnNoSignal {
+    /// The default of `curate` and `demo_score.curate`. The library's
+    /// [`CurateConfig::default`] stays the paper's rule, which the recorded
+    /// benchmark runs were made with.
+    pub const RECOMMENDED: OnNoSignal = OnNoSignal::KeepAllUnlessInformative;
+
+    /// Whether a curation with this verdict keeps everything.
+    pub fn keeps_all(self, verdict: crate::signal::Verdict) -> bool {
+        use crate::signal::Verdict;
+        match self {
+            OnNoSignal::Threshold => false,
+            OnNoSignal::KeepAll => verdict == Verdict::NoSignal,
+            OnNoSignal::KeepAllUnlessInformative => verdict != Verdict::Informative,
+        }
+    }
+
+    /// Its name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            OnNoSignal::Threshold => "threshold",
+            OnNoSignal::KeepAll => "keep-all",
+            OnNoSignal::KeepAllUnlessInformative => "keep-all-unless-informative",
+        }
+    }
 }
 
 impl Default for CurateConfig {
@@ -234,6 +364,10 @@ impl Default for CurateConfig {
             on_no_signal: OnNoSignal::Threshold,
             stability: 0,
             stability_fraction: default_stability_fraction(),
+            scorer: Scorer::DemoScore,
+            compare_scorers: false,
+            bags: default_bags(),
+            bag_keep_frequency: default_bag_keep_frequency(),
         }
     }
 }
@@ -272,6 +406,31 @@ impl CurateConfig {
             self.stability_fraction > 0.0 && self.stability_fraction < 1.0,
             "--stability-fraction",
             || format!("must lie in (0, 1), got {}", self.stability_fraction),
+        )?;
+        check(self.bags >= 2, "--bags", || {
+            format!("bagging needs at least 2 bags, got {}", self.bags)
+        })?;
+        check(
+            self.bag_keep_frequency > 0.0 && self.bag_keep_frequency <= 1.0,
+            "--bag-keep-frequency",
+            || format!("must lie in (0, 1], got {}", self.bag_keep_frequency),
+        )?;
+        check(
+            (self.scorer == Scorer::DemoScore && !self.compare_scorers) || self.cross_val,
+            "--scorer",
+            || {
+                "the other scorers are checked on the held-out checkpoint's rollouts: they need cross-validation (drop --no-cross-val)".into()
+            },
+        )?;
+        check(
+            self.scorer == Scorer::DemoScore || self.level == Level::Episode,
+            "--scorer",
+            || {
+                format!(
+                    "{} keeps whole demos; chunk-level keeping (--level chunk) is demo-score's alone so far",
+                    self.scorer.name()
+                )
+            },
         )?;
         check(
             !self.hidden.is_empty() && !self.hidden.contains(&0),

@@ -5,9 +5,7 @@ use demo_score_data::{DataError, Dataset, Location};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::config::{
-    ClassifierKind, CurateConfig, Kernel, Level, OnNoSignal, Selection, Threshold,
-};
+use crate::config::{ClassifierKind, CurateConfig, Kernel, Level, Selection, Threshold};
 use crate::coverage::{coverage, Coverage};
 use crate::features::{check_same_dims, Normalizer, StateMatrix};
 use crate::lanes;
@@ -15,7 +13,7 @@ use crate::mlp::{AdamW, Grads, Mlp, Trainer};
 use crate::rng::Rng;
 use crate::selection::held_out_criterion;
 pub use crate::selection::{auroc, CandidateReport, Progress};
-use crate::signal::{measure, Signal, Verdict};
+use crate::signal::{measure, Signal};
 #[cfg(feature = "trajectory")]
 use crate::traj;
 
@@ -121,6 +119,26 @@ pub struct CurateResult {
     /// The keep set's agreement across subsamples of the rollouts, when
     /// `stability` asked for it ([`crate::job::Inputs::curate`] measures it).
     pub stability: Option<crate::stability::Stability>,
+    /// The chosen classifier on the held-out rollouts, per frame: what the
+    /// other scorers' held-out check compares against ([`crate::scorers`]).
+    pub held_out: HeldOutScores,
+    /// Every scorer side by side and the one whose keep set this is, when
+    /// `scorer` or `compare_scorers` asked for them ([`crate::job`] sets it).
+    pub scorers: Option<crate::scorers::Comparison>,
+}
+
+/// The held-out rollouts as the chosen classifier scored them.
+#[derive(Debug, Clone, Default)]
+pub struct HeldOutScores {
+    /// Index of their rollout set (the last with cross-validation).
+    pub set: usize,
+    /// Their positions in that set.
+    pub episodes: Vec<usize>,
+    /// Per held-out rollout, per frame: the classifier's probability (the
+    /// trajectory classifier's one probability repeated on every frame).
+    pub probs: Vec<Vec<f32>>,
+    /// Per held-out rollout: its success label.
+    pub labels: Vec<f32>,
 }
 
 /// Why a build without the `trajectory` feature refuses the trajectory classifier.
@@ -568,7 +586,7 @@ pub fn curate(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CurateResult, DataError> {
     let mut r = score(demos, train, val, cfg, progress)?;
-    if cfg.on_no_signal == OnNoSignal::KeepAll && r.signal.verdict == Verdict::NoSignal {
+    if cfg.on_no_signal.keeps_all(r.signal.verdict) {
         keep_everything(&mut r, cfg);
     }
     Ok(r)
@@ -576,7 +594,7 @@ pub fn curate(
 
 /// Every demo (every window at chunk level) and every successful rollout
 /// kept; the scores and γ stay as measured.
-fn keep_everything(r: &mut CurateResult, cfg: &CurateConfig) {
+pub(crate) fn keep_everything(r: &mut CurateResult, cfg: &CurateConfig) {
     let all = CurateConfig {
         keep_fraction: None,
         ..cfg.clone()
@@ -712,6 +730,16 @@ fn score(
             let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
             let offsets: Vec<usize> = (0..=vp.len()).collect();
             let signal = measure(&vp, &vl, &offsets, cfg.seed);
+            let held_out = HeldOutScores {
+                set: *vset,
+                episodes: veps.clone(),
+                probs: veps
+                    .iter()
+                    .zip(&vp)
+                    .map(|(&e, &p)| vec![p; set_m[*vset].episode_len(e)])
+                    .collect(),
+                labels: vl.clone(),
+            };
             let mut rollout_scores = Vec::new();
             for (si, probs) in rollout_probs.iter().enumerate() {
                 for (e, &score) in probs.iter().enumerate() {
@@ -745,6 +773,8 @@ fn score(
                 signal,
                 kept_all_for_no_signal: false,
                 stability: None,
+                held_out,
+                scorers: None,
             });
         }
     }
@@ -792,6 +822,16 @@ fn score(
     };
     let val_probs = pool.install(|| score_states(model, &val_m));
     let signal = measure(&val_probs, &val_data.labels, &val_data.offsets, cfg.seed);
+    let held_out = HeldOutScores {
+        set: val_eps.0,
+        episodes: val_eps.1.clone(),
+        probs: val_data
+            .offsets
+            .windows(2)
+            .map(|w| val_probs[w[0]..w[1]].to_vec())
+            .collect(),
+        labels: val_eps.1.iter().map(|&e| labels[val_eps.0][e]).collect(),
+    };
 
     // γ from the chosen classifier's own training rollouts.
     let own = &cand_data[chosen];
@@ -853,6 +893,8 @@ fn score(
         signal,
         kept_all_for_no_signal: false,
         stability: None,
+        held_out,
+        scorers: None,
     })
 }
 

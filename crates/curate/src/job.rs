@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use demo_score_data::{self as data, atomic, DataError, Dataset, ReadOptions};
 
-use crate::config::CurateConfig;
+use crate::config::{CurateConfig, OnNoSignal};
 use crate::engine::{curate, CurateResult, Progress, RolloutSet};
 use crate::output::{write_outputs, OutputOptions, Written};
 use crate::readiness::{self, Readiness};
@@ -120,6 +120,10 @@ fn refuse_repeated_sets(paths: &[&Path]) -> Result<(), DataError> {
     Ok(())
 }
 
+/// One Demo-SCORE curation of the given rollout sets with the given config.
+type RunCuration<'a> = dyn Fn(&[RolloutSet], &CurateConfig, &(dyn Fn(Progress) + Sync)) -> Result<CurateResult, DataError>
+    + 'a;
+
 /// The datasets of one curation, in memory.
 pub struct Inputs {
     /// The demonstrations to score.
@@ -166,19 +170,61 @@ impl Inputs {
                     };
                 curate(&self.demos, train, val, cfg, progress)
             };
-        let mut r = run(&named, cfg, progress)?;
-        if cfg.stability > 0 {
-            let stability =
-                crate::stability::measure(&self.demos, &named, cfg, &r, &|sets, seed| {
-                    let reseeded = CurateConfig {
-                        seed,
-                        ..cfg.clone()
-                    };
-                    run(sets, &reseeded, &|_| {})
-                })?;
-            r.stability = Some(stability);
+        if crate::scorers::needed(cfg).is_empty() {
+            let mut r = run(&named, cfg, progress)?;
+            if cfg.stability > 0 {
+                r.stability = Some(self.stability(&named, cfg, &r, &run)?);
+            }
+            return Ok(r);
         }
+        // Other scorers: Demo-SCORE thresholded at γ first, the rule for a
+        // signal that is not informative applied once every scorer is in.
+        let raw = CurateConfig {
+            on_no_signal: OnNoSignal::Threshold,
+            ..cfg.clone()
+        };
+        let mut r = run(&named, &raw, progress)?;
+        if cfg.stability > 0 {
+            r.stability = Some(self.stability(&named, &raw, &r, &run)?);
+        }
+        let comparison = crate::scorers::compare(&self.demos, &named, cfg, &r, &|sets, seed| {
+            let bag = CurateConfig {
+                seed,
+                stability: 0,
+                ..raw.clone()
+            };
+            run(sets, &bag, &|_| {})
+        })?;
+        if comparison.kept_all {
+            crate::engine::keep_everything(&mut r, cfg);
+        } else if let Some(keep) = comparison.final_keep() {
+            r.weights = r
+                .step_scores
+                .iter()
+                .zip(&keep)
+                .map(|(s, &k)| vec![if k { 1.0 } else { 0.0 }; s.len()])
+                .collect();
+            r.demo_keep = keep;
+        }
+        r.scorers = Some(comparison);
         Ok(r)
+    }
+
+    /// The keep set's agreement across `cfg.stability` subsamples of the rollouts.
+    fn stability(
+        &self,
+        named: &[RolloutSet],
+        cfg: &CurateConfig,
+        r: &CurateResult,
+        run: &RunCuration,
+    ) -> Result<crate::stability::Stability, DataError> {
+        crate::stability::measure(&self.demos, named, cfg, r, &|sets, seed| {
+            let reseeded = CurateConfig {
+                seed,
+                ..cfg.clone()
+            };
+            run(sets, &reseeded, &|_| {})
+        })
     }
 
     /// Candidates the engine will train (one progress bar each).

@@ -53,6 +53,7 @@ pub mod output;
 pub mod readiness;
 pub mod report;
 pub mod rng;
+pub mod scorers;
 pub mod selection;
 pub mod signal;
 pub mod stability;
@@ -62,9 +63,11 @@ pub mod synthetic;
 mod traj;
 
 pub use config::{
-    ClassifierKind, ConfigError, CurateConfig, Kernel, Level, OnNoSignal, Selection, Threshold,
+    ClassifierKind, ConfigError, CurateConfig, Kernel, Level, OnNoSignal, Scorer, Selection,
+    Threshold,
 };
 pub use engine::{
-    curate, CandidateReport, CurateResult, Progress, RolloutScore, RolloutSet, Window,
+    curate, CandidateReport, CurateResult, HeldOutScores, Progress, RolloutScore, RolloutSet,
+    Window,
 };
 pub use summary::{ScoresFile, ScoresSummary, TrainingSet};

@@ -310,6 +310,22 @@ fn write_scores_csv(path: &Path, demos: &Dataset, r: &CurateResult) -> Result<()
         header.push("strategy");
     }
     header.extend(["outside_rollouts", "rollout_distance", "extrapolated"]);
+    // Every compared scorer's score and keep flag, beside Demo-SCORE's `score`.
+    let compared: Vec<&crate::scorers::ScorerResult> = r
+        .scorers
+        .iter()
+        .flat_map(|c| c.scorers.iter())
+        .filter(|s| s.scorer != crate::Scorer::DemoScore)
+        .collect();
+    let names: Vec<String> = compared
+        .iter()
+        .flat_map(|s| {
+            let n = s.scorer.name().replace('-', "_");
+            [format!("{n}_score"), format!("{n}_keep")]
+        })
+        .collect();
+    let mut header: Vec<&str> = header;
+    header.extend(names.iter().map(String::as_str));
     w.write_record(&header).map_err(&err)?;
     let extrapolated = r.coverage.extrapolated();
     for (i, ep) in demos.episodes.iter().enumerate() {
@@ -327,6 +343,10 @@ fn write_scores_csv(path: &Path, demos: &Dataset, r: &CurateResult) -> Result<()
             r.coverage.distance[i].to_string(),
             extrapolated[i].to_string(),
         ]);
+        for s in &compared {
+            row.push(s.scores[i].to_string());
+            row.push(s.keep[i].to_string());
+        }
         w.write_record(&row).map_err(&err)?;
     }
     w.flush()

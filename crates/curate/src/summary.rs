@@ -222,14 +222,109 @@ pub struct ScoresSummary {
     /// Set when nothing was kept (no `demos/` was written).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
-    /// Every demo was kept because the verdict was *no signal* and
-    /// `on_no_signal` is `keep-all` (γ and the scores are still the measured ones).
+    /// Every demo was kept because the deciding signal was not trusted
+    /// (`on_no_signal`: *no signal* with `keep-all`, not *informative* with
+    /// `keep-all-unless-informative`; `auto` with no informative scorer);
+    /// γ and the scores are still the measured ones.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub kept_all_for_no_signal: bool,
     /// The keep set's agreement across subsamples of the rollouts (with
     /// `--stability N`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stability: Option<crate::stability::Stability>,
+    /// Every scorer side by side, and which one decided (with `scorer` other
+    /// than `demo-score`, or `compare_scorers`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scorers: Option<ScorersSummary>,
+}
+
+/// One scorer's keep set, summarised.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScorerSummary {
+    /// Which scorer.
+    pub scorer: crate::Scorer,
+    /// Its keep rule, in words.
+    pub keep_rule: String,
+    /// Demos it keeps.
+    pub demos_kept: usize,
+    /// Per strategy: kept and dropped demos.
+    pub demos_per_strategy: BTreeMap<String, StrategyKeep>,
+    /// Its ranking of the held-out rollouts against their outcomes.
+    pub held_out: Option<crate::scorers::HeldOutCheck>,
+    /// Spearman's ρ between its demo scores and their lengths.
+    pub length_spearman: Option<f64>,
+    /// Share of demos on which its keep flag equals demo-score's.
+    pub agreement_with_demo_score: Option<f64>,
+}
+
+/// The scorers compared and the choice.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScorersSummary {
+    /// What was asked for (a scorer, or `auto`).
+    pub asked: crate::Scorer,
+    /// The scorer whose keep set `demos/` holds (with `kept_all`, the one
+    /// that came closest).
+    pub chosen: crate::Scorer,
+    /// Every demo was kept: the deciding signal was not informative.
+    pub kept_all: bool,
+    /// Why, in a sentence.
+    pub reason: String,
+    /// Every scorer computed.
+    pub scorers: Vec<ScorerSummary>,
+    /// Scorers that could not run on these inputs, and why.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub skipped: Vec<(crate::Scorer, String)>,
+}
+
+impl ScorersSummary {
+    /// The summary of `c` for `demos`.
+    pub fn new(demos: &Dataset, c: &crate::scorers::Comparison) -> ScorersSummary {
+        let ds_keep = c.get(crate::Scorer::DemoScore).map(|s| &s.keep);
+        let scorers = c
+            .scorers
+            .iter()
+            .map(|s| ScorerSummary {
+                scorer: s.scorer,
+                keep_rule: s.keep_rule.clone(),
+                demos_kept: s.keep.iter().filter(|&&k| k).count(),
+                demos_per_strategy: strategy_keep(demos, &s.keep),
+                held_out: s.held_out.clone(),
+                length_spearman: s.length_spearman,
+                agreement_with_demo_score: ds_keep.map(|d| {
+                    d.iter().zip(&s.keep).filter(|(a, b)| a == b).count() as f64
+                        / d.len().max(1) as f64
+                }),
+            })
+            .collect();
+        ScorersSummary {
+            asked: c.asked,
+            chosen: c.chosen,
+            kept_all: c.kept_all,
+            reason: c.reason.clone(),
+            scorers,
+            skipped: c.skipped.clone(),
+        }
+    }
+}
+
+/// Kept and dropped demos per strategy label.
+fn strategy_keep(demos: &Dataset, keep: &[bool]) -> BTreeMap<String, StrategyKeep> {
+    per_strategy(
+        demos.episodes.iter().map(|e| e.strategy.as_ref()),
+        keep.iter().copied(),
+    )
+    .into_iter()
+    .map(|(s, (k, d))| {
+        (
+            s,
+            StrategyKeep {
+                kept: k,
+                dropped: d,
+                keep_rate: k as f64 / (k + d).max(1) as f64,
+            },
+        )
+    })
+    .collect()
 }
 
 /// One demo's row of `scores.json` (the same columns as `scores.csv`).
@@ -294,6 +389,10 @@ pub struct ScoresFile {
     /// Chunk level only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub kept_windows: Option<Vec<KeptWindow>>,
+    /// Every compared scorer's per-demo scores and keep flags (demos in the
+    /// order of `demos`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scorers: Option<crate::scorers::Comparison>,
 }
 
 impl ScoresFile {
@@ -349,6 +448,7 @@ impl ScoresFile {
             demos: rows,
             successful_rollouts: rollouts,
             kept_windows,
+            scorers: r.scorers.clone(),
         }
     }
 }
@@ -529,6 +629,7 @@ impl ScoresSummary {
             warning: None,
             kept_all_for_no_signal: r.kept_all_for_no_signal,
             stability: r.stability.clone(),
+            scorers: r.scorers.as_ref().map(|c| ScorersSummary::new(demos, c)),
         }
     }
 
