@@ -708,7 +708,7 @@ fn scorers_side_by_side_and_auto_decides() {
         &demos,
         &rollouts,
         &out,
-        &["--scorer", "auto", "--bags", "3"],
+        &["--scorer", "auto", "--bags", "3", "--report"],
     ));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -743,6 +743,16 @@ fn scorers_side_by_side_and_auto_decides() {
     assert!(
         header.contains("bagged_score") && header.contains("rollout_similarity_keep"),
         "{header}"
+    );
+    // The report shows them side by side, with the choice and the disputed demos.
+    let page = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        page.contains("Curation signals side by side"),
+        "no scorer section"
+    );
+    assert!(
+        page.contains("rollout-similarity") && page.contains("auto: "),
+        "no choice"
     );
     // An unknown scorer is a usage error naming the choices.
     let bad = run(&curate_args(

@@ -72,7 +72,9 @@ pub enum Kernel {
 /// Which signal ranks the demos and decides the keep set ([`crate::scorers`]).
 /// Every scorer writes the same outputs; `demo-score` is the paper's method
 /// exactly, and the default.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Scorer {
     /// The paper's step classifier, thresholded at γ.

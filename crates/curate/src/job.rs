@@ -120,10 +120,6 @@ fn refuse_repeated_sets(paths: &[&Path]) -> Result<(), DataError> {
     Ok(())
 }
 
-/// One Demo-SCORE curation of the given rollout sets with the given config.
-type RunCuration<'a> = dyn Fn(&[RolloutSet], &CurateConfig, &(dyn Fn(Progress) + Sync)) -> Result<CurateResult, DataError>
-    + 'a;
-
 /// The datasets of one curation, in memory.
 pub struct Inputs {
     /// The demonstrations to score.
@@ -152,79 +148,20 @@ impl Inputs {
         readiness::check(&self.rollout_sets())
     }
 
-    /// Run Demo-SCORE: the last set is held out when cross-validating (or
-    /// when it was given as `val`).
+    /// Run Demo-SCORE ([`curate_sets`]): the last set is held out when
+    /// cross-validating (or when it was given as `val`).
     pub fn curate(
         &self,
         cfg: &CurateConfig,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<CurateResult, DataError> {
-        let named = self.rollout_sets();
-        let run =
-            |sets: &[RolloutSet], cfg: &CurateConfig, progress: &(dyn Fn(Progress) + Sync)| {
-                let (train, val): (&[RolloutSet], Option<&RolloutSet>) =
-                    if self.val_given || (cfg.cross_val && sets.len() >= 2) {
-                        (&sets[..sets.len() - 1], sets.last())
-                    } else {
-                        (sets, None)
-                    };
-                curate(&self.demos, train, val, cfg, progress)
-            };
-        if crate::scorers::needed(cfg).is_empty() {
-            let mut r = run(&named, cfg, progress)?;
-            if cfg.stability > 0 {
-                r.stability = Some(self.stability(&named, cfg, &r, &run)?);
-            }
-            return Ok(r);
-        }
-        // Other scorers: Demo-SCORE thresholded at γ first, the rule for a
-        // signal that is not informative applied once every scorer is in.
-        let raw = CurateConfig {
-            on_no_signal: OnNoSignal::Threshold,
-            ..cfg.clone()
-        };
-        let mut r = run(&named, &raw, progress)?;
-        if cfg.stability > 0 {
-            r.stability = Some(self.stability(&named, &raw, &r, &run)?);
-        }
-        let comparison = crate::scorers::compare(&self.demos, &named, cfg, &r, &|sets, seed| {
-            let bag = CurateConfig {
-                seed,
-                stability: 0,
-                ..raw.clone()
-            };
-            run(sets, &bag, &|_| {})
-        })?;
-        if comparison.kept_all {
-            crate::engine::keep_everything(&mut r, cfg);
-        } else if let Some(keep) = comparison.final_keep() {
-            r.weights = r
-                .step_scores
-                .iter()
-                .zip(&keep)
-                .map(|(s, &k)| vec![if k { 1.0 } else { 0.0 }; s.len()])
-                .collect();
-            r.demo_keep = keep;
-        }
-        r.scorers = Some(comparison);
-        Ok(r)
-    }
-
-    /// The keep set's agreement across `cfg.stability` subsamples of the rollouts.
-    fn stability(
-        &self,
-        named: &[RolloutSet],
-        cfg: &CurateConfig,
-        r: &CurateResult,
-        run: &RunCuration,
-    ) -> Result<crate::stability::Stability, DataError> {
-        crate::stability::measure(&self.demos, named, cfg, r, &|sets, seed| {
-            let reseeded = CurateConfig {
-                seed,
-                ..cfg.clone()
-            };
-            run(sets, &reseeded, &|_| {})
-        })
+        curate_sets(
+            &self.demos,
+            &self.rollout_sets(),
+            self.val_given,
+            cfg,
+            progress,
+        )
     }
 
     /// Candidates the engine will train (one progress bar each).
@@ -261,4 +198,75 @@ impl Inputs {
             opts,
         )
     }
+}
+
+/// One curation of `demos` against `named` (checkpoint order, the held-out
+/// set last when cross-validating or when `val_given`): Demo-SCORE, then
+/// with `stability` its keep set's agreement across rollout subsamples, then
+/// with another `scorer` (or `compare_scorers`) every scorer side by side and
+/// the keep set the chosen one decides. The CLI, the Python package and the
+/// pipeline all curate through this.
+pub fn curate_sets(
+    demos: &Dataset,
+    named: &[RolloutSet],
+    val_given: bool,
+    cfg: &CurateConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<CurateResult, DataError> {
+    let run = |sets: &[RolloutSet], cfg: &CurateConfig, progress: &(dyn Fn(Progress) + Sync)| {
+        let (train, val): (&[RolloutSet], Option<&RolloutSet>) =
+            if val_given || (cfg.cross_val && sets.len() >= 2) {
+                (&sets[..sets.len() - 1], sets.last())
+            } else {
+                (sets, None)
+            };
+        curate(demos, train, val, cfg, progress)
+    };
+    let stability = |cfg: &CurateConfig, r: &CurateResult| {
+        crate::stability::measure(demos, named, cfg, r, &|sets, seed| {
+            let reseeded = CurateConfig {
+                seed,
+                ..cfg.clone()
+            };
+            run(sets, &reseeded, &|_| {})
+        })
+    };
+    if crate::scorers::needed(cfg).is_empty() {
+        let mut r = run(named, cfg, progress)?;
+        if cfg.stability > 0 {
+            r.stability = Some(stability(cfg, &r)?);
+        }
+        return Ok(r);
+    }
+    // Other scorers: Demo-SCORE thresholded at γ first, the rule for a
+    // signal that is not informative applied once every scorer is in.
+    let raw = CurateConfig {
+        on_no_signal: OnNoSignal::Threshold,
+        ..cfg.clone()
+    };
+    let mut r = run(named, &raw, progress)?;
+    if cfg.stability > 0 {
+        r.stability = Some(stability(&raw, &r)?);
+    }
+    let comparison = crate::scorers::compare(demos, named, cfg, &r, &|sets, seed| {
+        let bag = CurateConfig {
+            seed,
+            stability: 0,
+            ..raw.clone()
+        };
+        run(sets, &bag, &|_| {})
+    })?;
+    if comparison.kept_all {
+        crate::engine::keep_everything(&mut r, cfg);
+    } else if let Some(keep) = comparison.final_keep() {
+        r.weights = r
+            .step_scores
+            .iter()
+            .zip(&keep)
+            .map(|(s, &k)| vec![if k { 1.0 } else { 0.0 }; s.len()])
+            .collect();
+        r.demo_keep = keep;
+    }
+    r.scorers = Some(comparison);
+    Ok(r)
 }

@@ -456,6 +456,127 @@ fn stills(demos: &Dataset, order: &[usize]) -> (Vec<String>, Option<String>) {
     (tags, Some(note))
 }
 
+/// Every scorer side by side: keep counts per strategy, the held-out
+/// check, ρ with length, agreement with demo-score, the choice and its
+/// reason, then the demos on which the scorers disagree.
+fn scorers_section(
+    h: &mut String,
+    demos: &Dataset,
+    c: &crate::scorers::Comparison,
+    cs: &crate::summary::ScorersSummary,
+) {
+    h.push_str("<h2>Curation signals side by side</h2>");
+    h.push_str(&format!(
+        "<p class=\"verdict {}\">{}</p>",
+        if cs.kept_all { "weak" } else { "informative" },
+        esc(&cs.reason)
+    ));
+    let strategies: Vec<&String> = cs
+        .scorers
+        .first()
+        .map(|s| s.demos_per_strategy.keys().collect())
+        .unwrap_or_default();
+    h.push_str("<table><tr><th>scorer</th><th>kept</th>");
+    for name in &strategies {
+        h.push_str(&format!("<th>{}</th>", esc(name)));
+    }
+    h.push_str("<th>held-out AUROC [90%]</th><th>ρ with length</th><th>agrees with demo-score</th><th>keep rule</th></tr>");
+    for s in &cs.scorers {
+        let mark = if s.scorer == cs.chosen && !cs.kept_all {
+            " (decides)"
+        } else {
+            ""
+        };
+        h.push_str(&format!(
+            "<tr><td>{}{mark}</td><td>{}</td>",
+            s.scorer.name(),
+            s.demos_kept
+        ));
+        for name in &strategies {
+            let rate = s
+                .demos_per_strategy
+                .get(*name)
+                .map(|k| format!("{:.0}%", 100.0 * k.keep_rate))
+                .unwrap_or_default();
+            h.push_str(&format!("<td>{rate}</td>"));
+        }
+        let held = s
+            .held_out
+            .as_ref()
+            .map(|x| {
+                format!(
+                    "{:.3} [{:.3}, {:.3}]",
+                    x.auroc, x.auroc_ci90.0, x.auroc_ci90.1
+                )
+            })
+            .unwrap_or_else(|| "–".into());
+        let rho = s
+            .length_spearman
+            .map(|x| format!("{x:+.2}"))
+            .unwrap_or_else(|| "–".into());
+        let agree = s
+            .agreement_with_demo_score
+            .map(|x| format!("{:.0}%", 100.0 * x))
+            .unwrap_or_else(|| "–".into());
+        h.push_str(&format!(
+            "<td>{held}</td><td>{rho}</td><td>{agree}</td><td>{}</td></tr>",
+            esc(&s.keep_rule)
+        ));
+    }
+    h.push_str("</table>");
+    for (scorer, why) in &cs.skipped {
+        h.push_str(&format!(
+            "<p class=\"warn\">{} not run: {}</p>",
+            scorer.name(),
+            esc(why)
+        ));
+    }
+    // Where they disagree: demos some signals keep and others drop.
+    let signals: Vec<&crate::scorers::ScorerResult> =
+        c.scorers.iter().filter(|s| !s.scorer.is_null()).collect();
+    let disputed: Vec<usize> = (0..demos.episodes.len())
+        .filter(|&i| {
+            let kept = signals.iter().filter(|s| s.keep[i]).count();
+            kept > 0 && kept < signals.len()
+        })
+        .collect();
+    h.push_str(&format!(
+        "<p>{} of {} demos are kept by some of the {} signals and dropped by others{}.</p>",
+        disputed.len(),
+        demos.episodes.len(),
+        signals.len(),
+        if disputed.len() > 40 {
+            " (the first 40 below)"
+        } else {
+            ""
+        }
+    ));
+    if !disputed.is_empty() {
+        h.push_str("<table><tr><th>episode</th><th>strategy</th>");
+        for s in &signals {
+            h.push_str(&format!("<th>{}</th>", s.scorer.name()));
+        }
+        h.push_str("</tr>");
+        for &i in disputed.iter().take(40) {
+            let ep = &demos.episodes[i];
+            h.push_str(&format!(
+                "<tr><td>{}</td><td>{}</td>",
+                ep.source_index,
+                esc(ep.strategy.as_deref().unwrap_or(""))
+            ));
+            for s in &signals {
+                h.push_str(if s.keep[i] {
+                    "<td>kept</td>"
+                } else {
+                    "<td>–</td>"
+                });
+            }
+            h.push_str("</tr>");
+        }
+        h.push_str("</table>");
+    }
+}
+
 fn page(
     dir: &Path,
     demos: &Dataset,
@@ -535,11 +656,17 @@ fn page(
     }
 
     h.push_str(&format!(
-        "<h2>What was kept</h2><p><b>{} of {} demos kept</b> (score above γ = {:.4}); chosen classifier: \
+        "<h2>What was kept</h2><p><b>{} of {} demos kept</b> ({}); chosen classifier: \
          <code>{}</code> at epoch {}, held-out BCE {:.4}. Successful rollouts kept: {} of {}.</p>",
         s.demos_kept,
         s.demos_total,
-        s.gamma,
+        match &s.scorers {
+            _ if s.kept_all_for_no_signal =>
+                "every demo: the deciding signal is not informative".to_string(),
+            Some(c) if c.chosen != crate::Scorer::DemoScore =>
+                format!("decided by {}", c.chosen.name()),
+            _ => format!("score above γ = {:.4}", s.gamma),
+        },
         esc(&short(&s.chosen.name)),
         s.chosen.epoch,
         s.chosen.held_out_loss,
@@ -573,6 +700,9 @@ fn page(
             ));
         }
         h.push_str("</table>");
+    }
+    if let (Some(c), Some(cs)) = (&r.scorers, &s.scorers) {
+        scorers_section(&mut h, demos, c, cs);
     }
     let lengths: Vec<f64> = demos.episodes.iter().map(|e| e.len as f64).collect();
     let scores: Vec<f64> = r.demo_scores.iter().map(|&x| x as f64).collect();

@@ -2,7 +2,7 @@
 //! baselines. Each knows what its policy trains on and which curation it
 //! needs, so no stage matches on method names.
 
-use demo_score_curate::{ClassifierKind, CurateConfig, Level};
+use demo_score_curate::{ClassifierKind, CurateConfig, Level, Scorer};
 use serde::{Deserialize, Serialize};
 
 /// A method of the comparison (report order).
@@ -62,6 +62,18 @@ pub enum Method {
     /// When do rollouts help: kept demos + the kept successful rollouts that
     /// score above the kept demos' median score.
     DemoScoreStrictRollouts,
+    /// Curation signals: the demos bagged Demo-SCORE keeps.
+    BaggedDemos,
+    /// Curation signals: the demos rollout similarity ranks highest (as many
+    /// as Demo-SCORE keeps).
+    RolloutSimilarityDemos,
+    /// Curation signals: the demos mutual information ranks highest (as many).
+    MutualInfoDemos,
+    /// Curation signals: the demos the scorers' rank average ranks highest (as many).
+    EnsembleDemos,
+    /// Curation signals: the keep set of the scorer `auto` chooses by the
+    /// held-out rollouts (every demo when none is informative).
+    AutoDemos,
 }
 
 /// What a method's policy is trained on.
@@ -111,6 +123,8 @@ pub enum Curation {
     NoCrossVal,
     /// On a seeded subsample of 10 rollouts per checkpoint.
     TenRollouts,
+    /// Decided by another scorer (`curate --scorer`).
+    Scored(Scorer),
 }
 
 impl Curation {
@@ -122,6 +136,16 @@ impl Curation {
             Curation::Trajectory => "demo-score-traj",
             Curation::NoCrossVal => "demo-score-no-cv",
             Curation::TenRollouts => "demo-score-10",
+            Curation::Scored(s) => match s {
+                Scorer::DemoScore => "demo-score",
+                Scorer::Bagged => "scorer-bagged",
+                Scorer::RolloutSimilarity => "scorer-rollout-similarity",
+                Scorer::MutualInfo => "scorer-mutual-info",
+                Scorer::Ensemble => "scorer-ensemble",
+                Scorer::Length => "scorer-length",
+                Scorer::Random => "scorer-random",
+                Scorer::Auto => "scorer-auto",
+            },
         }
     }
 
@@ -134,6 +158,7 @@ impl Curation {
             Curation::Trajectory => c.classifier = ClassifierKind::Trajectory,
             Curation::NoCrossVal => c.cross_val = false,
             Curation::TenRollouts => {}
+            Curation::Scored(s) => c.scorer = s,
         }
         c
     }
@@ -170,7 +195,7 @@ impl Method {
     }
 
     /// Every method, in report order.
-    pub const ALL: [Method; 16] = [
+    pub const ALL: [Method; 21] = [
         Method::Base,
         Method::AutoIl,
         Method::Rcp,
@@ -187,6 +212,11 @@ impl Method {
         Method::DemoScoreLastRollouts,
         Method::DemoScoreLightRollouts,
         Method::DemoScoreStrictRollouts,
+        Method::BaggedDemos,
+        Method::RolloutSimilarityDemos,
+        Method::MutualInfoDemos,
+        Method::EnsembleDemos,
+        Method::AutoDemos,
     ];
 
     /// What a pipeline compares by default: the paper's methods and
@@ -208,6 +238,11 @@ impl Method {
                 | Method::DemoScoreLastRollouts
                 | Method::DemoScoreLightRollouts
                 | Method::DemoScoreStrictRollouts
+                | Method::BaggedDemos
+                | Method::RolloutSimilarityDemos
+                | Method::MutualInfoDemos
+                | Method::EnsembleDemos
+                | Method::AutoDemos
         )
     }
 
@@ -230,6 +265,11 @@ impl Method {
             Method::DemoScoreLastRollouts => "demo-score-last-rollouts",
             Method::DemoScoreLightRollouts => "demo-score-light-rollouts",
             Method::DemoScoreStrictRollouts => "demo-score-strict-rollouts",
+            Method::BaggedDemos => "bagged-demos",
+            Method::RolloutSimilarityDemos => "rollout-similarity-demos",
+            Method::MutualInfoDemos => "mutual-info-demos",
+            Method::EnsembleDemos => "ensemble-demos",
+            Method::AutoDemos => "auto-demos",
         }
     }
 
@@ -257,6 +297,11 @@ impl Method {
             Method::DemoScoreLastRollouts => TrainingData::KeptDemosAndLastRollouts,
             Method::DemoScoreLightRollouts => TrainingData::KeptDemosAndLightRollouts,
             Method::DemoScoreStrictRollouts => TrainingData::KeptDemosAndStrictRollouts,
+            Method::BaggedDemos
+            | Method::RolloutSimilarityDemos
+            | Method::MutualInfoDemos
+            | Method::EnsembleDemos
+            | Method::AutoDemos => TrainingData::KeptDemos,
         }
     }
 
@@ -275,6 +320,11 @@ impl Method {
             Method::DemoScoreChunk => Some(Curation::Chunk),
             Method::DemoScoreTraj => Some(Curation::Trajectory),
             Method::DemoScoreNoCv => Some(Curation::NoCrossVal),
+            Method::BaggedDemos => Some(Curation::Scored(Scorer::Bagged)),
+            Method::RolloutSimilarityDemos => Some(Curation::Scored(Scorer::RolloutSimilarity)),
+            Method::MutualInfoDemos => Some(Curation::Scored(Scorer::MutualInfo)),
+            Method::EnsembleDemos => Some(Curation::Scored(Scorer::Ensemble)),
+            Method::AutoDemos => Some(Curation::Scored(Scorer::Auto)),
             Method::Base | Method::AutoIl | Method::Rcp | Method::LossWeight | Method::Oracle => {
                 None
             }

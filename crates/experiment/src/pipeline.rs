@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use demo_score_curate::output::{write_outputs, OutputOptions};
-use demo_score_curate::{curate, RolloutSet, ScoresFile};
+use demo_score_curate::{RolloutSet, ScoresFile};
 use demo_score_data::{self as data, atomic, Dataset, Format, ReadOptions};
 use demo_score_policy::train::{
     checkpoint_path, episode_losses, saved_checkpoints, train, TrainRequest,
@@ -594,11 +594,6 @@ impl Ctx<'_> {
                 data: d,
             })
             .collect();
-        let (train_sets, val) = if cfg.cross_val && named.len() >= 2 {
-            (&named[..named.len() - 1], named.last())
-        } else {
-            (&named[..], None)
-        };
         (self.log)(&format!(
             "curate {}: {} rollout sets",
             curation.dir_name(),
@@ -607,7 +602,9 @@ impl Ctx<'_> {
         for a in demo_score_curate::readiness::check(&named).advice {
             (self.log)(&format!("curate {}: advice: {a}", curation.dir_name()));
         }
-        let r = curate(&demos, train_sets, val, &cfg, &|_| {})?;
+        // The one entry point `curate` and the Python package use: the
+        // stability measurement and the other scorers come with it.
+        let r = demo_score_curate::job::curate_sets(&demos, &named, false, &cfg, &|_| {})?;
         let w = write_outputs(
             out,
             &demos,

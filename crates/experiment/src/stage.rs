@@ -381,8 +381,8 @@ mod tests {
             }
             assert!(seen.insert(n.id.clone()), "duplicate id {}", n.id);
         }
-        // 1 demos + 1 base + 4 rollouts + 5 curations + 15 trainings + 16 evaluations + report.
-        assert_eq!(g.nodes.len(), 1 + 1 + 4 + 5 + 15 + 16 + 1);
+        // 1 demos + 1 base + 4 rollouts + 10 curations + 20 trainings + 21 evaluations + report.
+        assert_eq!(g.nodes.len(), 1 + 1 + 4 + 10 + 20 + 21 + 1);
         assert_eq!(
             g.node("rollouts/step_0000050").unwrap().job,
             Job::RollOut {
