@@ -2,7 +2,8 @@
 # Every scorer on the same base policy and rollouts, curation level (issue 38;
 # pre-registered in docs/experiments.md, 2026-12-24). Per mixture × seed: the
 # bench's own demos, base and rollout nodes (the same seeds as a bench run),
-# then `curate --scorer auto --compare-scorers --dry-run` with the run's seed;
+# then `curate --scorer auto --compare-scorers --stability 4 --dry-run` with
+# the run's seed;
 # the unit's scores.json (every scorer's per-demo scores and keep flags, the
 # held-out checks, auto's choice) is kept under evidence/scorers/. Resumes:
 # a unit whose record exists is skipped. The table:
@@ -47,7 +48,7 @@ print(int(l["success"] > 0 and l["failure"] > 0))')
     done
     tmp=$(mktemp -d)
     nice "$BIN" curate --demos "$dir/demos" "${args[@]}" --out "$tmp/curated" \
-      --scorer auto --compare-scorers --dry-run --seed "$s" > "$tmp/printout.txt" 2>&1 \
+      --scorer auto --compare-scorers --stability 4 --dry-run --seed "$s" > "$tmp/printout.txt" 2>&1 \
       || { cat "$tmp/printout.txt"; exit 1; }
     mkdir -p "$rec"
     cp "$tmp/curated/scores.json" "$rec/scores.json.tmp" && mv "$rec/scores.json.tmp" "$rec/scores.json"

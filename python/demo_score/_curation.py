@@ -92,6 +92,15 @@ class Curation:
     elapsed_s: float
     kept_windows: Optional[pd.DataFrame] = field(default=None)
     """Chunk level only: the kept (episode, start, end) policy training windows."""
+    scorers: Optional[pd.DataFrame] = field(default=None)
+    """With ``scorer=`` other than ``"demo-score"`` or ``compare_scorers=True``: one row
+    per scorer — ``scorer``, ``kept``, the held-out check (``held_out_auroc`` and its 90%
+    interval ``held_out_low``/``held_out_high``), ``length_spearman``,
+    ``agreement_with_demo_score``, ``decides``."""
+    scorer_scores: Optional[pd.DataFrame] = field(default=None)
+    """Per demo (input order): each compared scorer's ``<name>_score`` and ``<name>_keep``."""
+    choice: Optional[str] = field(default=None)
+    """Which scorer decided the keep set, and why (or why every demo was kept)."""
 
     @property
     def skill_curves(self) -> pd.DataFrame:
@@ -338,7 +347,38 @@ def _curation(raw: dict[str, Any]) -> Curation:
             else None
         ),
     )
-    if verdict == "no signal":
+    comp = summary.get("scorers")
+    if comp is not None:
+        result.choice = comp["reason"]
+        result.scorers = pd.DataFrame(
+            [
+                {
+                    "scorer": c["scorer"],
+                    "kept": c["demos_kept"],
+                    "held_out_auroc": (c.get("held_out") or {}).get("auroc"),
+                    "held_out_low": ((c.get("held_out") or {}).get("auroc_ci90") or [None, None])[0],
+                    "held_out_high": ((c.get("held_out") or {}).get("auroc_ci90") or [None, None])[1],
+                    "length_spearman": c.get("length_spearman"),
+                    "agreement_with_demo_score": c.get("agreement_with_demo_score"),
+                    "decides": c["scorer"] == comp["chosen"] and not comp["kept_all"],
+                }
+                for c in comp["scorers"]
+            ]
+        )
+        columns = {}
+        for c in file["scorers"]["scorers"]:
+            name = c["scorer"].replace("-", "_")
+            columns[f"{name}_score"] = c["scores"]
+            columns[f"{name}_keep"] = c["keep"]
+        result.scorer_scores = pd.DataFrame(columns)
+    if summary.get("kept_all_for_no_signal"):
+        warnings.warn(
+            f"the deciding signal is not informative (verdict {verdict!r}), so every demo is kept "
+            "(on_no_signal='threshold' keeps the demos above γ regardless)",
+            NoSignalWarning,
+            stacklevel=3,
+        )
+    elif verdict == "no signal":
         warnings.warn(
             "the chosen classifier has no signal: its keep set is noise around γ "
             "(more rollouts per checkpoint, or checkpoints with both outcomes, give it "

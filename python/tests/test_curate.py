@@ -292,3 +292,20 @@ def test_stability_reports_how_much_of_the_keep_set_survives():
     assert "stability" not in demo_score.curate(demos, sets, success=labels, **FAST).summary
     with pytest.raises(demo_score.BadInputError, match="--stability-fraction"):
         demo_score.curate(demos, sets, success=labels, stability=2, stability_fraction=1.5, **FAST)
+
+
+def test_scorers_side_by_side_and_a_named_scorer_decides():
+    demos, strategies, sets, labels = make_data()
+    c = demo_score.curate(
+        demos, sets, success=labels, demo_strategies=strategies, scorer="auto", bags=3, **FAST
+    )
+    assert list(c.scorers["scorer"])[:3] == ["demo-score", "bagged", "rollout-similarity"]
+    assert c.choice.startswith("auto:")
+    assert int(c.scorers["decides"].sum()) == 1
+    assert len(c.scorer_scores) == len(c.scores)
+    r = demo_score.curate(
+        demos, sets, success=labels, scorer="rollout_similarity", **FAST
+    )
+    assert (r.keep == r.scorer_scores["rollout_similarity_keep"].to_numpy()).all()
+    with pytest.raises(BadInputError, match=r"option 'scorer'"):
+        demo_score.curate(demos, sets, success=labels, scorer="best", **FAST)

@@ -98,6 +98,11 @@ pub struct ScorerResult {
     /// `bagged`: per demo, the share of bags that kept it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_frequency: Option<Vec<f64>>,
+    /// `bagged`: the share of demos on which the keep set of the even bags
+    /// equals that of the odd bags (two bagged curations on independent
+    /// draws of the rollouts): how much the keep set depends on the draw.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub halves_agreement: Option<f64>,
     /// Per demo, per frame (scorers that score frames); not written.
     #[serde(skip)]
     pub frame_scores: Option<Vec<Vec<f32>>>,
@@ -187,6 +192,7 @@ pub fn compare(
         held_out: held_scores.as_ref().map(|s| held.check(s, cfg.seed ^ salt)),
         scores,
         keep_frequency: None,
+        halves_agreement: None,
         frame_scores: frames,
         held_scores,
     };
@@ -204,6 +210,7 @@ pub fn compare(
                     held_out: Some(held.check(&h, cfg.seed)),
                     length_spearman: spearman_f32(&ds.demo_scores, &lengths),
                     keep_frequency: None,
+                    halves_agreement: None,
                     frame_scores: Some(ds.step_scores.clone()),
                     held_scores: Some(h),
                 }
@@ -433,6 +440,8 @@ fn bagged(
     let last = sets.len() - 1;
     let mut ranks = vec![0f64; n];
     let mut kept = vec![0usize; n];
+    // Keep counts of the even and the odd bags, for the halves' agreement.
+    let mut kept_half = [vec![0usize; n], vec![0usize; n]];
     let mut held_ranks = vec![0f64; held.labels.len()];
     for b in 0..cfg.bags {
         let mut rng = Rng::derive(cfg.seed ^ 0xba66_ed00, b as u64);
@@ -456,11 +465,12 @@ fn bagged(
         for (acc, r) in ranks.iter_mut().zip(normalized_ranks(&r.demo_scores)) {
             *acc += r;
         }
-        for (k, keep) in kept
-            .iter_mut()
-            .zip(keep_rule(&r.demo_scores, r.gamma, cfg.keep_fraction))
+        for (i, keep) in keep_rule(&r.demo_scores, r.gamma, cfg.keep_fraction)
+            .into_iter()
+            .enumerate()
         {
-            *k += keep as usize;
+            kept[i] += keep as usize;
+            kept_half[b % 2][i] += keep as usize;
         }
         let h = held.prefix_means(&r.held_out.probs);
         for (acc, r) in held_ranks.iter_mut().zip(normalized_ranks(&h)) {
@@ -471,6 +481,16 @@ fn bagged(
     let scores: Vec<f32> = ranks.iter().map(|&r| (r / bags) as f32).collect();
     let frequency: Vec<f64> = kept.iter().map(|&k| k as f64 / bags).collect();
     let h: Vec<f32> = held_ranks.iter().map(|&r| (r / bags) as f32).collect();
+    let half_keep = |half: usize| -> Vec<bool> {
+        let size = (cfg.bags + 1 - half) / 2;
+        kept_half[half]
+            .iter()
+            .map(|&k| k as f64 / size.max(1) as f64 >= cfg.bag_keep_frequency as f64 - 1e-9)
+            .collect()
+    };
+    let (even, odd) = (half_keep(0), half_keep(1));
+    let halves_agreement =
+        even.iter().zip(&odd).filter(|(a, b)| a == b).count() as f64 / n.max(1) as f64;
     Ok(ScorerResult {
         scorer: Scorer::Bagged,
         keep: frequency
@@ -486,6 +506,7 @@ fn bagged(
         held_out: Some(held.check(&h, cfg.seed ^ 0xba66)),
         scores,
         keep_frequency: Some(frequency),
+        halves_agreement: Some(halves_agreement),
         frame_scores: None,
         held_scores: Some(h),
     })

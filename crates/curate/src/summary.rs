@@ -255,6 +255,9 @@ pub struct ScorerSummary {
     pub length_spearman: Option<f64>,
     /// Share of demos on which its keep flag equals demo-score's.
     pub agreement_with_demo_score: Option<f64>,
+    /// `bagged`: agreement of the even bags' keep set with the odd bags'.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub halves_agreement: Option<f64>,
 }
 
 /// The scorers compared and the choice.
@@ -294,6 +297,7 @@ impl ScorersSummary {
                     d.iter().zip(&s.keep).filter(|(a, b)| a == b).count() as f64
                         / d.len().max(1) as f64
                 }),
+                halves_agreement: s.halves_agreement,
             })
             .collect();
         ScorersSummary {
