@@ -503,3 +503,36 @@ fn a_run_completes_from_its_records_alone() {
         |out: &std::path::Path| read(&out.join("curate/demo-score/scores.json"))["demos"].clone();
     assert_eq!(scores(&second), scores(&first));
 }
+
+/// The pipeline curates through `curate::job` as the CLI does: `[curate]
+/// stability` gives the run's scores.json its stability section, and a
+/// method per scorer trains on that scorer's keep set.
+#[test]
+fn the_pipeline_curates_as_curate_does_stability_and_scorers_included() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("run.toml");
+    std::fs::write(
+        &config,
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"rollout-similarity-demos\"]\n[curate]\nepochs = 200\nstability = 2\n",
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let o = bin()
+        .args(["pipeline", "--config", config.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = read(&out.join("curate/demo-score/scores.json"));
+    assert_eq!(s["summary"]["stability"]["draws"], 2, "{}", s["summary"]);
+    let r = read(&out.join("curate/scorer-rollout-similarity/scores.json"));
+    assert_eq!(r["summary"]["scorers"]["chosen"], "rollout-similarity");
+    let kept = |v: &serde_json::Value| v["summary"]["demos_kept"].as_u64().unwrap();
+    assert_eq!(kept(&r), kept(&s), "size-matched to demo-score's keep set");
+    let results = read(&out.join("results.json"));
+    assert!(results["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|x| x["method"] == "rollout-similarity-demos"));
+}
