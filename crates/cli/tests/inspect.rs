@@ -74,3 +74,71 @@ fn bad_input_exits_2_and_names_the_problem() {
     let out = demo_score(&["inspect"]);
     assert_eq!(out.status.code(), Some(2), "usage errors exit 2");
 }
+
+/// A robomimic file whose global heap is corrupt (its first object a zero-size
+/// free-space entry, on which HDF5's heap decoder never advances: the loop
+/// fuzz case 5425 found) ends `inspect` and `curate` with exit 2 naming the
+/// file, within the watchdog's bound, instead of hanging; the input is untouched.
+#[test]
+fn a_corrupt_global_heap_is_an_error_not_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = std::fs::read(fixture("robomimic.hdf5")).unwrap();
+    let at = bytes
+        .windows(4)
+        .position(|w| w == b"GCOL")
+        .expect("the fixture has a global heap (its env_args string)");
+    // Collection header: signature, version, 3 reserved, 8-byte size; then
+    // the first object: 2-byte index, 2-byte refcount, 4 reserved, 8-byte size.
+    bytes[at + 16..at + 18].fill(0);
+    bytes[at + 24..at + 32].fill(0);
+    let file = dir.path().join("corrupt.hdf5");
+    std::fs::write(&file, &bytes).unwrap();
+    let out = dir.path().join("curated");
+    for args in [
+        vec!["inspect", file.to_str().unwrap()],
+        vec![
+            "curate",
+            "--demos",
+            file.to_str().unwrap(),
+            "--rollouts",
+            fixture("lerobot_v3").to_str().unwrap(),
+            "--rollouts",
+            fixture("lerobot_v21").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    ] {
+        let started = std::time::Instant::now();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_demo-score"))
+            .args(&args)
+            .env("DEMO_SCORE_HDF5_TIMEOUT_S", "2")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if started.elapsed() > std::time::Duration::from_secs(60) {
+                child.kill().ok();
+                panic!("{}: still running after 60 s: a hang", args[0]);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        };
+        let mut err = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+        assert_eq!(status.code(), Some(2), "{}: {err}", args[0]);
+        assert!(
+            err.contains("corrupt.hdf5") && err.contains("no progress"),
+            "{}: {err}",
+            args[0]
+        );
+        assert!(!out.exists(), "nothing written");
+    }
+    assert_eq!(
+        std::fs::read(&file).unwrap(),
+        bytes,
+        "the input is untouched"
+    );
+}

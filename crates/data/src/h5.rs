@@ -26,8 +26,10 @@ fn options() -> hdf5::FileBuilder {
     b
 }
 
-/// Open read-only (file locking off, see [`options`]).
+/// Open read-only (file locking off, see [`options`]), under the watchdog:
+/// opening reads the root group's metadata.
 pub fn open_ro(path: &Path) -> hdf5::Result<hdf5::File> {
+    let _g = crate::h5_watchdog::guard(path, "opening the file");
     options().open(path)
 }
 
@@ -107,6 +109,12 @@ fn is_bool_enum(e: &hdf5::types::EnumType) -> bool {
 
 /// A string attribute, whatever encoding h5py used.
 pub fn string_attr(loc: &H5Location, name: &str) -> Option<String> {
+    // Variable-length strings live in the global heap, where a corrupt file
+    // can make HDF5 loop forever: bounded by the watchdog.
+    let _g = crate::h5_watchdog::guard(
+        Path::new(&loc.filename()),
+        &format!("reading the string attribute {name:?} of {}", loc.name()),
+    );
     let attr = loc.attr(name).ok()?;
     if let Ok(s) = attr.read_scalar::<VarLenUnicode>() {
         return Some(s.as_str().to_string());
@@ -121,6 +129,11 @@ pub fn string_attr(loc: &H5Location, name: &str) -> Option<String> {
 
 /// A numeric (or boolean) scalar attribute as f64.
 pub fn number_attr(loc: &H5Location, name: &str) -> Option<f64> {
+    // A damaged file can give any attribute a variable-length type.
+    let _g = crate::h5_watchdog::guard(
+        Path::new(&loc.filename()),
+        &format!("reading the attribute {name:?} of {}", loc.name()),
+    );
     let attr = loc.attr(name).ok()?;
     let td = attr.dtype().ok()?.to_descriptor().ok()?;
     match td {
@@ -162,6 +175,10 @@ pub fn write_number_attr<T: hdf5::H5Type>(loc: &H5Location, name: &str, value: T
 
 /// Read a 1-D list of strings (fixed or variable length).
 pub fn read_string_list(ds: &H5Dataset) -> Option<Vec<String>> {
+    let _g = crate::h5_watchdog::guard(
+        Path::new(&ds.filename()),
+        &format!("reading the string list {}", ds.name()),
+    );
     if let Ok(v) = ds.read_raw::<FixedAscii<1024>>() {
         return Some(v.iter().map(|s| s.as_str().to_string()).collect());
     }

@@ -45,6 +45,7 @@ pub use frames::FrameSource;
 pub use model::{Dataset, Episode, FeatureSpec, Format};
 pub mod aloha;
 mod h5;
+mod h5_watchdog;
 mod io;
 pub mod robomimic;
 

@@ -219,77 +219,156 @@ fn fuzz_labels_csv() {
     fuzz_file("labels csv", &ds, &csv, true, &opts, 4);
 }
 
-/// The HDF5 targets, each in a child process (see the module docs). A case
-/// that makes no progress for 20 s is a hang: the child is killed and the
-/// case named (the HDF5 library can loop forever on a corrupt global heap).
-#[test]
-fn fuzz_hdf5_readers() {
+/// What one child process of the HDF5 fuzzer did.
+struct ChildRun {
+    status: std::process::ExitStatus,
+    /// The last `case N` line it printed.
+    last_case: Option<usize>,
+    stderr: String,
+    /// No output for 20 s: killed.
+    hung: bool,
+}
+
+/// Run the HDF5 fuzz child on `target` for cases `from..iters`, with the
+/// HDF5 watchdog at 5 s (below the 20 s this harness calls a hang).
+fn run_child(target: &str, from: usize, iters: usize) -> ChildRun {
     use std::io::BufRead;
     use std::sync::mpsc;
-    for target in ["robomimic", "aloha"] {
-        let exe = std::env::current_exe().unwrap();
-        let mut child = std::process::Command::new(exe)
-            .args([
-                "--exact",
-                "fuzz_hdf5_child",
-                "--include-ignored",
-                "--nocapture",
-                "--test-threads",
-                "1",
-            ])
-            .env("DEMO_SCORE_FUZZ_HDF5", target)
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
-        let stdout = child.stdout.take().unwrap();
-        let stderr = child.stderr.take().unwrap();
-        let (tx, rx) = mpsc::channel::<String>();
-        std::thread::spawn(move || {
-            for line in std::io::BufReader::new(stdout)
-                .lines()
-                .map_while(|l| l.ok())
-            {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        let err_reader = std::thread::spawn(move || {
-            let mut text = String::new();
-            std::io::Read::read_to_string(&mut std::io::BufReader::new(stderr), &mut text).ok();
-            text
-        });
-        let mut last_case = String::from("none");
-        let hung = loop {
-            match rx.recv_timeout(std::time::Duration::from_secs(20)) {
-                Ok(line) if line.starts_with("case ") => last_case = line,
-                Ok(_) => {}
-                Err(mpsc::RecvTimeoutError::Disconnected) => break false,
-                Err(mpsc::RecvTimeoutError::Timeout) => {
-                    let _ = child.kill();
-                    break true;
-                }
-            }
-        };
-        let status = child.wait().unwrap();
-        let stderr = err_reader.join().unwrap_or_default();
-        assert!(
-            !hung,
-            "fuzz {target}: the reader hung at {last_case} (seed {}): no progress for 20 s",
-            seed()
-        );
-        assert!(
-            status.success(),
-            "fuzz {target}: the child died ({status:?}) at {last_case} (seed {}):\n{stderr}",
-            seed()
-        );
-        let summary = stderr
+    let exe = std::env::current_exe().unwrap();
+    let mut child = std::process::Command::new(exe)
+        .args([
+            "--exact",
+            "fuzz_hdf5_child",
+            "--include-ignored",
+            "--nocapture",
+            "--test-threads",
+            "1",
+        ])
+        .env("DEMO_SCORE_FUZZ_HDF5", target)
+        .env("DEMO_SCORE_FUZZ_FROM", from.to_string())
+        .env("DEMO_SCORE_FUZZ_ITERS", iters.to_string())
+        .env("DEMO_SCORE_HDF5_TIMEOUT_S", "5")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
             .lines()
-            .find(|l| l.starts_with("fuzz "))
-            .unwrap_or("(no summary)");
-        eprintln!("{summary}");
+            .map_while(|l| l.ok())
+        {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let err_reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut std::io::BufReader::new(stderr), &mut text).ok();
+        text
+    });
+    let mut last_case = None;
+    let hung = loop {
+        match rx.recv_timeout(std::time::Duration::from_secs(20)) {
+            Ok(line) => {
+                // libtest's "test NAME ... " shares the first case's line.
+                if let Some(n) = line
+                    .rsplit_once("case ")
+                    .and_then(|(_, n)| n.trim().parse().ok())
+                {
+                    last_case = Some(n);
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break false,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                let _ = child.kill();
+                break true;
+            }
+        }
+    };
+    let status = child.wait().unwrap();
+    ChildRun {
+        status,
+        last_case,
+        stderr: err_reader.join().unwrap_or_default(),
+        hung,
     }
+}
+
+/// Whether a child ended on the HDF5 watchdog: exit 2, naming the file.
+fn watchdog_stop(run: &ChildRun) -> bool {
+    run.status.code() == Some(2)
+        && run.stderr.contains("HDF5 made no progress")
+        && run.stderr.contains(".hdf5")
+}
+
+/// The HDF5 targets, each in a child process (see the module docs). A case
+/// on which HDF5 loops (a corrupt global heap) must end in the watchdog's
+/// exit 2 naming the file; the harness then goes on from the next case in a
+/// new child. A case that makes no progress for 20 s is a hang: the child is
+/// killed and the case named.
+#[test]
+fn fuzz_hdf5_readers() {
+    for target in ["robomimic", "aloha"] {
+        let mut from = 0;
+        let mut stops = Vec::new();
+        let summary = loop {
+            let run = run_child(target, from, iterations());
+            let at = run.last_case.map_or("none".into(), |c| format!("case {c}"));
+            assert!(
+                !run.hung,
+                "fuzz {target}: the reader hung at {at} (seed {}): no progress for 20 s",
+                seed()
+            );
+            if watchdog_stop(&run) {
+                let case = run.last_case.expect("a case was running");
+                stops.push(case);
+                from = case + 1;
+                continue;
+            }
+            assert!(
+                run.status.success(),
+                "fuzz {target}: the child died ({:?}) at {at} (seed {}):\n{}",
+                run.status,
+                seed(),
+                run.stderr
+            );
+            break run
+                .stderr
+                .lines()
+                .find(|l| l.starts_with("fuzz "))
+                .unwrap_or("(no summary)")
+                .to_string();
+        };
+        eprintln!(
+            "{summary} (the last child's cases); {} of {} cases ended by the HDF5 watchdog with exit 2 naming the file: {stops:?}",
+            stops.len(),
+            iterations()
+        );
+    }
+}
+
+/// Fuzz case 5425 of the robomimic target (seed 0), on which HDF5 looped
+/// forever in `H5HG__cache_heap_deserialize` reading a variable-length string
+/// attribute: now the watchdog's exit 2 naming the file.
+#[test]
+fn fuzz_case_5425_is_an_error_not_a_hang() {
+    if seed() != 0 {
+        return;
+    }
+    let run = run_child("robomimic", 5425, 5426);
+    assert!(!run.hung, "case 5425 hung");
+    assert_eq!(
+        run.last_case,
+        Some(5425),
+        "{:?}: {}",
+        run.status,
+        run.stderr
+    );
+    assert!(watchdog_stop(&run), "{:?}: {}", run.status, run.stderr);
 }
 
 /// Run by `fuzz_hdf5_readers` in a child process; does nothing on its own.
@@ -313,8 +392,17 @@ fn fuzz_hdf5_child() {
     let original = std::fs::read(&file).unwrap();
     let mut rng = SplitMix64::salted(seed() ^ 5, FUZZ_STREAM);
     let mut o = Outcomes::default();
+    let from: usize = std::env::var("DEMO_SCORE_FUZZ_FROM")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     for case in 0..iterations() {
+        // Every case's mutation is drawn, so that case N is the same input
+        // whichever case a child starts from.
         let bytes = mutate(&original, &mut rng, false);
+        if case < from {
+            continue;
+        }
         std::fs::write(&file, &bytes).unwrap();
         println!("case {case}");
         std::io::stdout().flush().unwrap();
