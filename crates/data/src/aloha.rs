@@ -163,10 +163,11 @@ pub fn write_new_with_frames(
     let mut images: Vec<Vec<u8>> = vec![Vec::new(); cameras.len()];
     for (k, ep) in ds.episodes.iter().enumerate() {
         let path = dir.join(format!("episode_{k}.hdf5"));
-        let file = h5::create(&path).map_err(h5err(format!("creating {}", path.display())))?;
-        h5::write_number_attr(&file, "sim", true)?;
+        let image = h5::MemoryFile::create(&path)?;
+        let file = image.file();
+        h5::write_number_attr(file, "sim", true)?;
         if let Some(fps) = ds.fps {
-            h5::write_number_attr(&file, "fps", fps)?;
+            h5::write_number_attr(file, "fps", fps)?;
         }
         for spec in &ds.features {
             let values = ep.feature(&spec.key).ok_or_else(|| {
@@ -216,10 +217,14 @@ pub fn write_new_with_frames(
                 })?;
             }
         }
-        h5::write_episode_labels(&file, ep)?;
+        h5::write_episode_labels(file, ep)?;
+        image.finish()?;
     }
     Ok(())
 }
+
+/// Disk reserved past a copied file's end before its labels are written.
+const EDIT_RESERVE: u64 = 1 << 20;
 
 /// Copy the kept episode files (whole, images included) of every part into
 /// `dir` as `episode_0..K−1.hdf5`, with `episode_ids.json` mapping new ids to
@@ -249,6 +254,7 @@ pub fn write_subset(dir: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
             let to = dir.join(format!("episode_{k}.hdf5"));
             std::fs::copy(&from, &to)
                 .map_err(|e| DataError::io(format!("copying {}", from.display()), e))?;
+            h5::reserve_tail(&to, EDIT_RESERVE)?;
             let file = h5::open_rw(&to).map_err(h5err(format!("opening {}", to.display())))?;
             h5::write_episode_labels(&file, ep)?;
             mapping.push(json!({"episode": k, "source": from.display().to_string(), "source_episode": ep.source_index}));

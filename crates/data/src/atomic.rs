@@ -303,6 +303,10 @@ pub fn free_bytes(path: &Path) -> Option<u64> {
 /// bytes where less is free. The HDF5 library crashes instead of failing
 /// when the disk fills in the middle of a write, so HDF5 writers check first.
 pub fn ensure_space(out: &Path, needed: u64) -> Result<()> {
+    // The tests of a disk that fills mid-write turn the precaution off.
+    if std::env::var_os("DEMO_SCORE_SPACE_CHECK").is_some_and(|v| v == "off") {
+        return Ok(());
+    }
     match free_bytes(out) {
         Some(free) if free < needed => Err(DataError::io(
             format!(

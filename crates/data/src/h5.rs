@@ -38,9 +38,92 @@ pub fn open_rw(path: &Path) -> hdf5::Result<hdf5::File> {
     options().open_rw(path)
 }
 
-/// Create, truncating (file locking off).
-pub fn create(path: &Path) -> hdf5::Result<hdf5::File> {
-    options().create(path)
+/// Before HDF5 edits a copied file in place (a label, a filter key), reserve
+/// `bytes` of disk past its end (the size unchanged): what the edit appends
+/// then lands in blocks already allocated, so a disk that fills meanwhile is
+/// this error, naming the file, not a crash inside HDF5 (see [`MemoryFile`]).
+/// Filesystems without `fallocate` go on unreserved.
+pub fn reserve_tail(path: &Path, bytes: u64) -> Result<()> {
+    use std::os::fd::AsRawFd;
+    let what = || format!("reserving space to edit {}", path.display());
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(|e| DataError::io(what(), e))?;
+    let len = f.metadata().map_err(|e| DataError::io(what(), e))?.len();
+    // SAFETY: a valid open descriptor; the range lies past the end, and
+    // FALLOC_FL_KEEP_SIZE leaves the file's contents and size as they are.
+    let rc = unsafe {
+        libc::fallocate(
+            f.as_raw_fd(),
+            libc::FALLOC_FL_KEEP_SIZE,
+            len as libc::off_t,
+            bytes as libc::off_t,
+        )
+    };
+    if rc != 0 {
+        let e = std::io::Error::last_os_error();
+        if e.raw_os_error() != Some(libc::EOPNOTSUPP) {
+            return Err(DataError::io(what(), e));
+        }
+    }
+    Ok(())
+}
+
+/// A new HDF5 file built in memory (HDF5's core driver, no backing file)
+/// and put on disk by one plain write in [`MemoryFile::finish`]. Why: when
+/// the disk fills in the middle of a write, the HDF5 library crashes (a
+/// segfault closing the half-written file, in `H5D__flush_all_cb`) instead
+/// of returning an error; in memory it cannot meet a full disk, and the one
+/// write to disk is Rust's, which reports it as an error naming the file.
+/// The cost: the file's size in memory while it is written.
+pub struct MemoryFile {
+    file: hdf5::File,
+    path: std::path::PathBuf,
+}
+
+impl MemoryFile {
+    /// Start the file that `finish` writes to `path`.
+    pub fn create(path: &Path) -> Result<MemoryFile> {
+        let file = hdf5::File::with_options()
+            .with_fapl(|p| p.core_options(1 << 20, false))
+            .create(path)
+            .map_err(h5err(format!("creating {}", path.display())))?;
+        Ok(MemoryFile {
+            file,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The file, to write into.
+    pub fn file(&self) -> &hdf5::File {
+        &self.file
+    }
+
+    /// Close the in-memory file and write its image to the path.
+    pub fn finish(self) -> Result<()> {
+        let what = || format!("writing {}", self.path.display());
+        self.file.flush().map_err(h5err(what()))?;
+        let id = self.file.id();
+        let image = hdf5::sync::sync(|| -> std::result::Result<Vec<u8>, String> {
+            // SAFETY: `id` is this open file's; a null buffer asks for the size,
+            // then the buffer of that size is filled.
+            let n = unsafe { hdf5_sys::h5f::H5Fget_file_image(id, std::ptr::null_mut(), 0) };
+            if n < 0 {
+                return Err("HDF5 could not give the file's image".into());
+            }
+            let mut buf = vec![0u8; n as usize];
+            let got =
+                unsafe { hdf5_sys::h5f::H5Fget_file_image(id, buf.as_mut_ptr().cast(), buf.len()) };
+            if got != n {
+                return Err("HDF5 gave a short file image".into());
+            }
+            Ok(buf)
+        })
+        .map_err(|e| DataError::runtime(what(), e))?;
+        drop(self.file);
+        std::fs::write(&self.path, &image).map_err(|e| DataError::io(what(), e))
+    }
 }
 
 pub fn open_read(path: &Path) -> Result<hdf5::File> {

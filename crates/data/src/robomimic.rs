@@ -172,7 +172,8 @@ const SCALARS: [&str; 2] = ["rewards", "dones"];
 /// 1-D `rewards` and `dones` (made when the episodes carry none), and
 /// `next_obs/*`.
 pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
-    let file = h5::create(out).map_err(h5err(format!("creating {}", out.display())))?;
+    let image = h5::MemoryFile::create(out)?;
+    let file = image.file();
     let data = file
         .create_group("data")
         .map_err(h5err("creating data group"))?;
@@ -238,7 +239,8 @@ pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
         "env_args",
         ds.attrs.get("env_args").map(String::as_str).unwrap_or("{}"),
     )?;
-    Ok(())
+    drop(data);
+    image.finish()
 }
 
 fn ensure_group(parent: &Group, path: &str) -> Result<Group> {
@@ -259,7 +261,8 @@ fn ensure_group(parent: &Group, path: &str) -> Result<Group> {
 /// `next_obs`, compression all survive), `data@total` updated, and the filter
 /// keys of the first part restricted to kept demos and renamed.
 pub fn write_subset(out: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
-    let dst = h5::create(out).map_err(h5err(format!("creating {}", out.display())))?;
+    let image = h5::MemoryFile::create(out)?;
+    let dst = image.file();
     let dst_data = dst
         .create_group("data")
         .map_err(h5err("creating data group"))?;
@@ -347,7 +350,8 @@ pub fn write_subset(out: &Path, parts: &[(&Dataset, &[usize])]) -> Result<()> {
         ));
     }
     h5::write_number_attr(&dst_data, "total", total)?;
-    Ok(())
+    drop(dst_data);
+    image.finish()
 }
 
 /// Write a copy of the source file with a `mask/<key>` filter key listing the
@@ -358,6 +362,8 @@ pub fn write_with_mask(out: &Path, ds: &Dataset, keep: &[usize], key: &str) -> R
         DataError::runtime("writing a filter key", "the dataset was not read from disk")
     })?;
     std::fs::copy(src, out).map_err(|e| DataError::io(format!("copying {}", src.display()), e))?;
+    // The filter key's names are small: 1 MiB reserved covers them.
+    h5::reserve_tail(out, 1 << 20)?;
     let file = h5::open_rw(out).map_err(h5err(format!("opening {}", out.display())))?;
     let mask = match file.group("mask") {
         Ok(m) => m,
