@@ -86,6 +86,29 @@ fn subsample(data: &Dataset, fraction: f32, rng: &mut Rng) -> Dataset {
     out
 }
 
+fn has_both(d: &Dataset) -> bool {
+    let ok = |e: &demo_score_data::Episode| e.success.is_some_and(|y| y >= 0.5);
+    d.episodes.iter().any(ok) && d.episodes.iter().any(|e| !ok(e))
+}
+
+/// `fraction` of each outcome's episodes (at least one of each), in order.
+fn stratified(data: &Dataset, fraction: f32, rng: &mut Rng) -> Dataset {
+    let mut pick = Vec::new();
+    for outcome in [true, false] {
+        let mut group: Vec<usize> = (0..data.episodes.len())
+            .filter(|&e| data.episodes[e].success.is_some_and(|y| y >= 0.5) == outcome)
+            .collect();
+        rng.shuffle(&mut group);
+        let k =
+            ((fraction as f64 * group.len() as f64).round() as usize).clamp(1, group.len().max(1));
+        pick.extend_from_slice(&group[..k.min(group.len())]);
+    }
+    pick.sort_unstable();
+    let mut out = data.clone();
+    out.episodes = pick.iter().map(|&i| data.episodes[i].clone()).collect();
+    out
+}
+
 /// Run `curate` on `draws` subsamples of `sets`, each with its own seed, and
 /// compare each keep set with `full`'s. `curate` is the same curation the
 /// full result came from.
@@ -112,7 +135,19 @@ pub fn measure(
         let mut rng = Rng::derive(cfg.seed ^ 0x5ab1_11e5, d as u64);
         let data: Vec<Dataset> = sets
             .iter()
-            .map(|s| subsample(s.data, cfg.stability_fraction, &mut rng))
+            .map(|s| {
+                let d = subsample(s.data, cfg.stability_fraction, &mut rng);
+                // A set with few of one outcome can lose all of them in the
+                // draw, and a classifier cannot learn or be checked on one
+                // outcome: that set is drawn again by outcome (each keeping
+                // the fraction, at least one). Draws that kept both outcomes
+                // are as before.
+                if has_both(s.data) && !has_both(&d) {
+                    stratified(s.data, cfg.stability_fraction, &mut rng)
+                } else {
+                    d
+                }
+            })
             .collect();
         let sub: Vec<RolloutSet> = sets
             .iter()
@@ -193,5 +228,30 @@ mod tests {
             subsample(&d, 0.01, &mut Rng::derive(3, 0)).episodes.len(),
             1
         );
+    }
+
+    #[test]
+    fn a_draw_by_outcome_keeps_a_lone_failure() {
+        let mut d = Dataset::new(Format::LeRobot, vec![]);
+        d.episodes = (0..10)
+            .map(|i| Episode {
+                source_index: i,
+                len: 1,
+                success: Some(if i == 4 { 0.0 } else { 1.0 }),
+                ..Default::default()
+            })
+            .collect();
+        assert!(has_both(&d));
+        // Some plain draws lose the one failure; the draw by outcome never does.
+        let lost = (0..20).any(|k| !has_both(&subsample(&d, 0.8, &mut Rng::derive(1, k))));
+        assert!(
+            lost,
+            "no plain draw lost the failure: the test shows nothing"
+        );
+        for k in 0..20 {
+            let s = stratified(&d, 0.8, &mut Rng::derive(1, k));
+            assert!(has_both(&s));
+            assert_eq!(s.episodes.len(), 8, "7 of 9 successes and the failure");
+        }
     }
 }
