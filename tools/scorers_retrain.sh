@@ -26,6 +26,10 @@ for mix in ${MIXTURES//,/ }; do
     dst=evidence/scorers-retrain/$TASK/$SCALE/$mix/seed$s
     mkdir -p "$dst"
     cp "$src/run.json" "$src/results.json" "$dst/"
+    # Each method's evaluation record (per-episode outcomes, a few KB): the
+    # paired comparisons re-aggregate from them.
+    mkdir -p "$dst/eval"
+    cp "$src"/eval/*.json "$dst/eval/"
     for c in "$src"/curate/*/; do
       name=$(basename "$c")
       mkdir -p "$dst/curate/$name"
