@@ -528,7 +528,12 @@ fn the_pipeline_curates_as_curate_does_stability_and_scorers_included() {
     let r = read(&out.join("curate/scorer-rollout-similarity/scores.json"));
     assert_eq!(r["summary"]["scorers"]["chosen"], "rollout-similarity");
     let kept = |v: &serde_json::Value| v["summary"]["demos_kept"].as_u64().unwrap();
-    assert_eq!(kept(&r), kept(&s), "size-matched to demo-score's keep set");
+    if s["summary"]["signal"]["verdict"] == "informative" {
+        assert_eq!(kept(&r), kept(&s), "size-matched to demo-score's keep set");
+    } else {
+        // demo-score's count is noise without signal: every demo is kept.
+        assert_eq!(kept(&r), s["summary"]["demos_total"].as_u64().unwrap());
+    }
     let results = read(&out.join("results.json"));
     assert!(results["results"]
         .as_array()

@@ -22,7 +22,8 @@
 //! **Keep rules.** `demo-score` thresholds at γ; `bagged` keeps demos that at
 //! least `bag_keep_frequency` of its bags keep; the ranking scorers keep as
 //! many demos as Demo-SCORE's γ does (or `keep_fraction`), so that a
-//! comparison is between rankings, not between keep sizes.
+//! comparison is between rankings, not between keep sizes, and every demo
+//! where Demo-SCORE's own verdict is not informative (its count is then noise).
 
 use demo_score_data::{DataError, Dataset, Location};
 use rayon::prelude::*;
@@ -175,8 +176,27 @@ pub fn compare(
     let held = HeldOut::of(ds, sets);
     let n = demos.episodes.len();
     let raw_keep = keep_rule(&ds.demo_scores, ds.gamma, cfg.keep_fraction);
-    // The ranking scorers keep as many demos as Demo-SCORE's rule does.
-    let matched = raw_keep.iter().filter(|&&k| k).count();
+    // The ranking scorers keep as many demos as Demo-SCORE's rule does, or
+    // `keep_fraction`. A count from a γ without signal is noise (on gap-reach
+    // `all-reliable` seed 4 it was 0 of 100, and rollout similarity, the
+    // one informative ranking, would have kept nothing): then they keep
+    // every demo.
+    let informative = ds.signal.verdict == Verdict::Informative;
+    let matched = if cfg.keep_fraction.is_some() || informative {
+        raw_keep.iter().filter(|&&k| k).count()
+    } else {
+        n
+    };
+    let rule = if cfg.keep_fraction.is_some() {
+        format!("the top {matched} of {n} demos by score (--keep-fraction)")
+    } else if informative {
+        format!("the top {matched} of {n} demos by score (as many as demo-score's γ keeps)")
+    } else {
+        format!(
+            "every demo: demo-score's γ, which sets how many to keep, has no informative signal ({})",
+            ds.signal.verdict.name()
+        )
+    };
     let lengths: Vec<f64> = demos.episodes.iter().map(|e| e.len as f64).collect();
     let ranking = |scorer: Scorer,
                    scores: Vec<f32>,
@@ -185,9 +205,7 @@ pub fn compare(
                    salt: u64| ScorerResult {
         scorer,
         keep: top_k(&scores, matched),
-        keep_rule: format!(
-            "the top {matched} of {n} demos by score (as many as demo-score's γ keeps)"
-        ),
+        keep_rule: rule.clone(),
         length_spearman: spearman_f32(&scores, &lengths),
         held_out: held_scores.as_ref().map(|s| held.check(s, cfg.seed ^ salt)),
         scores,

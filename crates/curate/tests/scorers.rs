@@ -183,6 +183,9 @@ fn shuffled_labels_give_no_held_out_signal_and_auto_keeps_every_demo() {
     }
     assert!(c.kept_all, "{}", c.reason);
     assert!(r.kept_all_for_no_signal && r.demo_keep.iter().all(|&k| k));
+    // demo-score's γ without signal sets no count: the ranking scorers keep every demo.
+    let rs = c.get(Scorer::RolloutSimilarity).expect("computed");
+    assert!(rs.keep.iter().all(|&k| k), "{}", rs.keep_rule);
 }
 
 #[test]
