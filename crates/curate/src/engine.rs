@@ -526,17 +526,22 @@ pub fn gamma_from(probs: &[f32], offsets: &[usize], threshold: Threshold) -> f32
 pub fn keep_rule(scores: &[f32], gamma: f32, keep_fraction: Option<f32>) -> Vec<bool> {
     match keep_fraction {
         None => scores.iter().map(|&s| s > gamma).collect(),
-        Some(f) => {
-            let k = ((f.clamp(0.0, 1.0) as f64) * scores.len() as f64).ceil() as usize;
-            let mut order: Vec<usize> = (0..scores.len()).collect();
-            order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
-            let mut keep = vec![false; scores.len()];
-            for &i in order.iter().take(k) {
-                keep[i] = true;
-            }
-            keep
-        }
+        Some(f) => top_k(
+            scores,
+            ((f.clamp(0.0, 1.0) as f64) * scores.len() as f64).ceil() as usize,
+        ),
     }
+}
+
+/// The `k` highest scores kept (ties by index).
+pub(crate) fn top_k(scores: &[f32], k: usize) -> Vec<bool> {
+    let mut order: Vec<usize> = (0..scores.len()).collect();
+    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    let mut keep = vec![false; scores.len()];
+    for &i in order.iter().take(k) {
+        keep[i] = true;
+    }
+    keep
 }
 
 /// Chunk level: the window starting at each frame (length `len`, clipped at the

@@ -30,19 +30,17 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{CurateConfig, Scorer};
-use crate::engine::{keep_rule, CurateResult, RolloutSet};
+use crate::engine::{keep_rule, top_k, CurateResult, RolloutSet};
 use crate::features::{Normalizer, StateMatrix};
 use crate::lanes;
 use crate::rng::Rng;
 use crate::selection::auroc;
-use crate::signal::Verdict;
+use crate::signal::{auroc_ci90, Verdict};
 
 /// A held-out check is informative when the lower end of its AUROC interval
 /// reaches this, the bar Demo-SCORE's own verdict uses.
 pub const INFORMATIVE_AUROC: f64 = 0.6;
 
-/// Bootstrap resamples of the held-out rollouts.
-const RESAMPLES: usize = 300;
 /// Reference frames per outcome for rollout similarity (strided).
 const MAX_REFERENCE: usize = 12_000;
 /// KSG: frames per batch, neighbour counts averaged, and passes over the demos.
@@ -411,32 +409,21 @@ impl<'a> HeldOut<'a> {
 
     /// AUROC of per-rollout `scores` with a bootstrap interval (seeded).
     fn check(&self, scores: &[f32], seed: u64) -> HeldOutCheck {
-        let auc = auroc(scores, &self.labels);
         let n = scores.len();
-        let mut rng = Rng::derive(seed, 0x4e1d_0c8e);
-        let mut boot: Vec<f64> = (0..RESAMPLES)
-            .map(|_| {
-                let (mut s, mut y) = (Vec::with_capacity(n), Vec::with_capacity(n));
-                for _ in 0..n {
-                    let i = rng.below(n.max(1));
-                    s.push(scores[i]);
-                    y.push(self.labels[i]);
-                }
-                auroc(&s, &y)
-            })
-            .collect();
-        boot.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            boot.get(((boot.len().max(1) - 1) as f64 * q).round() as usize)
-                .copied()
-                .unwrap_or(0.5)
-        };
+        // One "state" per rollout: the bootstrap of the classifier's verdict.
+        let offsets: Vec<usize> = (0..=n).collect();
+        let ci = auroc_ci90(
+            scores,
+            &self.labels,
+            &offsets,
+            &mut Rng::derive(seed, 0x4e1d_0c8e),
+        );
         HeldOutCheck {
             rollouts: n,
             successes: self.labels.iter().filter(|&&y| y >= 0.5).count(),
             prefix_frames: self.prefix,
-            auroc: auc,
-            auroc_ci90: (at(0.05), at(0.95)),
+            auroc: auroc(scores, &self.labels),
+            auroc_ci90: ci,
         }
     }
 }
@@ -848,17 +835,6 @@ fn episode_means_clipped(frames: &[Vec<f32>]) -> Vec<f32> {
 
 fn mean(v: &[f32]) -> f32 {
     (v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64) as f32
-}
-
-/// The `k` highest scores kept (ties by index).
-fn top_k(scores: &[f32], k: usize) -> Vec<bool> {
-    let mut order: Vec<usize> = (0..scores.len()).collect();
-    order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
-    let mut keep = vec![false; scores.len()];
-    for &i in order.iter().take(k) {
-        keep[i] = true;
-    }
-    keep
 }
 
 /// Ranks scaled to [0, 1] (ties share their mean rank).

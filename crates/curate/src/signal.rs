@@ -61,6 +61,39 @@ pub struct Signal {
 /// Bootstrap resamples of the held-out rollouts.
 const RESAMPLES: usize = 300;
 
+/// The 90% bootstrap interval of the AUROC of `probs` against `labels`,
+/// resampling whole rollouts (`offsets[r]..offsets[r + 1]`): the states of
+/// one rollout are not independent.
+pub(crate) fn auroc_ci90(
+    probs: &[f32],
+    labels: &[f32],
+    offsets: &[usize],
+    rng: &mut Rng,
+) -> (f64, f64) {
+    let rollouts = offsets.len().saturating_sub(1);
+    let mut boot: Vec<f64> = (0..RESAMPLES)
+        .map(|_| {
+            let (mut p, mut y) = (
+                Vec::with_capacity(probs.len()),
+                Vec::with_capacity(probs.len()),
+            );
+            for _ in 0..rollouts {
+                let r = rng.below(rollouts);
+                p.extend_from_slice(&probs[offsets[r]..offsets[r + 1]]);
+                y.extend_from_slice(&labels[offsets[r]..offsets[r + 1]]);
+            }
+            auroc(&p, &y)
+        })
+        .collect();
+    boot.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        boot.get(((boot.len().max(1) - 1) as f64 * q).round() as usize)
+            .copied()
+            .unwrap_or(0.5)
+    };
+    (at(0.05), at(0.95))
+}
+
 fn bce(p: f64, y: f64) -> f64 {
     let p = p.clamp(1e-7, 1.0 - 1e-7);
     -(y * p.ln() + (1.0 - y) * (1.0 - p).ln())
@@ -85,28 +118,7 @@ pub fn measure(probs: &[f32], labels: &[f32], offsets: &[usize], seed: u64) -> S
     };
     let auc = auroc(probs, labels);
     let rollouts = offsets.len().saturating_sub(1);
-    let mut rng = Rng::derive(seed, 0x0051_67A1);
-    let mut boot: Vec<f64> = (0..RESAMPLES)
-        .map(|_| {
-            let (mut p, mut y) = (
-                Vec::with_capacity(probs.len()),
-                Vec::with_capacity(probs.len()),
-            );
-            for _ in 0..rollouts {
-                let r = rng.below(rollouts);
-                p.extend_from_slice(&probs[offsets[r]..offsets[r + 1]]);
-                y.extend_from_slice(&labels[offsets[r]..offsets[r + 1]]);
-            }
-            auroc(&p, &y)
-        })
-        .collect();
-    boot.sort_by(f64::total_cmp);
-    let at = |q: f64| {
-        boot.get(((boot.len().max(1) - 1) as f64 * q).round() as usize)
-            .copied()
-            .unwrap_or(0.5)
-    };
-    let ci = (at(0.05), at(0.95));
+    let ci = auroc_ci90(probs, labels, offsets, &mut Rng::derive(seed, 0x0051_67A1));
     let verdict = if ci.0 <= 0.5 || (skill < 0.01 && auc < 0.6) {
         Verdict::NoSignal
     } else if ci.0 >= 0.6 && skill > 0.0 {

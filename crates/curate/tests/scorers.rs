@@ -81,6 +81,17 @@ fn with_actions(mut demos: Dataset) -> Dataset {
     demos
 }
 
+/// Each set's labels shuffled among its rollouts: the same success rates, no signal.
+fn shuffle_labels(sets: &mut [Dataset]) {
+    for (k, s) in sets.iter_mut().enumerate() {
+        let mut labels: Vec<Option<f32>> = s.episodes.iter().map(|e| e.success).collect();
+        demo_score_data::rng::Xoshiro256pp::new(100 + k as u64).shuffle(&mut labels);
+        for (e, l) in s.episodes.iter_mut().zip(labels) {
+            e.success = l;
+        }
+    }
+}
+
 #[test]
 fn informative_scorers_separate_the_strategies_and_auto_picks_one_that_does() {
     let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
@@ -160,13 +171,7 @@ fn informative_scorers_separate_the_strategies_and_auto_picks_one_that_does() {
 #[test]
 fn shuffled_labels_give_no_held_out_signal_and_auto_keeps_every_demo() {
     let (demos, mut sets) = generate(&SyntheticConfig::two_strategies(11));
-    for (k, s) in sets.iter_mut().enumerate() {
-        let mut labels: Vec<Option<f32>> = s.episodes.iter().map(|e| e.success).collect();
-        demo_score_data::rng::Xoshiro256pp::new(100 + k as u64).shuffle(&mut labels);
-        for (e, l) in s.episodes.iter_mut().zip(labels) {
-            e.success = l;
-        }
-    }
+    shuffle_labels(&mut sets);
     let i = inputs(with_actions(demos), sets);
     let (r, c) = run(&i, &fast(Scorer::Auto));
     for scorer in [
@@ -191,13 +196,7 @@ fn shuffled_labels_give_no_held_out_signal_and_auto_keeps_every_demo() {
 #[test]
 fn a_weak_or_absent_signal_keeps_every_demo_under_the_recommended_rule() {
     let (demos, mut sets) = generate(&SyntheticConfig::two_strategies(11));
-    for (k, s) in sets.iter_mut().enumerate() {
-        let mut labels: Vec<Option<f32>> = s.episodes.iter().map(|e| e.success).collect();
-        demo_score_data::rng::Xoshiro256pp::new(100 + k as u64).shuffle(&mut labels);
-        for (e, l) in s.episodes.iter_mut().zip(labels) {
-            e.success = l;
-        }
-    }
+    shuffle_labels(&mut sets);
     let i = inputs(demos, sets);
     let cfg = CurateConfig {
         compare_scorers: false,
