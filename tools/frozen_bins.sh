@@ -9,9 +9,10 @@
 # runs/bin/demo-score-COMMIT. A binary already there is kept. This checkout's
 # own crates are then cleaned from target/: `cargo build --release` builds them again.
 # Usage: tools/frozen_bins.sh [COMMIT ...]   (after `make setup`)
-# Then:  DEMO_SCORE_BIN=runs/bin/demo-score-75fc23d \
-#        DEMO_SCORE_ORACLE_BIN=runs/bin/demo-score-79c8264 \
-#        setsid nohup tools/evidence_aloha.sh < /dev/null > /dev/null 2>&1 &
+# Then run a spec with the frozen binary, e.g. (each record names its commit):
+#        nice runs/bin/demo-score-79c8264 experiment run experiments/aloha-insertion-cpu.toml
+# (a binary from before `experiment` existed runs the spec's benches as
+# `bench --task … --mixture … --methods … --out evidence`).
 set -eu
 cd "$(dirname "$0")/.."
 [ -f .venv/.installed ] || { echo "run \`make setup\` first" >&2; exit 1; }
@@ -58,4 +59,4 @@ for c in "${commits[@]}"; do
 done
 # And this checkout's, for the same reason: its next build compiles them.
 clean_own_crates .
-echo "then: DEMO_SCORE_BIN=runs/bin/demo-score-75fc23d DEMO_SCORE_ORACLE_BIN=runs/bin/demo-score-79c8264 setsid nohup tools/evidence_aloha.sh < /dev/null > /dev/null 2>&1 &"
+echo "then: nice runs/bin/demo-score-COMMIT experiment run experiments/SPEC.toml (or its bench flags, for a binary older than experiment)"

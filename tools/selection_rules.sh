@@ -4,7 +4,7 @@
 # seeds (hard-linked from evidence/, which must still hold the stage files), re-curated with each alternative
 # rule, then demo-score-demos retrained and evaluated. The paper's rule
 # (loss) is the evidence run's own demo-score-demos. Resumable.
-# Usage: tools/selection_rules.sh   (after tools/evidence_gap_reach.sh has finished the mixtures)
+# Usage: tools/selection_rules.sh   (after experiments/gap-reach-quick.toml has run the mixtures)
 set -u
 cd "$(dirname "$0")/.."
 . tools/lib.sh

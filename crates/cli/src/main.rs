@@ -11,6 +11,7 @@ mod cameras;
 mod curate;
 mod demo;
 mod exit;
+mod experiment_cmds;
 mod inspect;
 mod pipeline;
 mod policy_cmds;
@@ -55,6 +56,8 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Benchmarks that print their figures.
     Bench(BenchArgs),
+    /// Experiments as files (experiments/*.toml): run what is missing, show where they stand, render their pages.
+    Experiment(experiment_cmds::ExperimentArgs),
 }
 
 #[derive(Args)]
@@ -480,6 +483,7 @@ fn main() -> ExitCode {
         Command::Pipeline(a) => pipeline::run(&a),
         Command::Collect(a) => sim_cmds::collect(a),
         Command::Cameras(a) => sim_cmds::cameras(a),
+        Command::Experiment(a) => experiment_cmds::run(a),
         Command::Bench(b) => match b.which {
             Some(BenchCommand::Io(a)) => bench_io(a),
             Some(BenchCommand::Curate(a)) => bench_curate(a),

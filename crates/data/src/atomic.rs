@@ -205,6 +205,18 @@ pub struct OutputLock {
 }
 
 impl OutputLock {
+    /// The PID of a running process that holds the lock of `out`, if any
+    /// (what `experiment status` calls "running").
+    pub fn holder(out: &Path) -> Option<u32> {
+        let path = parent_dir(out).join(format!(".{}.lock", file_name(out)));
+        let pid = std::fs::read_to_string(path)
+            .ok()?
+            .trim()
+            .parse::<u32>()
+            .ok()?;
+        pid_alive(pid).then_some(pid)
+    }
+
     /// Take the lock of `out`, or fail (bad input) naming the PID that holds it.
     pub fn acquire(out: &Path) -> Result<OutputLock> {
         ensure_parent(out)?;

@@ -467,10 +467,23 @@ pub fn aggregate(b: &BenchConfig) -> Result<String> {
 /// Run every mixture × seed (each a resumable pipeline run) and write the
 /// aggregate `results.{md,csv,json}`; returns the Markdown table.
 pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
+    run_selected(b, &|_, _| true, log)
+}
+
+/// [`run`] for the mixture × seed runs `selected(mixture, seed)` picks (an
+/// experiment spec's seed list); the aggregate covers every run on disk.
+pub fn run_selected(
+    b: &BenchConfig,
+    selected: &dyn Fn(&str, u64) -> bool,
+    log: &dyn Fn(&str),
+) -> Result<String> {
     check_out(b)?;
     let root = root(b);
     let mut rows: Vec<BenchRow> = Vec::new();
-    for r in runs(b)? {
+    for r in runs(b)?
+        .into_iter()
+        .filter(|r| selected(&r.mixture, r.seed))
+    {
         log(&format!(
             "[bench] {} ({}), seed {} → {}",
             r.mixture,
@@ -514,6 +527,113 @@ pub fn run(b: &BenchConfig, log: &dyn Fn(&str)) -> Result<String> {
         write_aggregate(&root, b, &rows)?;
     }
     write_aggregate(&root, b, &rows)
+}
+
+/// Where a run stands on disk, for `experiment status`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunState {
+    /// `run.json` records this config and every method; the commit it names.
+    Recorded(String),
+    /// `run.json` records this config with only some methods: those missing.
+    Partly(Vec<Method>, String),
+    /// A `run.json` with another config (a changed spec, or another binary's
+    /// defaults): the run would be trained again.
+    OtherConfig(String),
+    /// A process holds the run's lock: its PID.
+    Running(u32),
+    /// No record; the stage folders already there.
+    Missing(Vec<String>),
+}
+
+/// What [`run`] would do with this run, without running anything.
+pub fn run_state(p: &Pipeline) -> Result<RunState> {
+    if let Some(pid) = demo_score_data::atomic::OutputLock::holder(&p.out) {
+        return Ok(RunState::Running(pid));
+    }
+    let recorded = crate::pipeline::read_record(&p.out.join("run.json"))?;
+    let has_results = p.out.join("results.json").is_file();
+    match (recorded, has_results) {
+        (Some(rec), true) => match crate::pipeline::earlier_record(&p.out, &p.config)? {
+            Some(_) => {
+                let missing: Vec<Method> = p
+                    .config
+                    .methods
+                    .iter()
+                    .copied()
+                    .filter(|m| !rec.results.iter().any(|r| r.method == *m))
+                    .collect();
+                let commit = rec
+                    .versions
+                    .commit
+                    .clone()
+                    .unwrap_or_else(|| "commit not recorded".into());
+                Ok(if missing.is_empty() {
+                    RunState::Recorded(commit)
+                } else {
+                    RunState::Partly(missing, commit)
+                })
+            }
+            None => Ok(RunState::OtherConfig(config_difference(
+                &rec.config,
+                &p.config,
+            ))),
+        },
+        _ => {
+            let mut stages: Vec<String> = std::fs::read_dir(&p.out)
+                .map(|d| {
+                    d.flatten()
+                        .filter(|e| e.path().is_dir())
+                        .map(|e| e.file_name().to_string_lossy().into_owned())
+                        .collect()
+                })
+                .unwrap_or_default();
+            stages.sort();
+            Ok(RunState::Missing(stages))
+        }
+    }
+}
+
+/// The top-level fields in which a recorded config differs from the asked
+/// one (methods aside), e.g. `curate.stability: 0 → 4`.
+fn config_difference(recorded: &PipelineConfig, asked: &PipelineConfig) -> String {
+    let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+        (serde_json::to_value(recorded), serde_json::to_value(asked))
+    else {
+        return "the config".into();
+    };
+    let mut out = Vec::new();
+    for (k, va) in &a {
+        if k == "methods" {
+            continue;
+        }
+        let vb = b.get(k).unwrap_or(&serde_json::Value::Null);
+        match (va, vb) {
+            (serde_json::Value::Object(oa), serde_json::Value::Object(ob)) => {
+                for (k2, x) in oa {
+                    let y = ob.get(k2).unwrap_or(&serde_json::Value::Null);
+                    if x != y {
+                        out.push(format!("{k}.{k2}: {} → {}", show(x), show(y)));
+                    }
+                }
+            }
+            _ if va != vb => out.push(format!("{k}: {} → {}", show(va), show(vb))),
+            _ => {}
+        }
+    }
+    if out.is_empty() {
+        "the config".into()
+    } else {
+        out.join(", ")
+    }
+}
+
+/// A config value as it was written: an `f32` option reads back as the
+/// decimal it was given (`0.9`, not `0.8999999761581421`).
+pub(crate) fn show(v: &serde_json::Value) -> String {
+    match v.as_f64() {
+        Some(x) if v.is_f64() && f64::from(x as f32) == x => format!("{}", x as f32),
+        _ => v.to_string(),
+    }
 }
 
 /// Where a run stands against the records an earlier invocation left.

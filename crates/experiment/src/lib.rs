@@ -19,6 +19,9 @@
 //! - [`rollout`]: rolling out a checkpoint in simulation, Wilson intervals.
 //! - [`machine`]: the CPU a run trained on, which decides whether a
 //!   retrained stage reproduces.
+//! - [`spec`]: experiments as files (`experiments/*.toml`): what runs, where
+//!   its records live, and the pages rendered from them
+//!   ([`scorers_page`] renders the curation signals side by side).
 //!
 //! Dependencies point one way: this crate uses `data`, `curate`, `sim`,
 //! `policy` and `plot`; only the CLI uses this crate.
@@ -50,6 +53,8 @@ pub mod render;
 pub mod report;
 pub mod results;
 pub mod rollout;
+pub mod scorers_page;
+pub mod spec;
 pub mod stage;
 pub mod training_sets;
 

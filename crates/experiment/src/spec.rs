@@ -1,0 +1,779 @@
+//! Experiments as files: `experiments/NAME.toml`, read here and run by
+//! `demo-score experiment run | status | render SPEC`.
+//!
+//! A spec says what an experiment runs and where its records live, so that
+//! the same file resumes it on any machine from what is committed, tells what
+//! is done, missing or running (and which commit made each record), and
+//! renders its pages again from the records alone:
+//!
+//! - `[[bench]]`: mixtures × seeds × methods of one task and scale (the
+//!   pipeline per run, as `demo-score bench` runs it), with Demo-SCORE's
+//!   options as a typed `[bench.curate]` table;
+//! - `[[sweep]]`: curation only, on the same runs' demos and rollouts (no
+//!   retraining): each unit's `scores.json` under `seedS/sweep/NAME/`;
+//! - `[[page]]`: the pages in `docs/results/` rendered from those records.
+//!
+//! Runs and records share `out` (under `evidence/`): `evidence/.gitignore`
+//! keeps the small records tracked and the stage files (policies, rollouts)
+//! local, and a run whose committed `run.json` records the spec's config and
+//! every method is skipped whole.
+
+use std::path::{Path, PathBuf};
+
+use demo_score_curate::job::{InputPaths, Inputs};
+use demo_score_curate::output::OutputOptions;
+use demo_score_curate::summary::ScoresFile;
+use demo_score_curate::CurateConfig;
+use serde::Deserialize;
+
+use crate::bench::{self, BenchConfig, RunState, ScaleName};
+use crate::error::{Error, Result};
+use crate::method::Method;
+use crate::pipeline::Pipeline;
+use crate::stage::Stage;
+
+/// One experiment, as its TOML file says.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    /// What the experiment asks, in a line (shown by `status`).
+    pub question: String,
+    /// Where it was pre-registered (e.g. a docs/experiments.md heading).
+    #[serde(default)]
+    pub registered: Option<String>,
+    /// The folder of its runs and records (`OUT/TASK/SCALE/MIXTURE/seedS`).
+    pub out: PathBuf,
+    /// Benchmarks: the pipeline over mixtures × seeds.
+    #[serde(default, rename = "bench")]
+    pub benches: Vec<BenchSpec>,
+    /// Curation-only sweeps on the benchmarks' runs.
+    #[serde(default, rename = "sweep")]
+    pub sweeps: Vec<SweepSpec>,
+    /// The pages rendered from the records.
+    #[serde(default, rename = "page")]
+    pub pages: Vec<PageSpec>,
+    /// The file it was read from (set by [`ExperimentSpec::read`]).
+    #[serde(skip)]
+    pub path: PathBuf,
+}
+
+/// Which runs: a task at a scale, its mixtures and seeds.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BenchSpec {
+    /// The task (a built-in one).
+    pub task: String,
+    /// The budgets.
+    pub scale: ScaleName,
+    /// Mixture names (`demo-score bench`'s module docs).
+    pub mixtures: Vec<String>,
+    /// The seeds (each a run per mixture).
+    pub seeds: Vec<u64>,
+    /// The methods trained and evaluated per run.
+    pub methods: Vec<Method>,
+    /// Policy class instead of the scale's.
+    #[serde(default)]
+    pub policy: Option<String>,
+    /// Policy (and curation) input features; empty: the task's.
+    #[serde(default)]
+    pub obs: Vec<String>,
+    /// Demo-SCORE's options for every variant (defaults: the paper's).
+    #[serde(default)]
+    pub curate: CurateConfig,
+    /// How the curation is described in the aggregate table's heading
+    /// (the flags it was first run with, e.g. `--select=auc`).
+    #[serde(default)]
+    pub curate_note: String,
+}
+
+/// A curation of each run's demos against its rollouts, nothing retrained.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    /// Its records' folder name: `seedS/sweep/NAME/scores.json`.
+    pub name: String,
+    /// The task.
+    pub task: String,
+    /// The budgets (of the base policy and rollouts it curates).
+    pub scale: ScaleName,
+    /// Mixture names.
+    pub mixtures: Vec<String>,
+    /// The seeds; each unit curates with its run's seed.
+    pub seeds: Vec<u64>,
+    /// The options (`seed` is the run's).
+    #[serde(default)]
+    pub curate: CurateConfig,
+}
+
+/// A page and how it renders.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PageSpec {
+    /// The Markdown page.
+    pub out: PathBuf,
+    /// What renders it.
+    pub table: PageTable,
+    /// `bench`: the task and scale whose aggregate it shows.
+    #[serde(default)]
+    pub task: Option<String>,
+    /// `bench`: the scale.
+    #[serde(default)]
+    pub scale: Option<ScaleName>,
+    /// `bench`: also this self-contained HTML report with the charts.
+    #[serde(default)]
+    pub html: Option<PathBuf>,
+    /// `scorers`: the sweep whose records it reads.
+    #[serde(default)]
+    pub sweep: Option<String>,
+}
+
+/// The renderers of pages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PageTable {
+    /// A benchmark's success over seeds (`demo-score bench render`).
+    Bench,
+    /// Curation signals side by side ([`crate::scorers_page`]).
+    Scorers,
+}
+
+impl ExperimentSpec {
+    /// Read and validate a spec file.
+    pub fn read(path: &Path) -> Result<ExperimentSpec> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::bad(format!("{}: {e}", path.display())))?;
+        let mut spec: ExperimentSpec =
+            toml::from_str(&text).map_err(|e| Error::bad(format!("{}: {e}", path.display())))?;
+        spec.path = path.to_path_buf();
+        spec.validate()
+            .map_err(|e| Error::bad(format!("{}: {e}", path.display())))?;
+        Ok(spec)
+    }
+
+    /// Every mixture parses, every block has seeds, methods and mixtures,
+    /// names are unique, and every page says what it renders.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.benches.is_empty() && self.sweeps.is_empty() {
+            return Err("no [[bench]] and no [[sweep]]: nothing to run".into());
+        }
+        for (i, b) in self.benches.iter().enumerate() {
+            let at = format!("bench {}", i + 1);
+            check_runs(&at, &b.task, &b.mixtures, &b.seeds)?;
+            if b.methods.is_empty() {
+                return Err(format!("{at}: methods is empty"));
+            }
+            b.curate
+                .validate()
+                .map_err(|e| format!("{at}.curate: {e}"))?;
+        }
+        for s in &self.sweeps {
+            let at = format!("sweep {:?}", s.name);
+            if s.name.is_empty() || s.name.contains(['/', '\\']) || s.name.starts_with('.') {
+                return Err(format!("{at}: name must be a plain folder name"));
+            }
+            if self.sweeps.iter().filter(|o| o.name == s.name).count() > 1 {
+                return Err(format!("{at}: two sweeps have this name"));
+            }
+            check_runs(&at, &s.task, &s.mixtures, &s.seeds)?;
+            s.curate
+                .validate()
+                .map_err(|e| format!("{at}.curate: {e}"))?;
+        }
+        for p in &self.pages {
+            let at = format!("page {}", p.out.display());
+            match p.table {
+                PageTable::Bench => {
+                    let (Some(task), Some(scale)) = (&p.task, p.scale) else {
+                        return Err(format!("{at}: a bench page names its task and scale"));
+                    };
+                    if !self
+                        .benches
+                        .iter()
+                        .any(|b| &b.task == task && b.scale == scale)
+                    {
+                        return Err(format!(
+                            "{at}: no [[bench]] of {task} at scale {} to render",
+                            scale.name()
+                        ));
+                    }
+                }
+                PageTable::Scorers => match &p.sweep {
+                    Some(n) if self.sweeps.iter().any(|s| &s.name == n) => {}
+                    Some(n) => return Err(format!("{at}: no [[sweep]] named {n:?}")),
+                    None => return Err(format!("{at}: a scorers page names its sweep")),
+                },
+            }
+        }
+        Ok(())
+    }
+
+    /// The spec's name: its file's stem.
+    pub fn name(&self) -> String {
+        self.path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    }
+
+    /// The command that renders its pages (written on them).
+    pub fn render_command(&self) -> String {
+        format!("demo-score experiment render {}", self.path.display())
+    }
+
+    fn bench_config(&self, b: &BenchSpec) -> BenchConfig {
+        BenchConfig {
+            task: b.task.clone(),
+            mixtures: b.mixtures.clone(),
+            methods: Some(b.methods.clone()),
+            scale: b.scale,
+            seeds: b.seeds.iter().max().map(|s| s + 1).unwrap_or(1),
+            out: self.out.clone(),
+            policy: b.policy.clone(),
+            policy_config: None,
+            curate: b.curate.clone(),
+            curate_note: b.curate_note.clone(),
+            config_files: vec![("experiment spec".into(), self.path.clone())],
+            demos: Vec::new(),
+            env: None,
+            obs: b.obs.clone(),
+        }
+    }
+
+    /// The run a sweep unit curates: the first bench's that covers it (so
+    /// that they share the base policy and rollouts), else the scale's
+    /// pipeline with Demo-SCORE's kept demos as its only method.
+    fn sweep_pipeline(&self, s: &SweepSpec, mixture: &str, seed: u64) -> Result<Pipeline> {
+        let covering = self.benches.iter().find(|b| {
+            b.task == s.task
+                && b.scale == s.scale
+                && b.mixtures.iter().any(|m| m == mixture)
+                && b.seeds.contains(&seed)
+        });
+        let b = match covering {
+            Some(b) => self.bench_config(b),
+            None => BenchConfig {
+                task: s.task.clone(),
+                mixtures: vec![mixture.to_string()],
+                methods: Some(vec![Method::DemoScoreDemos]),
+                scale: s.scale,
+                seeds: seed + 1,
+                out: self.out.clone(),
+                policy: None,
+                policy_config: None,
+                curate: CurateConfig::default(),
+                curate_note: String::new(),
+                config_files: vec![("experiment spec".into(), self.path.clone())],
+                demos: Vec::new(),
+                env: None,
+                obs: Vec::new(),
+            },
+        };
+        bench::runs(&b)?
+            .into_iter()
+            .find(|r| r.mixture == mixture && r.seed == seed)
+            .map(|r| r.pipeline)
+            .ok_or_else(|| Error::runtime(format!("no run {mixture}/seed{seed}")))
+    }
+}
+
+fn check_runs(
+    at: &str,
+    task: &str,
+    mixtures: &[String],
+    seeds: &[u64],
+) -> std::result::Result<(), String> {
+    if mixtures.is_empty() {
+        return Err(format!("{at}: mixtures is empty"));
+    }
+    if seeds.is_empty() {
+        return Err(format!("{at}: seeds is empty"));
+    }
+    for m in mixtures {
+        bench::parse_mixture(task, m).map_err(|e| format!("{at}: mixture {m:?}: {e}"))?;
+    }
+    Ok(())
+}
+
+/// One line of `status`: a run or a sweep unit and where it stands.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnitStatus {
+    /// `bench` or `sweep NAME`.
+    pub part: String,
+    /// `TASK/SCALE/MIXTURE/seedS`.
+    pub unit: String,
+    /// Where it stands.
+    pub state: UnitState,
+}
+
+/// Where a unit stands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum UnitState {
+    /// Recorded whole; the commit that made it.
+    Done(String),
+    /// Recorded in part: what is missing; the commit of what is there.
+    Partly(String, String),
+    /// Recorded with other options than the spec's: which.
+    Other(String),
+    /// A process is running it.
+    Running(u32),
+    /// Not recorded; the stages already on this machine.
+    Missing(Vec<String>),
+}
+
+impl UnitState {
+    /// One word for the summary line.
+    pub fn word(&self) -> &'static str {
+        match self {
+            UnitState::Done(_) => "done",
+            UnitState::Partly(..) => "partly",
+            UnitState::Other(_) => "other-config",
+            UnitState::Running(_) => "running",
+            UnitState::Missing(_) => "missing",
+        }
+    }
+
+    /// The state, with its detail, in words.
+    pub fn describe(&self) -> String {
+        match self {
+            UnitState::Done(c) => format!("done ({c})"),
+            UnitState::Partly(m, c) => format!("partly ({c}); missing {m}"),
+            UnitState::Other(d) => format!("recorded with other options: {d}"),
+            UnitState::Running(pid) => format!("running (pid {pid})"),
+            UnitState::Missing(st) if st.is_empty() => "missing".into(),
+            UnitState::Missing(st) => format!("missing (on this machine: {})", st.join(", ")),
+        }
+    }
+}
+
+/// Every run and sweep unit of the spec and where it stands (nothing runs).
+pub fn status(spec: &ExperimentSpec) -> Result<Vec<UnitStatus>> {
+    let mut out = Vec::new();
+    for b in &spec.benches {
+        let cfg = spec.bench_config(b);
+        for r in bench::runs(&cfg)?
+            .into_iter()
+            .filter(|r| b.seeds.contains(&r.seed))
+        {
+            let state = match bench::run_state(&r.pipeline)? {
+                RunState::Recorded(c) => UnitState::Done(c),
+                RunState::Partly(m, c) => {
+                    UnitState::Partly(m.iter().map(|m| m.name()).collect::<Vec<_>>().join(", "), c)
+                }
+                RunState::OtherConfig(d) => UnitState::Other(d),
+                RunState::Running(pid) => UnitState::Running(pid),
+                RunState::Missing(st) => UnitState::Missing(st),
+            };
+            out.push(UnitStatus {
+                part: "bench".into(),
+                unit: unit_name(&b.task, b.scale, &r.mixture, r.seed),
+                state,
+            });
+        }
+    }
+    for s in &spec.sweeps {
+        for m in &s.mixtures {
+            for &seed in &s.seeds {
+                let p = spec.sweep_pipeline(s, m, seed)?;
+                out.push(UnitStatus {
+                    part: format!("sweep {}", s.name),
+                    unit: unit_name(&s.task, s.scale, m, seed),
+                    state: sweep_state(&p, s, seed)?,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn unit_name(task: &str, scale: ScaleName, mixture: &str, seed: u64) -> String {
+    format!("{task}/{}/{mixture}/seed{seed}", scale.name())
+}
+
+fn sweep_record(p: &Pipeline, s: &SweepSpec) -> PathBuf {
+    p.out.join("sweep").join(&s.name)
+}
+
+fn sweep_options(s: &SweepSpec, seed: u64) -> CurateConfig {
+    CurateConfig {
+        seed,
+        ..s.curate.clone()
+    }
+}
+
+fn sweep_state(p: &Pipeline, s: &SweepSpec, seed: u64) -> Result<UnitState> {
+    let dir = sweep_record(p, s);
+    if let Some(pid) = demo_score_data::atomic::OutputLock::holder(&dir) {
+        return Ok(UnitState::Running(pid));
+    }
+    let file = dir.join("scores.json");
+    if !file.is_file() {
+        let mut st = Vec::new();
+        for stage in ["demos", "base", "rollouts"] {
+            if p.out.join(stage).is_dir() {
+                st.push(stage.to_string());
+            }
+        }
+        return Ok(UnitState::Missing(st));
+    }
+    let record = ScoresFile::read(&file)?;
+    let asked = sweep_options(s, seed);
+    if record.summary.options == asked {
+        // A scores.json names no commit; the tool's version stands for it.
+        Ok(UnitState::Done(record.summary.tool.clone()))
+    } else {
+        Ok(UnitState::Other(options_difference(
+            &record.summary.options,
+            &asked,
+        )))
+    }
+}
+
+fn options_difference(recorded: &CurateConfig, asked: &CurateConfig) -> String {
+    let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+        (serde_json::to_value(recorded), serde_json::to_value(asked))
+    else {
+        return "the options".into();
+    };
+    let diffs: Vec<String> = a
+        .iter()
+        .filter(|(k, v)| b.get(*k) != Some(v))
+        .map(|(k, v)| {
+            format!(
+                "{k}: {} → {}",
+                bench::show(v),
+                bench::show(b.get(k).unwrap_or(&serde_json::Value::Null))
+            )
+        })
+        .collect();
+    if diffs.is_empty() {
+        "the options".into()
+    } else {
+        diffs.join(", ")
+    }
+}
+
+/// Run what is missing: every bench (each run resumes, a recorded run is
+/// skipped whole), then every sweep unit not recorded with the spec's
+/// options (after the demos, base policy and rollouts it curates).
+pub fn run(spec: &ExperimentSpec, log: &dyn Fn(&str)) -> Result<()> {
+    for b in &spec.benches {
+        let cfg = spec.bench_config(b);
+        log(&format!(
+            "[experiment {}] bench {} {}: {} mixture(s) × seeds {:?}",
+            spec.name(),
+            b.task,
+            b.scale.name(),
+            b.mixtures.len(),
+            b.seeds
+        ));
+        bench::run_selected(&cfg, &|_, seed| b.seeds.contains(&seed), log)?;
+    }
+    for s in &spec.sweeps {
+        for m in &s.mixtures {
+            for &seed in &s.seeds {
+                let p = spec.sweep_pipeline(s, m, seed)?;
+                let unit = unit_name(&s.task, s.scale, m, seed);
+                match sweep_state(&p, s, seed)? {
+                    UnitState::Done(_) => {
+                        log(&format!("[sweep {}] {unit}: recorded, skipped", s.name));
+                        continue;
+                    }
+                    UnitState::Running(pid) => {
+                        return Err(Error::bad(format!(
+                            "[sweep {}] {unit}: process {pid} is running it",
+                            s.name
+                        )))
+                    }
+                    _ => {}
+                }
+                sweep_unit(&p, s, seed, &unit, log)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn sweep_unit(
+    p: &Pipeline,
+    s: &SweepSpec,
+    seed: u64,
+    unit: &str,
+    log: &dyn Fn(&str),
+) -> Result<()> {
+    for node in p.plan().nodes {
+        if matches!(node.stage, Stage::Demos | Stage::Base | Stage::Rollouts) {
+            log(&format!("[sweep {}] {unit}: {}", s.name, node.id));
+            p.run_node(&node.id, log)?;
+        }
+    }
+    // As the pipeline's curate node: the checkpoints whose rollouts have
+    // both outcomes, in checkpoint order (the held-out one last).
+    let mut sets: Vec<PathBuf> = std::fs::read_dir(p.out.join("rollouts"))
+        .map_err(|e| Error::runtime(format!("{}: {e}", p.out.join("rollouts").display())))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|d| {
+            d.is_dir()
+                && d.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("step_"))
+        })
+        .collect();
+    sets.sort();
+    let all = InputPaths {
+        demos: p.out.join("demos"),
+        rollouts: sets,
+        ..Default::default()
+    }
+    .open(None)?;
+    let usable: Vec<(String, demo_score_data::Dataset)> = all
+        .sets
+        .into_iter()
+        .filter(|(_, d)| {
+            let ok = d.episodes.iter().filter(|e| e.success == Some(1.0)).count();
+            ok > 0 && ok < d.episodes.len()
+        })
+        .collect();
+    if usable.len() < 2 {
+        return Err(Error::runtime(format!(
+            "[sweep {}] {unit}: only {} checkpoint(s) have both successful and failed rollouts; a curation needs 2",
+            s.name,
+            usable.len()
+        )));
+    }
+    let inputs = Inputs {
+        demos: all.demos,
+        sets: usable,
+        val_given: false,
+    };
+    let cfg = sweep_options(s, seed);
+    let r = inputs.curate(&cfg, &|_| {})?;
+    let dir = sweep_record(p, s);
+    inputs.write(
+        &dir,
+        &r,
+        &cfg,
+        &OutputOptions {
+            dry_run: true,
+            report: false,
+        },
+    )?;
+    log(&format!(
+        "[sweep {}] {unit}: {}; kept {} / {} demos → {}",
+        s.name,
+        r.signal.line(),
+        r.demo_keep.iter().filter(|k| **k).count(),
+        r.demo_keep.len(),
+        dir.join("scores.json").display()
+    ));
+    Ok(())
+}
+
+/// A page rendered, and whether it equals the committed one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PageOutcome {
+    /// The page (and its HTML report, if any).
+    pub files: Vec<PathBuf>,
+    /// With `check`: the files whose rendering differs from what is there.
+    pub differs: Vec<PathBuf>,
+}
+
+/// Render every page of the spec from its records. With `check`, nothing
+/// is written: each page is rendered into a temporary folder and compared
+/// byte for byte with the one in the tree.
+pub fn render(spec: &ExperimentSpec, check: bool) -> Result<Vec<PageOutcome>> {
+    let mut outcomes = Vec::new();
+    let command = spec.render_command();
+    for page in &spec.pages {
+        let tmp = tempdir_near(&page.out)?;
+        let md_tmp = tmp.join("page.md");
+        let html_tmp = page.html.as_ref().map(|_| tmp.join("page.html"));
+        match page.table {
+            PageTable::Bench => {
+                let (Some(task), Some(scale)) = (&page.task, page.scale) else {
+                    return Err(Error::bad("a bench page names its task and scale"));
+                };
+                let root = self_root(&spec.out, task, scale);
+                crate::render::render(&root, &md_tmp, html_tmp.as_deref(), &command)?;
+            }
+            PageTable::Scorers => {
+                let sweep = page.sweep.as_deref().unwrap_or_default();
+                let md = crate::scorers_page::markdown(&spec.out, sweep, &command)?;
+                crate::results::write_text(&md_tmp, &md)?;
+            }
+        }
+        let mut files = vec![(md_tmp, page.out.clone())];
+        if let (Some(h), Some(out)) = (html_tmp, &page.html) {
+            files.push((h, out.clone()));
+        }
+        let mut differs = Vec::new();
+        for (made, committed) in &files {
+            let new = std::fs::read(made)
+                .map_err(|e| Error::runtime(format!("{}: {e}", made.display())))?;
+            if check {
+                if std::fs::read(committed).ok().as_deref() != Some(new.as_slice()) {
+                    differs.push(committed.clone());
+                }
+            } else {
+                crate::results::write_text(committed, &String::from_utf8_lossy(&new))?;
+            }
+        }
+        let _ = std::fs::remove_dir_all(&tmp);
+        outcomes.push(PageOutcome {
+            files: files.into_iter().map(|(_, c)| c).collect(),
+            differs,
+        });
+    }
+    Ok(outcomes)
+}
+
+fn self_root(out: &Path, task: &str, scale: ScaleName) -> PathBuf {
+    out.join(task).join(scale.name())
+}
+
+/// A fresh folder beside `page` (same file system), removed by the caller.
+fn tempdir_near(page: &Path) -> Result<PathBuf> {
+    let parent = page
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent)
+        .map_err(|e| Error::runtime(format!("creating {}: {e}", parent.display())))?;
+    for i in 0..1000u32 {
+        let d = parent.join(format!(".render-{}-{i}", std::process::id()));
+        if std::fs::create_dir(&d).is_ok() {
+            return Ok(d);
+        }
+    }
+    Err(Error::runtime(format!(
+        "no temporary folder could be made in {}",
+        parent.display()
+    )))
+}
+
+/// Every `OUT/TASK/SCALE/MIXTURE/seedS` folder: (task, scale, mixture, seed, path).
+pub(crate) fn seed_dirs(out: &Path) -> Vec<(String, String, String, u64, PathBuf)> {
+    let list = |p: &Path| -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(p)
+            .map(|d| {
+                d.flatten()
+                    .map(|e| e.path())
+                    .filter(|p| p.is_dir())
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    };
+    let name = |p: &Path| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    let mut found = Vec::new();
+    for t in list(out) {
+        for sc in list(&t) {
+            for m in list(&sc) {
+                for s in list(&m) {
+                    if let Some(seed) = name(&s).strip_prefix("seed").and_then(|x| x.parse().ok()) {
+                        found.push((name(&t), name(&sc), name(&m), seed, s.clone()));
+                    }
+                }
+            }
+        }
+    }
+    found
+}
+
+/// Call `f` on every file under `root` (symlinks not followed).
+pub(crate) fn walk_files(root: &Path, f: &mut dyn FnMut(&Path)) {
+    let Ok(entries) = std::fs::read_dir(root) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let Ok(kind) = e.file_type() else { continue };
+        if kind.is_dir() {
+            walk_files(&e.path(), f);
+        } else if kind.is_file() {
+            f(&e.path());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> std::result::Result<ExperimentSpec, String> {
+        let spec: ExperimentSpec = toml::from_str(text).map_err(|e| e.to_string())?;
+        spec.validate().map(|_| spec)
+    }
+
+    const BENCH: &str = "question = \"q\"\nout = \"evidence/x\"\n[[bench]]\ntask = \"gap-reach\"\nscale = \"quick\"\nmixtures = [\"even\"]\nseeds = [0, 1]\nmethods = [\"base\", \"demo-score-demos\"]\n";
+
+    #[test]
+    fn every_committed_spec_reads_and_validates() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap().flatten() {
+            if e.path().extension().is_some_and(|x| x == "toml") {
+                ExperimentSpec::read(&e.path()).unwrap();
+                n += 1;
+            }
+        }
+        assert!(n >= 8, "{n} specs in {}", dir.display());
+    }
+
+    #[test]
+    fn a_spec_validates_its_blocks_and_pages() {
+        let s = parse(BENCH).unwrap();
+        assert_eq!(s.benches[0].seeds, vec![0, 1]);
+        assert_eq!(s.benches[0].curate, CurateConfig::default());
+        let cases = [
+            ("question = \"q\"\nout = \"e\"\n", "nothing to run"),
+            (&BENCH.replace("seeds = [0, 1]", "seeds = []"), "seeds is empty"),
+            (&BENCH.replace("\"even\"", "\"evne\""), "evne"),
+            (
+                &format!("{BENCH}[[page]]\nout = \"p.md\"\ntable = \"bench\"\ntask = \"aloha-insertion\"\nscale = \"cpu\"\n"),
+                "no [[bench]] of aloha-insertion",
+            ),
+            (
+                &format!("{BENCH}[[page]]\nout = \"p.md\"\ntable = \"scorers\"\nsweep = \"auto\"\n"),
+                "no [[sweep]] named \"auto\"",
+            ),
+            (
+                &format!("{BENCH}[[sweep]]\nname = \"a/b\"\ntask = \"gap-reach\"\nscale = \"quick\"\nmixtures = [\"even\"]\nseeds = [0]\n"),
+                "plain folder name",
+            ),
+            (
+                &format!("{BENCH}[bench.curate]\nbag_keep_frequency = 1.5\n"),
+                "bench 1.curate",
+            ),
+        ];
+        for (text, want) in cases {
+            let e = parse(text).err().unwrap_or_default();
+            assert!(e.contains(want), "{want:?} not in {e:?}");
+        }
+    }
+
+    #[test]
+    fn a_sweep_unit_shares_the_run_of_the_bench_that_covers_it() {
+        let s = parse(&format!(
+            "{BENCH}[[sweep]]\nname = \"auto\"\ntask = \"gap-reach\"\nscale = \"quick\"\nmixtures = [\"even\"]\nseeds = [1, 3]\n"
+        ))
+        .unwrap();
+        let covered = s.sweep_pipeline(&s.sweeps[0], "even", 1).unwrap();
+        assert_eq!(
+            covered.config.methods,
+            vec![Method::Base, Method::DemoScoreDemos]
+        );
+        assert_eq!(
+            covered.out,
+            Path::new("evidence/x/gap-reach/quick/even/seed1")
+        );
+        // Seed 3 has no bench: the scale's pipeline, the same stages' seeds.
+        let alone = s.sweep_pipeline(&s.sweeps[0], "even", 3).unwrap();
+        assert_eq!(alone.config.methods, vec![Method::DemoScoreDemos]);
+        assert_eq!(alone.config.seed, 3);
+        assert_eq!(alone.config.steps, covered.config.steps);
+    }
+}
