@@ -55,6 +55,16 @@ struct RenderArgs {
     check: bool,
 }
 
+impl ExperimentArgs {
+    /// `run` trains policies; `status` and `render` only read records.
+    pub fn runs_policies(&self) -> bool {
+        match self.which {
+            ExperimentCommand::Run(_) => true,
+            ExperimentCommand::Status(_) | ExperimentCommand::Render(_) => false,
+        }
+    }
+}
+
 pub fn run(a: ExperimentArgs) -> Result<(), CliError> {
     match a.which {
         ExperimentCommand::Run(a) => run_spec(a),

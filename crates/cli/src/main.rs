@@ -60,6 +60,29 @@ enum Command {
     Experiment(experiment_cmds::ExperimentArgs),
 }
 
+impl Command {
+    /// Does it train or run a policy (and so need LibTorch's environment:
+    /// the kernel pins and the short OpenMP spin)? Exhaustive, so that a
+    /// new command must decide: `experiment run` once went without the pins.
+    fn runs_policies(&self) -> bool {
+        match self {
+            Command::Train(_)
+            | Command::Rollout(_)
+            | Command::Eval(_)
+            | Command::Losses(_)
+            | Command::Pipeline(_)
+            | Command::Demo(_)
+            | Command::Bench(_) => true,
+            Command::Experiment(a) => a.runs_policies(),
+            Command::Inspect(_)
+            | Command::Curate(_)
+            | Command::Tasks(_)
+            | Command::Collect(_)
+            | Command::Cameras(_) => false,
+        }
+    }
+}
+
 #[derive(Args)]
 struct InspectArgs {
     /// A LeRobot folder, a robomimic .hdf5 file or an ALOHA folder of episode_{i}.hdf5.
@@ -416,14 +439,6 @@ fn exit_with_parent() {
 ///   opts out.
 fn restart_with_libtorch_env() {
     use std::os::unix::process::CommandExt;
-    // Only the commands that train or run policies pay the restart.
-    const LIBTORCH: [&str; 7] = [
-        "train", "rollout", "eval", "losses", "pipeline", "demo", "bench",
-    ];
-    let command = std::env::args().nth(1).unwrap_or_default();
-    if !LIBTORCH.contains(&command.as_str()) {
-        return;
-    }
     let is_set = |k: &str| std::env::var_os(k).is_some();
     let mut env: Vec<(&str, &str)> = Vec::new();
     if !is_set("GOMP_SPINCOUNT") && !is_set("OMP_WAIT_POLICY") {
@@ -468,9 +483,12 @@ fn main() -> ExitCode {
             default_hook(info);
         }
     }));
-    restart_with_libtorch_env();
-    exit_with_parent();
     let cli = Cli::parse();
+    // Only the commands that train or run policies pay the restart.
+    if cli.command.runs_policies() {
+        restart_with_libtorch_env();
+    }
+    exit_with_parent();
     let result = match cli.command {
         Command::Inspect(a) => inspect::run(&a.path, a.json, a.success_reward, a.labels),
         Command::Curate(a) => curate::run(*a),
@@ -582,6 +600,25 @@ fn bench_io(a: IoBenchArgs) -> Result<(), CliError> {
 #[cfg(test)]
 mod tests {
     use clap::CommandFactory;
+
+    /// The commands that train or run policies restart with the kernel
+    /// pins; those that only read records or datasets do not.
+    #[test]
+    fn policy_commands_get_libtorchs_environment() {
+        use clap::Parser;
+        let runs = |args: &[&str]| {
+            super::Cli::try_parse_from(std::iter::once("demo-score").chain(args.iter().copied()))
+                .unwrap()
+                .command
+                .runs_policies()
+        };
+        assert!(runs(&["experiment", "run", "x.toml"]));
+        assert!(runs(&["bench", "--task", "gap-reach"]));
+        assert!(runs(&["demo"]));
+        assert!(!runs(&["experiment", "status", "x.toml"]));
+        assert!(!runs(&["experiment", "render", "--check", "x.toml"]));
+        assert!(!runs(&["tasks"]));
+    }
 
     /// Every flag of every command says what it does in `--help`.
     #[test]

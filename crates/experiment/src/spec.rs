@@ -294,6 +294,18 @@ fn check_runs(
     Ok(())
 }
 
+/// Who made a sweep unit's record: `seedS/sweep/NAME/made.json`, beside
+/// its `scores.json` (which names only the tool's version).
+#[derive(Debug, Clone, serde::Serialize, Deserialize)]
+pub struct SweepRecord {
+    /// The git commit the binary was built from (`-dirty`: with uncommitted changes).
+    pub commit: String,
+    /// The CPU it ran on and the kernel choices pinned.
+    pub machine: crate::machine::Machine,
+    /// Wall seconds of the curation (the stages before it not counted).
+    pub curate_seconds: f64,
+}
+
 /// One line of `status`: a run or a sweep unit and where it stands.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UnitStatus {
@@ -418,8 +430,11 @@ fn sweep_state(p: &Pipeline, s: &SweepSpec, seed: u64) -> Result<UnitState> {
     let record = ScoresFile::read(&file)?;
     let asked = sweep_options(s, seed);
     if record.summary.options == asked {
-        // A scores.json names no commit; the tool's version stands for it.
-        Ok(UnitState::Done(record.summary.tool.clone()))
+        // Records from before made.json: the tool's version stands for the commit.
+        let made = crate::results::read_json::<SweepRecord>(&dir.join("made.json"))
+            .map(|m| m.commit)
+            .unwrap_or_else(|_| record.summary.tool.clone());
+        Ok(UnitState::Done(made))
     } else {
         Ok(UnitState::Other(options_difference(
             &record.summary.options,
@@ -546,7 +561,9 @@ fn sweep_unit(
         val_given: false,
     };
     let cfg = sweep_options(s, seed);
+    let started = std::time::Instant::now();
     let r = inputs.curate(&cfg, &|_| {})?;
+    let curate_seconds = started.elapsed().as_secs_f64();
     let dir = sweep_record(p, s);
     inputs.write(
         &dir,
@@ -555,6 +572,15 @@ fn sweep_unit(
         &OutputOptions {
             dry_run: true,
             report: false,
+        },
+    )?;
+    // Beside scores.json, which names only the tool's version.
+    crate::results::write_json(
+        &dir.join("made.json"),
+        &SweepRecord {
+            commit: env!("DEMO_SCORE_COMMIT").into(),
+            machine: crate::machine::Machine::this(),
+            curate_seconds,
         },
     )?;
     log(&format!(
