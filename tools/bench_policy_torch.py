@@ -42,6 +42,27 @@ class Mlp(nn.Module):
         return h
 
 
+class ResMlp(nn.Module):
+    """The `resmlp` preset's denoiser: input projection, pre-LayerNorm residual
+    blocks (Linear, Mish, Linear), output LayerNorm, Mish, projection."""
+
+    def __init__(self, chunk, cond, width, blocks, expansion, te):
+        super().__init__()
+        self.input = nn.Linear(chunk + cond + te, width)
+        self.blocks = nn.ModuleList(
+            nn.ModuleList([nn.LayerNorm(width), nn.Linear(width, width * expansion),
+                           nn.Linear(width * expansion, width)]) for _ in range(blocks))
+        self.out_norm = nn.LayerNorm(width)
+        self.output = nn.Linear(width, chunk)
+        self.te = te
+
+    def forward(self, x, t, cond):
+        h = self.input(torch.cat([x, cond, temb(t, self.te)], -1))
+        for norm, fc1, fc2 in self.blocks:
+            h = h + fc2(F.mish(fc1(norm(h))))
+        return self.output(F.mish(self.out_norm(h)))
+
+
 class ConvBlock(nn.Module):
     def __init__(self, cin, cout, k, g):
         super().__init__()
@@ -227,6 +248,8 @@ class Act(nn.Module):
 def build(name):
     if name == "diffusion-mlp-cpu":
         return Diffusion(Mlp(16 * ACT, 2 * OBS, [256, 256, 256], 64), 16 * ACT, 10), 2, 16, 256, True
+    if name == "diffusion-resmlp-cpu":
+        return Diffusion(ResMlp(16 * ACT, 2 * OBS, 256, 3, 4, 64), 16 * ACT, 10), 2, 16, 256, True
     if name == "diffusion-unet-paper":
         return Diffusion(Unet(ACT, 2 * OBS, [256, 512, 1024]), 16 * ACT, 16), 2, 16, 256, True
     if name == "act-cpu":

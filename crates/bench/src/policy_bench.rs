@@ -19,9 +19,11 @@ use demo_score_policy::train::{TrainRequest, Trainer};
 use demo_score_policy::Loaded;
 use serde::{Deserialize, Serialize};
 
-/// The networks measured: the `cpu` and `paper` presets of both policies.
-pub const NETWORKS: [&str; 4] = [
+/// The networks measured: the `cpu` and `paper` presets of both policies,
+/// and Diffusion Policy's `resmlp` (what the ALOHA benches train).
+pub const NETWORKS: [&str; 5] = [
     "diffusion-mlp-cpu",
+    "diffusion-resmlp-cpu",
     "diffusion-unet-paper",
     "act-cpu",
     "act-paper",
@@ -33,6 +35,7 @@ const DIMS: usize = 14;
 pub fn network(name: &str) -> Result<PolicyConfig, String> {
     let mut c = match name {
         "diffusion-mlp-cpu" => PolicyConfig::Diffusion(DiffusionConfig::cpu()),
+        "diffusion-resmlp-cpu" => PolicyConfig::Diffusion(DiffusionConfig::resmlp()),
         "diffusion-unet-paper" => PolicyConfig::Diffusion(DiffusionConfig::paper()),
         "act-cpu" => PolicyConfig::Act(ActConfig::cpu()),
         "act-paper" => PolicyConfig::Act(ActConfig::paper()),
@@ -76,6 +79,9 @@ pub struct Measurement {
     /// threads, GFLOP/s (ours only): the ceiling for this kind of work.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub matmul_peak_gflops: Option<f64>,
+    /// Where the timed steps' time went (ours only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phases: Option<demo_score_policy::train::StepPhases>,
 }
 
 fn max_of(a: Option<f64>, b: Option<f64>) -> Option<f64> {
@@ -90,6 +96,7 @@ fn max_of(a: Option<f64>, b: Option<f64>) -> Option<f64> {
 pub fn main_shape(name: &str) -> (i64, i64, i64) {
     match name {
         "diffusion-mlp-cpu" => (256, 256, 256),
+        "diffusion-resmlp-cpu" => (256, 256, 1024),
         // The U-Net's middle level: 1024 channels over 4 positions, 5-tap
         // convolutions as matmuls.
         "diffusion-unet-paper" => (256 * 4, 1024 * 5, 1024),
@@ -180,9 +187,10 @@ pub fn measure(
     for _ in 0..warmup {
         trainer.step();
     }
+    let mut phases = demo_score_policy::train::StepPhases::default();
     let t = Instant::now();
     for _ in 0..steps {
-        trainer.step();
+        trainer.step_timed(&mut phases);
     }
     let steps_per_s = steps as f64 / t.elapsed().as_secs_f64();
     let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
@@ -202,12 +210,31 @@ pub fn measure(
         steps_per_s,
         infer_ms_per_chunk: 1000.0 * t.elapsed().as_secs_f64() / infer.max(1) as f64,
         peak_rss_mb: peak_rss_mb(),
-        train_flops_per_step: None,
         matmul_peak_gflops: Some({
             let (m, k, n) = main_shape(name);
             matmul_peak_gflops(m, k, n)
         }),
+        phases: Some(phases),
+        train_flops_per_step: dense_flops(name, &trainer),
     })
+}
+
+/// The MLP denoisers' flops per training step, counted from their weights:
+/// each linear layer (`[out, in]`) costs 2·batch·in·out forward and twice
+/// that backward. `None` for the U-Net and ACT, whose weights are reused
+/// across positions (the reference's count covers them).
+fn dense_flops(name: &str, trainer: &Trainer) -> Option<f64> {
+    if !name.starts_with("diffusion-mlp") && !name.starts_with("diffusion-resmlp") {
+        return None;
+    }
+    let batch = network(name).ok()?.optim().batch as f64;
+    let per_sample: f64 = trainer
+        .parameter_shapes()
+        .iter()
+        .filter(|s| s.len() == 2)
+        .map(|s| (s[0] * s[1]) as f64)
+        .sum();
+    Some(6.0 * batch * per_sample)
 }
 
 /// One network: ours beside the PyTorch reference.
@@ -322,7 +349,10 @@ pub fn run(
             }
         }
         let ours = ours.ok_or_else(|| format!("{name}: no measurement"))?;
-        let flops = reference.as_ref().and_then(|r| r.train_flops_per_step);
+        let flops = reference
+            .as_ref()
+            .and_then(|r| r.train_flops_per_step)
+            .or(ours.train_flops_per_step);
         rows.push(Row {
             gflops: flops.map(|f| f * ours.steps_per_s / 1e9),
             reference_gflops: flops
@@ -370,12 +400,36 @@ pub fn format_report(rows: &[Row], threads: usize) -> String {
         ));
     }
     s.push_str(
+        "\nwhere a training step's time goes (ours, share of the timed steps' wall time)\n\n\
+         | network | ms/step | batch | forward + loss | backward | AdamW | EMA |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let Some(p) = &r.ours.phases else { continue };
+        let total = p.batch + p.forward + p.backward + p.optimizer + p.ema;
+        let pc = |x: f64| format!("{:.0}%", 100.0 * x / total.max(1e-12));
+        s.push_str(&format!(
+            "| {} | {:.1} | {} | {} | {} | {} | {} |\n",
+            r.network,
+            1000.0 * total / p.steps.max(1) as f64,
+            pc(p.batch),
+            pc(p.forward),
+            pc(p.backward),
+            pc(p.optimizer),
+            pc(p.ema),
+        ));
+    }
+    s.push_str(
         "\ntraining arithmetic (flops per step counted by PyTorch's FlopCounterMode on the twin network) beside LibTorch's matmul at the network's main shape\n\n\
          | network | GFLOP per step | GFLOP/s ours | GFLOP/s PyTorch | main matmul (M × K × N) | its GFLOP/s | ours, % of it |\n\
          |---|---|---|---|---|---|---|\n",
     );
     for r in rows {
-        let flops = r.reference.as_ref().and_then(|m| m.train_flops_per_step);
+        let flops = r
+            .reference
+            .as_ref()
+            .and_then(|m| m.train_flops_per_step)
+            .or(r.ours.train_flops_per_step);
         let peak = r.ours.matmul_peak_gflops;
         let (m, k, n) = main_shape(&r.network);
         let g = |v: Option<f64>| v.map(|v| format!("{v:.1}")).unwrap_or_else(|| "–".into());
@@ -408,7 +462,18 @@ mod tests {
         assert!(m.steps_per_s > 0.0 && m.infer_ms_per_chunk > 0.0);
         assert!(m.parameters > 10_000 && m.peak_rss_mb > 1.0);
         assert!(m.matmul_peak_gflops.is_some_and(|g| g > 0.0));
+        let p = m.phases.unwrap();
+        assert_eq!(p.steps, 2);
+        assert!(p.forward > 0.0 && p.backward > 0.0 && p.optimizer > 0.0);
+        // ACT reuses its weights across tokens: no count from the weights.
+        assert_eq!(m.train_flops_per_step, None);
         assert!(network("resnet").is_err());
+        // The MLP denoiser's count: 6 · batch · in · out over its four layers
+        // ([chunk + cond + temb] → 256 → 256 → 256 → chunk; 14-d, horizons 2 and 16).
+        let m = measure("diffusion-mlp-cpu", 1, 0, 1).unwrap();
+        let (chunk, cond, temb) = (16 * 14, 2 * 14, 64);
+        let macs = (chunk + cond + temb) * 256 + 256 * 256 * 2 + 256 * chunk;
+        assert_eq!(m.train_flops_per_step, Some(6.0 * 256.0 * macs as f64));
     }
 }
 

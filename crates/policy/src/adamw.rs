@@ -75,6 +75,12 @@ impl AdamW {
     /// denoiser, and no slower for the U-Net.)
     pub fn backward_step(&mut self, loss: &Tensor, lr: f64) {
         loss.backward();
+        self.step_accumulated(lr);
+    }
+
+    /// One update with the gradients accumulated in `.grad` (after
+    /// `backward`), then zero them.
+    pub fn step_accumulated(&mut self, lr: f64) {
         let grads: Vec<Tensor> = self.params.iter().map(Tensor::grad).collect();
         self.step(&grads, lr);
         for p in &mut self.params {

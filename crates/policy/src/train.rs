@@ -255,6 +255,23 @@ struct TrainState {
     sampler_state: u64,
 }
 
+/// Wall seconds per phase, summed over [`Trainer::step_timed`] steps.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepPhases {
+    /// Steps timed.
+    pub steps: usize,
+    /// Drawing the windows and copying them into tensors.
+    pub batch: f64,
+    /// The forward pass and the loss (noise and timesteps drawn).
+    pub forward: f64,
+    /// Backpropagation.
+    pub backward: f64,
+    /// AdamW's update (one fused pass per parameter on CPU) and zeroing the gradients.
+    pub optimizer: f64,
+    /// The EMA copy's update.
+    pub ema: f64,
+}
+
 /// One training run in memory: data windows, network, EMA, optimiser.
 /// [`train`] drives it with checkpoints; benchmarks time [`Trainer::step`].
 pub struct Trainer {
@@ -424,10 +441,29 @@ impl Trainer {
 
     /// One optimiser step on a fresh batch; returns the batch loss.
     pub fn step(&mut self) -> f64 {
+        self.step_with(None)
+    }
+
+    /// [`Trainer::step`], adding each phase's wall seconds to `phases`
+    /// (`bench policy`'s breakdown; the same arithmetic).
+    pub fn step_timed(&mut self, phases: &mut StepPhases) -> f64 {
+        self.step_with(Some(phases))
+    }
+
+    fn step_with(&mut self, mut phases: Option<&mut StepPhases>) -> f64 {
+        let mut clock = Instant::now();
+        let mut lap = |slot: fn(&mut StepPhases) -> &mut f64,
+                       phases: &mut Option<&mut StepPhases>| {
+            if let Some(p) = phases.as_deref_mut() {
+                *slot(p) += clock.elapsed().as_secs_f64();
+                clock = Instant::now();
+            }
+        };
         let optim = self.req.config.optim();
         let n = self.windows.index.len();
         let picks: Vec<usize> = (0..optim.batch).map(|_| self.rng.below(n)).collect();
         let (b, wts) = batch(&self.windows, &picks, &self.meta, self.device);
+        lap(|p| &mut p.batch, &mut phases);
         // ACT's dropout draws from LibTorch's global generator: seed it from
         // (seed, step), so a resumed run drops what this one would have, and
         // hold it through the forward pass.
@@ -440,8 +476,12 @@ impl Trainer {
         let per_sample = self.model.per_sample_loss(&b, &mut self.rng, true);
         drop(dropout_seeded);
         let loss = (per_sample * &wts).sum(Kind::Float) / wts.sum(Kind::Float);
+        lap(|p| &mut p.forward, &mut phases);
+        loss.backward();
+        lap(|p| &mut p.backward, &mut phases);
         self.opt
-            .backward_step(&loss, optim.lr_at(self.step, self.req.steps));
+            .step_accumulated(optim.lr_at(self.step, self.req.steps));
+        lap(|p| &mut p.optimizer, &mut phases);
         if let Some((_, power, max)) = &self.ema {
             // Diffusion Policy's EMA schedule: decay = 1 − (1 + step)^−power;
             // in place, ema ← ema + (1 − decay)·(θ − ema).
@@ -451,6 +491,10 @@ impl Trainer {
                     let _ = e.lerp_(p, 1.0 - decay);
                 }
             });
+        }
+        lap(|p| &mut p.ema, &mut phases);
+        if let Some(p) = phases {
+            p.steps += 1;
         }
         self.step += 1;
         loss.double_value(&[])
@@ -495,6 +539,16 @@ impl Trainer {
             )
             .map_err(|e| DataError::io(format!("writing {}", dir.join("config.json").display()), e))
         })
+    }
+
+    /// The shapes of the trainable tensors (a linear layer's weight is
+    /// `[out, in]`).
+    pub fn parameter_shapes(&self) -> Vec<Vec<i64>> {
+        self.vs
+            .trainable_variables()
+            .iter()
+            .map(|t| t.size())
+            .collect()
     }
 
     /// The network's trainable parameter count.
