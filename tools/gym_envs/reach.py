@@ -7,6 +7,10 @@ within 0.1 of the goal (`info["is_success"]`). `fail_at_step` raises inside
 ends the whole worker process there (a killed worker). `count_live` adds a
 `live` entry: how many Reach envs this process still holds, each kept in a
 reference cycle as robosuite's are (to test that a closed env is freed).
+`fault` ("segfault", "hang" or "leak") makes the worker crash, hang or grow by
+`leak_mb` at `fault_at_step`, for the seeds in `fault_seeds` (all if None);
+with `fault_once_dir`, only on the first try of each seed (a marker file
+there says it happened), so that a retry on a fresh worker plays through.
 """
 
 import weakref
@@ -15,12 +19,14 @@ import gymnasium as gym
 import numpy as np
 
 LIVE = weakref.WeakSet()
+LEAKED = []
 
 
 class Reach(gym.Env):
     metadata = {"render_fps": 10}
 
-    def __init__(self, max_steps=40, fail_at_step=None, exit_at_step=None, count_live=False):
+    def __init__(self, max_steps=40, fail_at_step=None, exit_at_step=None, count_live=False,
+                 fault=None, fault_at_step=2, fault_seeds=None, fault_once_dir=None, leak_mb=400):
         spaces = {
             "pos": gym.spaces.Box(-2.0, 2.0, (2,), np.float32),
             "goal": gym.spaces.Box(-2.0, 2.0, (2,), np.float32),
@@ -35,6 +41,9 @@ class Reach(gym.Env):
         self.max_steps = max_steps
         self.fail_at_step = fail_at_step
         self.exit_at_step = exit_at_step
+        self.fault, self.fault_at_step, self.fault_seeds = fault, fault_at_step, fault_seeds
+        self.fault_once_dir, self.leak_mb = fault_once_dir, leak_mb
+        self.seed_now = None
 
     def _obs(self):
         obs = {"pos": self.pos.copy(), "goal": self.goal.copy()}
@@ -44,13 +53,39 @@ class Reach(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        self.seed_now = seed
         self.pos = self.np_random.uniform(-1, 1, 2).astype(np.float32)
         self.goal = self.np_random.uniform(-1, 1, 2).astype(np.float32)
         self.t = 0
         return self._obs(), {}
 
+    def _fault(self):
+        if self.fault is None or self.t != self.fault_at_step:
+            return
+        if self.fault_seeds is not None and self.seed_now not in self.fault_seeds:
+            return
+        if self.fault_once_dir is not None:
+            import os
+
+            marker = os.path.join(self.fault_once_dir, f"seed{self.seed_now}")
+            if os.path.exists(marker):
+                return
+            open(marker, "w").close()
+        if self.fault == "segfault":
+            import ctypes
+
+            ctypes.string_at(0)
+        elif self.fault == "hang":
+            import time
+
+            while True:
+                time.sleep(1)
+        elif self.fault == "leak":
+            LEAKED.append(np.ones(self.leak_mb * 1024 * 256, np.float32))
+
     def step(self, action):
         self.t += 1
+        self._fault()
         if self.exit_at_step is not None and self.t >= self.exit_at_step:
             import os
 

@@ -113,7 +113,8 @@ pub fn run(
             "bench",
             inference,
             &|_, _| {},
-        )?;
+        )?
+        .dataset;
         let seconds = t.elapsed().as_secs_f64();
         let env_steps: usize = ds.episodes.iter().map(|e| e.len).sum();
         let successes = ds

@@ -296,12 +296,31 @@ fn roll_out_checkpoint(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let b = bar(episodes, what);
-    let ds = rollouts(&dir, task, episodes, seed, &label, &|d, _| {
+    let played = rollouts(&dir, task, episodes, seed, &label, &|d, _| {
         b.set_position(d as u64)
     })
     .map_err(CliError::bad_input)?;
     b.finish_and_clear();
-    Ok((label, ds))
+    // What interrupted an episode (its env worker crashed, hung or leaked):
+    // each retry, and the episodes lost after theirs.
+    for i in &played.incidents {
+        eprintln!(
+            "warning: episode {} (seed {}), try {}: {}; {}",
+            i.episode,
+            i.seed,
+            i.attempt,
+            i.cause,
+            if i.retried { "played again" } else { "lost" }
+        );
+    }
+    let lost = played.lost().len();
+    if lost > 0 {
+        eprintln!(
+            "warning: {lost} of {episodes} episodes lost after their retries; figures are over the {} played",
+            played.dataset.episodes.len()
+        );
+    }
+    Ok((label, played.dataset))
 }
 
 /// Hand `--env-config` to the Python bridge before any environment is made.

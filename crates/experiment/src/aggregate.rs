@@ -76,7 +76,16 @@ fn outcomes(run: &Path, r: &BenchRow) -> (Vec<bool>, bool) {
     let rec: Option<EvalRecord> =
         read_json(&run.join("eval").join(format!("{}.json", r.result.method))).ok();
     match rec {
-        Some(e) if e.outcomes.len() == r.result.success.episodes => (e.outcomes, true),
+        // Lost episodes (their env worker crashed, hung or leaked past its
+        // retries) are false in `outcomes` and outside `success`; they pair
+        // as failures, the same seed lost or not.
+        Some(e)
+            if e.outcomes.len()
+                == r.result.success.episodes
+                    + e.incidents.iter().filter(|i| !i.retried).count() =>
+        {
+            (e.outcomes, true)
+        }
         _ => {
             let s = &r.result.success;
             ((0..s.episodes).map(|i| i < s.successes).collect(), false)
@@ -275,6 +284,7 @@ mod tests {
             seconds: 1.0,
             interval: "90% Wilson score".into(),
             outcomes: outcomes.to_vec(),
+            incidents: Vec::new(),
         };
         crate::results::write_json(&run.join(format!("{method}.json")), &rec).unwrap();
         BenchRow {
@@ -288,6 +298,7 @@ mod tests {
                 rollouts_used: 0,
                 train_seconds: 1.0,
                 eval_seconds: 1.0,
+                episode_incidents: Vec::new(),
             },
         }
     }

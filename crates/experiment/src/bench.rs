@@ -791,6 +791,7 @@ mod tests {
             rollouts_used: 0,
             train_seconds: 1.0,
             eval_seconds: 1.0,
+            episode_incidents: Vec::new(),
         };
         for (mixture, seed, rate) in [("even", 0, 3), ("few-unreliable", 1, 7)] {
             let dir = root.path().join(mixture).join(format!("seed{seed}"));
@@ -858,6 +859,7 @@ mod tests {
             rollouts_used: 0,
             train_seconds: 1.0,
             eval_seconds: 1.0,
+            episode_incidents: Vec::new(),
         };
         let record = |config: PipelineConfig, methods: &[Method]| crate::pipeline::RunRecord {
             schema: crate::pipeline::RUN_RECORD_SCHEMA,

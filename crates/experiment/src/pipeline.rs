@@ -64,6 +64,37 @@ pub struct EvalRecord {
     /// written before it was kept.
     #[serde(default)]
     pub outcomes: Vec<bool>,
+    /// Episodes whose env worker crashed, hung or leaked: each retry with
+    /// its cause, and those lost after their retries (false in `outcomes`,
+    /// left out of `success`, whose `episodes` are those played).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub incidents: Vec<demo_score_sim::runner::Incident>,
+}
+
+/// ", over N of M episodes (K lost: …)" when episodes were lost.
+fn lost_note(played: &demo_score_sim::runner::Played, asked: usize) -> String {
+    let lost = played.lost();
+    if lost.is_empty() {
+        return String::new();
+    }
+    format!(
+        " — over {} of {asked} episodes: {} lost after their retries (their env's worker crashed, hung or leaked)",
+        played.dataset.episodes.len(),
+        lost.len()
+    )
+}
+
+fn log_incidents(log: &dyn Fn(&str), played: &demo_score_sim::runner::Played) {
+    for i in &played.incidents {
+        log(&format!(
+            "episode {} (seed {}), try {}: {}; {}",
+            i.episode,
+            i.seed,
+            i.attempt,
+            i.cause,
+            if i.retried { "played again" } else { "lost" }
+        ));
+    }
 }
 
 /// Rollout success of one base checkpoint.
@@ -510,7 +541,7 @@ impl Ctx<'_> {
 
     fn roll_out(&mut self, step: usize, episodes: usize, seed: u64, out: &Path) -> Result<()> {
         let dir = checkpoint_path(&self.path("base"), Some(step)).map_err(Error::runtime)?;
-        let ds = rollouts(
+        let played = rollouts(
             &dir,
             &self.cfg().task,
             episodes,
@@ -519,18 +550,31 @@ impl Ctx<'_> {
             &|_, _| {},
         )
         .map_err(Error::runtime)?;
+        let ds = &played.dataset;
         let ok = ds
             .episodes
             .iter()
             .filter(|e| e.success == Some(1.0))
             .count();
         (self.log)(&format!(
-            "rollouts of step {step}: {ok}/{} succeeded",
-            ds.episodes.len()
+            "rollouts of step {step}: {ok}/{} succeeded{}",
+            ds.episodes.len(),
+            lost_note(&played, episodes)
         ));
+        log_incidents(self.log, &played);
+        // Beside the rollouts, when any: what interrupted which episode.
+        let sidecar = out.with_file_name(format!(
+            "{}.incidents.json",
+            out.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        ));
+        if !played.incidents.is_empty() {
+            write_json(&sidecar, &played.incidents)?;
+        }
         // Not cached: the stages after this one read the rollouts back from
         // disk, so their scores.json names the folders (as on a resumed run).
-        data::write_new(&ds, Format::LeRobot, out)?;
+        data::write_new(ds, Format::LeRobot, out)?;
         Ok(())
     }
 
@@ -921,22 +965,33 @@ impl Ctx<'_> {
                     seconds: 0.0,
                     interval: "90% Wilson score".into(),
                     outcomes: vec![false; episodes],
+                    incidents: Vec::new(),
                 },
             );
         }
         let dir = checkpoint_path(&run, None).map_err(Error::runtime)?;
-        let ds = rollouts(&dir, &self.cfg().task, episodes, seed, "eval", &|_, _| {})
+        let played = rollouts(&dir, &self.cfg().task, episodes, seed, "eval", &|_, _| {})
             .map_err(Error::runtime)?;
-        let outcomes: Vec<bool> = ds.episodes.iter().map(|e| e.success == Some(1.0)).collect();
+        log_incidents(self.log, &played);
+        let ds = &played.dataset;
+        // Aligned with the evaluation seeds (a lost episode: false, and
+        // left out of the rate, which is over the episodes played).
+        let mut outcomes = vec![false; episodes];
+        for e in &ds.episodes {
+            if let Some(o) = outcomes.get_mut(e.source_index as usize) {
+                *o = e.success == Some(1.0);
+            }
+        }
         let ok = outcomes.iter().filter(|&&o| o).count();
         let r = wilson90(ok, ds.episodes.len());
         // Kept for the report's view of the final policy's states.
-        data::write_new(&ds, Format::LeRobot, &self.path(&format!("eval/{m}")))?;
+        data::write_new(ds, Format::LeRobot, &self.path(&format!("eval/{m}")))?;
         (self.log)(&format!(
-            "{m}: success {:.1}% [{:.1}, {:.1}]",
+            "{m}: success {:.1}% [{:.1}, {:.1}]{}",
             100.0 * r.rate,
             100.0 * r.ci90_low,
-            100.0 * r.ci90_high
+            100.0 * r.ci90_high,
+            lost_note(&played, episodes)
         ));
         write_json(
             &self.path(&format!("eval/{m}.json")),
@@ -946,6 +1001,7 @@ impl Ctx<'_> {
                 seconds: t.elapsed().as_secs_f64(),
                 interval: "90% Wilson score".into(),
                 outcomes,
+                incidents: played.incidents.clone(),
             },
         )
     }
@@ -965,6 +1021,7 @@ impl Ctx<'_> {
                 rollouts_used: train.rollouts_used,
                 train_seconds: train.seconds,
                 eval_seconds: eval.seconds,
+                episode_incidents: eval.incidents,
             });
         }
         Ok(out)
@@ -1344,6 +1401,7 @@ mod tests {
             rollouts_used: 0,
             train_seconds: 1.0,
             eval_seconds: 1.0,
+            episode_incidents: Vec::new(),
         }
     }
 

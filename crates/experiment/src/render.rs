@@ -424,6 +424,7 @@ mod tests {
                 rollouts_used: 0,
                 train_seconds: 1.0,
                 eval_seconds: 1.0,
+                episode_incidents: Vec::new(),
             },
         };
         let rows = vec![

@@ -30,6 +30,11 @@ pub struct MethodResult {
     pub train_seconds: f64,
     /// Evaluation wall time.
     pub eval_seconds: f64,
+    /// Evaluation episodes whose env worker crashed, hung or leaked: every
+    /// retry with its cause, and the episodes lost after theirs (`success`
+    /// is over the episodes played).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub episode_incidents: Vec<demo_score_sim::runner::Incident>,
 }
 
 /// A run folder's `results.json`.
@@ -191,6 +196,7 @@ mod tests {
             rollouts_used: 3,
             train_seconds: 1.25,
             eval_seconds: 0.5,
+            episode_incidents: Vec::new(),
         }
     }
 

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use demo_score_data::Dataset;
-use demo_score_sim::runner::{self, EpisodePlan};
+use demo_score_sim::runner::{self, EpisodePlan, Played};
 use serde::{Deserialize, Serialize};
 
 use demo_score_policy::{Actor, BatchActor, Loaded};
@@ -95,6 +95,8 @@ pub const MAX_BATCH: usize = 64;
 /// Roll out the checkpoint in `dir` on `task` for `episodes` episodes with
 /// seeds `seed..seed+episodes`, in parallel (one LibTorch thread per worker),
 /// each worker stepping a batch of episodes with one network call per step.
+/// An episode whose env worker crashed, hung or leaked is played again (up
+/// to the env's retries) and else lost: [`Played::incidents`] says which.
 pub fn rollouts(
     dir: &Path,
     task: &str,
@@ -102,7 +104,7 @@ pub fn rollouts(
     seed: u64,
     checkpoint_label: &str,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Dataset, String> {
+) -> Result<Played, String> {
     rollouts_with(
         dir,
         task,
@@ -133,7 +135,7 @@ pub fn rollouts_with(
     checkpoint_label: &str,
     inference: Inference,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Dataset, String> {
+) -> Result<Played, String> {
     let env = demo_score_sim::try_make_env(task)?;
     let spec = env.spec();
     let probe = Loaded::load(dir)?;
@@ -170,9 +172,9 @@ pub fn rollouts_with(
                 }),
             )
         };
-        let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress)?;
-        label(&mut ds, task, checkpoint_label);
-        return Ok(ds);
+        let mut played = runner::run(runner::features(&spec), spec.fps, &plans, &make, progress)?;
+        label(&mut played.dataset, task, checkpoint_label);
+        return Ok(played);
     }
     let workers = runner::workers().max(1);
     let batch = episodes.div_ceil(workers).clamp(1, MAX_BATCH);
@@ -189,7 +191,7 @@ pub fn rollouts_with(
             features: idx.clone(),
         })
     };
-    let mut ds = runner::run_batched(
+    let mut played = runner::run_batched(
         runner::features(&spec),
         spec.fps,
         &plans,
@@ -198,8 +200,8 @@ pub fn rollouts_with(
         &make_policy,
         progress,
     )?;
-    label(&mut ds, task, checkpoint_label);
-    Ok(ds)
+    label(&mut played.dataset, task, checkpoint_label);
+    Ok(played)
 }
 
 fn label(ds: &mut Dataset, task: &str, checkpoint_label: &str) {

@@ -124,7 +124,8 @@ pub fn collect(
             let done_before = out.episodes.len() + kept.len();
             let ds = runner::run(features.clone(), spec.fps, &plans, &make, &|d, _| {
                 progress(done_before + d, total)
-            })?;
+            })?
+            .complete()?;
             kept.extend(ds.episodes.into_iter().filter(|e| e.success == Some(1.0)));
             if attempts > 20 * count + 100 {
                 return Err(format!(
@@ -341,7 +342,8 @@ pub fn stand_in_rollouts(
             crate::make_script(task, name, noise).expect("strategy from the mixture"),
         )
     };
-    let mut ds = runner::run(runner::features(&spec), spec.fps, &plans, &make, &|_, _| {})?;
+    let mut ds =
+        runner::run(runner::features(&spec), spec.fps, &plans, &make, &|_, _| {})?.complete()?;
     for ep in &mut ds.episodes {
         ep.checkpoint = Some(checkpoint.to_string());
         ep.task = Some(task.to_string());

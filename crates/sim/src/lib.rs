@@ -98,6 +98,17 @@ pub trait Env: Send {
     fn failure(&self) -> Option<String> {
         None
     }
+    /// Was the failure its host's (a worker that crashed, hung past its
+    /// deadline or passed its memory cap), so that the same seed may play
+    /// through on a fresh one? The runner then plays the episode again.
+    fn failure_is_transient(&self) -> bool {
+        false
+    }
+    /// How many times the runner plays an episode again after a transient
+    /// failure (the built-in tasks have none).
+    fn retries(&self) -> usize {
+        0
+    }
 }
 
 /// Anything that chooses actions: a scripted strategy or a learned policy.

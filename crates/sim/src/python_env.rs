@@ -73,6 +73,64 @@ struct Worker {
     /// The core it is pinned to (its driving thread is pinned there while it
     /// holds environments).
     core: Option<usize>,
+    /// Its `/proc/PID/statm`, kept open: one `pread` per request reads its
+    /// resident memory (about a microsecond).
+    statm: Option<std::fs::File>,
+}
+
+/// What a worker may take: the deadline of one request and its memory cap
+/// (from the env's [`EnvConfig`]).
+#[derive(Debug, Clone, Copy)]
+struct Limits {
+    deadline: std::time::Duration,
+    memory_cap_kb: u64,
+}
+
+impl Limits {
+    fn of(config: &EnvConfig) -> Limits {
+        Limits {
+            deadline: std::time::Duration::from_secs_f64(
+                config.step_timeout_s.unwrap_or(STEP_TIMEOUT_S),
+            ),
+            memory_cap_kb: (config.memory_cap_mb.unwrap_or(MEMORY_CAP_MB) * 1024.0) as u64,
+        }
+    }
+}
+
+/// Resident memory in kB from an open `/proc/PID/statm`, if readable.
+fn resident_kb(statm: &std::fs::File) -> Option<u64> {
+    use std::os::unix::fs::FileExt;
+    let mut buf = [0u8; 128];
+    let n = statm.read_at(&mut buf, 0).ok()?;
+    let text = std::str::from_utf8(&buf[..n]).ok()?;
+    let pages: u64 = text.split_whitespace().nth(1)?.parse().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
+    Some(pages * page.max(1) as u64 / 1024)
+}
+
+/// Wait until `fd` has data to read, at most `deadline`; false on timeout.
+fn readable_within(fd: std::os::fd::RawFd, deadline: std::time::Duration) -> bool {
+    let until = std::time::Instant::now() + deadline;
+    loop {
+        let left = until.saturating_duration_since(std::time::Instant::now());
+        let mut p = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = left.as_millis().min(i32::MAX as u128) as i32;
+        // SAFETY: one valid pollfd for the duration of the call.
+        let n = unsafe { libc::poll(&mut p, 1, ms) };
+        if n > 0 {
+            // Data, or the other end closed (read_exact then reports it).
+            return true;
+        }
+        if n == 0 || left.is_zero() {
+            return false;
+        }
+        // EINTR: poll again for what is left.
+    }
 }
 
 /// Pinning a worker and its driving thread to one core. Measured with
@@ -183,7 +241,9 @@ impl Worker {
         if let Some(c) = core {
             affinity::pin_process(child.id(), c);
         }
+        let statm = std::fs::File::open(format!("/proc/{}/statm", child.id())).ok();
         Ok(Worker {
+            statm,
             child,
             stdin,
             stdout,
@@ -192,8 +252,44 @@ impl Worker {
         })
     }
 
-    /// Send one request and read its reply: (tag, body), or the worker's error.
-    fn call(&mut self, request: &[u8]) -> Result<(u8, Vec<u8>), String> {
+    /// Kill the worker for `why` (it is then dead; its environments fail).
+    fn kill(&mut self, why: String) -> String {
+        self.dead = true;
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        why
+    }
+
+    /// Send one request and read its reply, (tag, body), or the worker's
+    /// error, under `limits`: a reply later than the deadline, or a worker
+    /// grown past the memory cap, kills the worker.
+    fn call_limited(&mut self, request: &[u8], limits: Limits) -> Result<(u8, Vec<u8>), String> {
+        use std::os::fd::AsRawFd;
+        self.send(request)?;
+        if self.stdout.buffer().is_empty()
+            && !readable_within(self.stdout.get_ref().as_raw_fd(), limits.deadline)
+        {
+            return Err(self.kill(format!(
+                "the Python worker did not answer within {:.0} s (step_timeout_s): taken for hung and killed",
+                limits.deadline.as_secs_f64()
+            )));
+        }
+        let reply = self.receive();
+        // After every request, so that the episode that grew it is the one
+        // retried (and the next env on this thread gets a fresh worker).
+        if let Some(kb) = self.statm.as_ref().and_then(resident_kb) {
+            if kb > limits.memory_cap_kb {
+                return Err(self.kill(format!(
+                    "the Python worker grew to {} MB, past the memory cap of {} MB (memory_cap_mb): killed",
+                    kb / 1024,
+                    limits.memory_cap_kb / 1024
+                )));
+            }
+        }
+        reply
+    }
+
+    fn send(&mut self, request: &[u8]) -> Result<(), String> {
         // One write per frame: one system call per request.
         let mut frame = Vec::with_capacity(4 + request.len());
         frame.extend_from_slice(&(request.len() as u32).to_le_bytes());
@@ -201,7 +297,10 @@ impl Worker {
         self.stdin
             .write_all(&frame)
             .and_then(|_| self.stdin.flush())
-            .map_err(|e| self.died(e))?;
+            .map_err(|e| self.died(e))
+    }
+
+    fn receive(&mut self) -> Result<(u8, Vec<u8>), String> {
         let mut head = [0u8; 4];
         self.stdout
             .read_exact(&mut head)
@@ -276,6 +375,10 @@ pub struct PyEnv {
     id: u32,
     spec: EnvSpec,
     failure: Option<String>,
+    /// The failure was the worker's (it crashed, hung or leaked), not the env's.
+    transient: bool,
+    limits: Limits,
+    retries: usize,
     zeros: Observation,
 }
 
@@ -318,7 +421,27 @@ pub struct EnvConfig {
     /// Keyword arguments of the env's constructor (`gym.make` or the factory).
     #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
     pub kwargs: serde_json::Map<String, serde_json::Value>,
+    /// Seconds a worker may take to answer one request (a reset or a step)
+    /// before it is taken for hung and killed (default 120).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub step_timeout_s: Option<f64>,
+    /// Resident memory, in MB, past which a worker is taken for leaking and
+    /// killed (default 8192; checked after every request).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory_cap_mb: Option<f64>,
+    /// How many times an episode whose worker crashed, hung or passed the
+    /// memory cap is played again, with the same seed, on a fresh worker
+    /// (default 2); then it is recorded as lost and the run goes on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub episode_retries: Option<usize>,
 }
+
+/// [`EnvConfig::step_timeout_s`]'s default.
+pub const STEP_TIMEOUT_S: f64 = 120.0;
+/// [`EnvConfig::memory_cap_mb`]'s default.
+pub const MEMORY_CAP_MB: f64 = 8192.0;
+/// [`EnvConfig::episode_retries`]'s default.
+pub const EPISODE_RETRIES: usize = 2;
 
 impl EnvConfig {
     /// Check the fields against each other.
@@ -337,6 +460,16 @@ impl EnvConfig {
         if let Some(r) = self.success_reward {
             if !r.is_finite() {
                 return Err(format!("success_reward must be finite, got {r}"));
+            }
+        }
+        for (name, v) in [
+            ("step_timeout_s", self.step_timeout_s),
+            ("memory_cap_mb", self.memory_cap_mb),
+        ] {
+            if let Some(v) = v {
+                if !(v > 0.0 && v.is_finite()) {
+                    return Err(format!("{name} must be positive, got {v}"));
+                }
             }
         }
         Ok(())
@@ -398,7 +531,7 @@ impl PyEnv {
         let (tag, body) = worker
             .lock()
             .map_err(|_| "the worker's lock is poisoned".to_string())?
-            .call(&frame)
+            .call_limited(&frame, Limits::of(&config))
             .map_err(|e| format!("making {task}: {e}"))?;
         if tag != b'K' {
             return Err(format!("making {task}: unexpected reply {:?}", tag as char));
@@ -428,6 +561,9 @@ impl PyEnv {
             id: s.env_id,
             spec,
             failure: None,
+            transient: false,
+            limits: Limits::of(&config),
+            retries: config.episode_retries.unwrap_or(EPISODE_RETRIES),
             zeros,
         })
     }
@@ -454,13 +590,20 @@ impl PyEnv {
         if self.failure.is_some() {
             return None;
         }
-        let reply = match self.worker.lock() {
-            Ok(mut w) => w.call(frame),
-            Err(_) => Err("the worker's lock is poisoned".into()),
+        let (reply, dead) = match self.worker.lock() {
+            Ok(mut w) => {
+                let r = w.call_limited(frame, self.limits);
+                (r, w.dead)
+            }
+            Err(_) => (Err("the worker's lock is poisoned".into()), false),
         };
         match reply {
             Ok(r) => Some(r),
             Err(e) => {
+                // A dead worker (crashed, or killed as hung or leaking) may
+                // play the same seed through on a fresh one; an exception
+                // the env raised would raise again.
+                self.transient = dead;
                 self.failure = Some(e);
                 None
             }
@@ -475,7 +618,7 @@ impl Drop for PyEnv {
         frame.extend_from_slice(&self.id.to_le_bytes());
         if let Ok(mut w) = self.worker.lock() {
             if !w.dead {
-                let _ = w.call(&frame);
+                let _ = w.call_limited(&frame, self.limits);
             }
         }
         if self.pinned == Some(std::thread::current().id()) {
@@ -529,6 +672,14 @@ impl Env for PyEnv {
 
     fn failure(&self) -> Option<String> {
         self.failure.clone()
+    }
+
+    fn failure_is_transient(&self) -> bool {
+        self.failure.is_some() && self.transient
+    }
+
+    fn retries(&self) -> usize {
+        self.retries
     }
 }
 

@@ -113,10 +113,88 @@ pub type MakeEnv<'a> = dyn Fn(&EpisodePlan) -> Box<dyn Env> + Sync + 'a;
 /// Builds a batch policy for `slots` episodes (the plans of one batch).
 pub type MakeBatchPolicy<'a> = dyn Fn(&[EpisodePlan]) -> Box<dyn BatchPolicy> + Sync + 'a;
 
+/// An episode a transient failure interrupted (its env's worker crashed,
+/// hung or passed its memory cap): played again with the same seed on a
+/// fresh worker, or, once the env's retries ran out, lost.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Incident {
+    /// The episode (its index in the plans).
+    pub episode: usize,
+    /// Its reset seed.
+    pub seed: u64,
+    /// Which try failed (1: the first).
+    pub attempt: usize,
+    /// What happened.
+    pub cause: String,
+    /// Played again after it (false: the episode is lost).
+    pub retried: bool,
+}
+
+/// The episodes played, and what interrupted some of them.
+#[derive(Debug, Clone)]
+pub struct Played {
+    /// The finished episodes, in plan order; `source_index` is each one's
+    /// plan index (a lost episode leaves a gap).
+    pub dataset: Dataset,
+    /// Every transient failure, retried or not, in plan order.
+    pub incidents: Vec<Incident>,
+}
+
+impl Played {
+    /// Plan indices of the episodes lost after their retries.
+    pub fn lost(&self) -> Vec<usize> {
+        self.incidents
+            .iter()
+            .filter(|i| !i.retried)
+            .map(|i| i.episode)
+            .collect()
+    }
+
+    /// The dataset, refusing lost episodes (collecting demos: every planned
+    /// episode or nothing).
+    pub fn complete(self) -> Result<Dataset, String> {
+        let lost: Vec<String> = self
+            .incidents
+            .iter()
+            .filter(|i| !i.retried)
+            .map(|i| format!("episode {} (seed {}): {}", i.episode, i.seed, i.cause))
+            .collect();
+        if lost.is_empty() {
+            Ok(self.dataset)
+        } else {
+            Err(format!(
+                "{} episode(s) lost after their retries:\n{}",
+                lost.len(),
+                lost.join("\n")
+            ))
+        }
+    }
+}
+
+/// What one batch (or one episode's tries) left.
+struct Part {
+    /// (plan index, episode) of those played through.
+    finished: Vec<(usize, Episode)>,
+    incidents: Vec<Incident>,
+    /// The env's own failures (exceptions), each naming its episode.
+    failures: Vec<String>,
+}
+
+/// How one try of an episode ended.
+enum Try {
+    Finished(Box<Episode>),
+    /// A transient failure; the env's retries.
+    Transient(String, usize),
+    /// The env's own failure (an exception): the run fails, naming it.
+    Failed(String),
+}
+
 /// Run `plans` in batches of `batch` episodes stepped in lockstep, the
 /// batches in parallel across cores: each step of a batch is one
 /// [`BatchPolicy::act`] for its unfinished episodes. Records the same
 /// columns as [`run`]; `progress(done, total)` is called as batches finish.
+/// Episodes a transient failure interrupted are played again, as a batch of
+/// their own, up to their env's retries.
 pub fn run_batched(
     task_features: Vec<FeatureSpec>,
     fps: f64,
@@ -125,121 +203,223 @@ pub fn run_batched(
     make_env: &MakeEnv,
     make_policy: &MakeBatchPolicy,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Dataset, String> {
+) -> Result<Played, String> {
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let batches: Vec<(Vec<Episode>, Vec<String>)> = plans
+    let indices: Vec<usize> = (0..plans.len()).collect();
+    let batches: Vec<Part> = indices
         .par_chunks(batch.max(1))
-        .enumerate()
-        .map(|(k, group)| {
-            let mut envs: Vec<Box<dyn Env>> = group.iter().map(make_env).collect();
-            let mut policy = make_policy(group);
-            let spec = envs.first().map(|e| e.spec());
-            let Some(spec) = spec else {
-                return (Vec::new(), Vec::new());
-            };
-            let start = k * batch.max(1);
+        .map(|group| {
+            let mut finished = Vec::new();
+            let mut incidents = Vec::new();
             let mut failures = Vec::new();
-            let mut obs: Vec<crate::Observation> = Vec::with_capacity(group.len());
-            for (i, (env, plan)) in envs.iter_mut().zip(group).enumerate() {
-                obs.push(env.reset(plan.seed));
-                policy.reset(i, plan.seed);
-            }
-            let mut recs: Vec<Recorder> = group.iter().map(|_| Recorder::new(&spec)).collect();
-            let mut active: Vec<usize> = Vec::with_capacity(group.len());
-            for (i, env) in envs.iter().enumerate() {
-                match env.failure() {
-                    Some(f) => failures.push(failed_episode(&spec, start + i, group[i].seed, &f)),
-                    None => active.push(i),
-                }
-            }
-            let mut actions = vec![vec![0f32; spec.action_dims]; group.len()];
-            for _ in 0..spec.max_steps {
-                if active.is_empty() {
-                    break;
-                }
-                let views: Vec<&crate::Observation> = active.iter().map(|&i| &obs[i]).collect();
-                policy.act(&active, &views, &mut actions[..active.len()]);
-                let mut still = Vec::with_capacity(active.len());
-                for (j, &i) in active.iter().enumerate() {
-                    let step = envs[i].step(&actions[j]);
-                    if let Some(f) = envs[i].failure() {
-                        failures.push(failed_episode(&spec, start + i, group[i].seed, &f));
-                        continue;
+            let mut pending: Vec<usize> = group.to_vec();
+            let mut attempt = 1;
+            while !pending.is_empty() {
+                let tries = play_batch(plans, &pending, make_env, make_policy);
+                let mut again = Vec::new();
+                for (i, t) in pending.iter().copied().zip(tries) {
+                    match t {
+                        Try::Finished(ep) => finished.push((i, *ep)),
+                        Try::Failed(why) => failures.push(why),
+                        Try::Transient(cause, retries) => {
+                            let retried = attempt <= retries;
+                            incidents.push(Incident {
+                                episode: i,
+                                seed: plans[i].seed,
+                                attempt,
+                                cause,
+                                retried,
+                            });
+                            if retried {
+                                again.push(i);
+                            }
+                        }
                     }
-                    recs[i].record(&obs[i], &actions[j], &step);
-                    if !step.done {
-                        still.push(i);
-                    }
-                    obs[i] = step.observation;
                 }
-                active = still;
+                pending = again;
+                attempt += 1;
             }
-            let episodes: Vec<Episode> = recs
-                .into_iter()
-                .zip(group)
-                .map(|(r, plan)| {
-                    let mut ep = r.finish(&spec);
-                    ep.strategy = plan.strategy.clone();
-                    ep
-                })
-                .collect();
             progress(
-                done.fetch_add(episodes.len(), std::sync::atomic::Ordering::Relaxed)
-                    + episodes.len(),
+                done.fetch_add(group.len(), std::sync::atomic::Ordering::Relaxed) + group.len(),
                 plans.len(),
             );
-            (episodes, failures)
+            Part {
+                finished,
+                incidents,
+                failures,
+            }
         })
         .collect();
-    let failures: Vec<String> = batches.iter().flat_map(|b| b.1.clone()).collect();
-    if !failures.is_empty() {
-        return Err(failures_message(plans.len(), &failures));
+    collect_played(task_features, fps, plans.len(), batches)
+}
+
+/// One try of the episodes `which` (plan indices) as one lockstep batch.
+fn play_batch(
+    plans: &[EpisodePlan],
+    which: &[usize],
+    make_env: &MakeEnv,
+    make_policy: &MakeBatchPolicy,
+) -> Vec<Try> {
+    let group: Vec<EpisodePlan> = which
+        .iter()
+        .map(|&i| EpisodePlan {
+            seed: plans[i].seed,
+            strategy: plans[i].strategy.clone(),
+        })
+        .collect();
+    let mut envs: Vec<Box<dyn Env>> = group.iter().map(make_env).collect();
+    let mut policy = make_policy(&group);
+    let Some(spec) = envs.first().map(|e| e.spec()) else {
+        return Vec::new();
+    };
+    let mut obs: Vec<crate::Observation> = Vec::with_capacity(group.len());
+    for (i, (env, plan)) in envs.iter_mut().zip(&group).enumerate() {
+        obs.push(env.reset(plan.seed));
+        policy.reset(i, plan.seed);
     }
+    let mut recs: Vec<Recorder> = group.iter().map(|_| Recorder::new(&spec)).collect();
+    let mut ended: Vec<Option<Try>> = (0..group.len()).map(|_| None).collect();
+    let failed = |env: &dyn Env, i: usize| -> Option<Try> {
+        let f = env.failure()?;
+        Some(if env.failure_is_transient() {
+            Try::Transient(f, env.retries())
+        } else {
+            Try::Failed(failed_episode(&spec, which[i], group[i].seed, &f))
+        })
+    };
+    let mut active: Vec<usize> = Vec::with_capacity(group.len());
+    for (i, env) in envs.iter().enumerate() {
+        match failed(env.as_ref(), i) {
+            Some(t) => ended[i] = Some(t),
+            None => active.push(i),
+        }
+    }
+    let mut actions = vec![vec![0f32; spec.action_dims]; group.len()];
+    for _ in 0..spec.max_steps {
+        if active.is_empty() {
+            break;
+        }
+        let views: Vec<&crate::Observation> = active.iter().map(|&i| &obs[i]).collect();
+        policy.act(&active, &views, &mut actions[..active.len()]);
+        let mut still = Vec::with_capacity(active.len());
+        for (j, &i) in active.iter().enumerate() {
+            let step = envs[i].step(&actions[j]);
+            if let Some(t) = failed(envs[i].as_ref(), i) {
+                ended[i] = Some(t);
+                continue;
+            }
+            recs[i].record(&obs[i], &actions[j], &step);
+            if !step.done {
+                still.push(i);
+            }
+            obs[i] = step.observation;
+        }
+        active = still;
+    }
+    recs.into_iter()
+        .zip(ended)
+        .zip(&group)
+        .map(|((r, end), plan)| match end {
+            Some(t) => t,
+            None => {
+                let mut ep = r.finish(&spec);
+                ep.strategy = plan.strategy.clone();
+                Try::Finished(Box::new(ep))
+            }
+        })
+        .collect()
+}
+
+/// The batches' (or episodes') results as one [`Played`]; an env's own
+/// failure anywhere fails the run, naming every one.
+fn collect_played(
+    task_features: Vec<FeatureSpec>,
+    fps: f64,
+    total: usize,
+    parts: Vec<Part>,
+) -> Result<Played, String> {
+    let failures: Vec<String> = parts.iter().flat_map(|p| p.failures.clone()).collect();
+    if !failures.is_empty() {
+        return Err(failures_message(total, &failures));
+    }
+    let mut finished: Vec<(usize, Episode)> = Vec::new();
+    let mut incidents: Vec<Incident> = Vec::new();
+    for p in parts {
+        finished.extend(p.finished);
+        incidents.extend(p.incidents);
+    }
+    finished.sort_by_key(|(i, _)| *i);
+    incidents.sort_by_key(|i| (i.episode, i.attempt));
     let mut ds = Dataset::new(Format::LeRobot, task_features);
     ds.fps = Some(fps);
-    ds.episodes = batches.into_iter().flat_map(|b| b.0).collect();
-    for (i, ep) in ds.episodes.iter_mut().enumerate() {
-        ep.source_index = i as i64;
-    }
-    Ok(ds)
+    ds.episodes = finished
+        .into_iter()
+        .map(|(i, mut ep)| {
+            ep.source_index = i as i64;
+            ep
+        })
+        .collect();
+    Ok(Played {
+        dataset: ds,
+        incidents,
+    })
 }
 
 /// Run `plans` in parallel; `make` builds an environment and a policy for each
-/// plan. `progress(done, total)` is called as episodes finish.
+/// plan. `progress(done, total)` is called as episodes finish. An episode a
+/// transient failure interrupted is played again, up to its env's retries.
 pub fn run(
     task_features: Vec<FeatureSpec>,
     fps: f64,
     plans: &[EpisodePlan],
     make: &MakeEpisode,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Dataset, String> {
+) -> Result<Played, String> {
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let played: Vec<(Episode, Option<String>)> = plans
+    let parts: Vec<Part> = plans
         .par_iter()
         .enumerate()
         .map(|(i, plan)| {
-            let (mut env, mut policy) = make(plan);
-            let mut ep = rollout(env.as_mut(), policy.as_mut(), plan.seed);
-            ep.source_index = i as i64;
-            ep.strategy = plan.strategy.clone();
+            let mut incidents = Vec::new();
+            let mut attempt = 1;
+            let result = loop {
+                let (mut env, mut policy) = make(plan);
+                let mut ep = rollout(env.as_mut(), policy.as_mut(), plan.seed);
+                ep.strategy = plan.strategy.clone();
+                let Some(f) = env.failure() else {
+                    break (vec![(i, ep)], Vec::new());
+                };
+                if !env.failure_is_transient() {
+                    break (
+                        Vec::new(),
+                        vec![failed_episode(&env.spec(), i, plan.seed, &f)],
+                    );
+                }
+                let retried = attempt <= env.retries();
+                incidents.push(Incident {
+                    episode: i,
+                    seed: plan.seed,
+                    attempt,
+                    cause: f,
+                    retried,
+                });
+                if !retried {
+                    break (Vec::new(), Vec::new());
+                }
+                attempt += 1;
+            };
             progress(
                 done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
                 plans.len(),
             );
-            let failure = env
-                .failure()
-                .map(|f| failed_episode(&env.spec(), i, plan.seed, &f));
-            (ep, failure)
+            Part {
+                finished: result.0,
+                incidents,
+                failures: result.1,
+            }
         })
         .collect();
-    let failures: Vec<String> = played.iter().filter_map(|p| p.1.clone()).collect();
-    if !failures.is_empty() {
-        return Err(failures_message(plans.len(), &failures));
-    }
-    let mut ds = Dataset::new(Format::LeRobot, task_features);
-    ds.fps = Some(fps);
-    ds.episodes = played.into_iter().map(|p| p.0).collect();
-    Ok(ds)
+    collect_played(task_features, fps, plans.len(), parts)
 }
 
 fn failed_episode(spec: &crate::EnvSpec, episode: usize, seed: u64, why: &str) -> String {

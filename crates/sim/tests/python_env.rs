@@ -38,6 +38,10 @@ fn plans(n: u64) -> Vec<EpisodePlan> {
 }
 
 fn run(task: &str, n: u64) -> Result<demo_score_data::Dataset, String> {
+    played(task, n).map(|p| p.dataset)
+}
+
+fn played(task: &str, n: u64) -> Result<runner::Played, String> {
     let spec = try_make_env(task)?.spec();
     let make = |_: &EpisodePlan| -> (Box<dyn Env>, Box<dyn Policy>) {
         (try_make_env(task).unwrap(), Box::new(Homing))
@@ -127,4 +131,61 @@ fn a_closed_env_is_freed_even_inside_a_reference_cycle() {
             "env {i}: the closed ones are still alive"
         );
     }
+}
+
+/// A config of the fault-injecting Reach: `fault` on the seeds given, only
+/// on the first try of each when `once` (a marker folder).
+fn faulty(fault: &str, seeds: &[u64], once: Option<&std::path::Path>) -> EnvConfig {
+    let mut c = kwargs(serde_json::json!({
+        "fault": fault,
+        "fault_at_step": 2,
+        "fault_seeds": seeds,
+        "fault_once_dir": once.map(|p| p.display().to_string()),
+        "leak_mb": 400,
+    }));
+    c.step_timeout_s = Some(3.0);
+    c.memory_cap_mb = Some(300.0);
+    c
+}
+
+#[test]
+fn a_worker_that_crashes_hangs_or_leaks_is_replaced_and_its_episode_played_again() {
+    for fault in ["segfault", "hang", "leak"] {
+        let once = tempfile::tempdir().unwrap();
+        let task = format!("python:gym_envs.reach:make?{fault}-once");
+        set_config(&task, faulty(fault, &[1, 3], Some(once.path())));
+        let p = played(&task, 4).unwrap_or_else(|e| panic!("{fault}: {e}"));
+        // Every episode played through, the two faulty seeds on their second try.
+        assert_eq!(p.dataset.episodes.len(), 4, "{fault}");
+        assert!(p.lost().is_empty(), "{fault}: {:?}", p.incidents);
+        let retried: Vec<(u64, usize)> = p.incidents.iter().map(|i| (i.seed, i.attempt)).collect();
+        assert_eq!(retried, [(1, 1), (3, 1)], "{fault}: {:?}", p.incidents);
+        let why = &p.incidents[0].cause;
+        let expected = match fault {
+            "segfault" => "stopped answering",
+            "hang" => "did not answer within 3 s",
+            _ => "past the memory cap of 300 MB",
+        };
+        assert!(why.contains(expected), "{fault}: {why}");
+        // The same seed gives the same episode as an undisturbed run.
+        let clean = run("python:gym_envs.reach:make", 4).unwrap();
+        assert_eq!(p.dataset.episodes, clean.episodes, "{fault}");
+    }
+}
+
+#[test]
+fn an_episode_that_keeps_crashing_is_lost_after_its_retries_and_the_run_goes_on() {
+    let task = "python:gym_envs.reach:make?segfault-always";
+    let mut c = faulty("segfault", &[2], None);
+    c.episode_retries = Some(1);
+    set_config(task, c);
+    let p = played(task, 4).unwrap();
+    assert_eq!(p.lost(), [2]);
+    let tries: Vec<(usize, bool)> = p.incidents.iter().map(|i| (i.attempt, i.retried)).collect();
+    assert_eq!(tries, [(1, true), (2, false)], "{:#?}", p.incidents);
+    let played_seeds: Vec<i64> = p.dataset.episodes.iter().map(|e| e.source_index).collect();
+    assert_eq!(played_seeds, [0, 1, 3]);
+    // Collecting demos wants every episode: a lost one is an error naming it.
+    let err = p.complete().unwrap_err();
+    assert!(err.contains("episode 2 (seed 2)"), "{err}");
 }
