@@ -27,8 +27,13 @@ $(STAMP): tools/requirements.txt tools/requirements-libtorch.txt tools/requireme
 	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.3.7 .deps/mujoco/lib/libmujoco.so.3.3.7
 	touch $@
 
+# The dev profile (dependencies optimized, see Cargo.toml): a fresh build in
+# 6 min on 2 cores against 10 for --release, shared with `make test`, and the
+# demo's figures are the same (66 s against 56 s to run; docs/benchmarks.md).
+# `--workspace --bins`: the features `cargo test --workspace` resolves.
 demo: setup
-	cargo run --release -p demo-score -- demo
+	cargo build --workspace --bins
+	target/debug/demo-score demo
 
 test: setup
 	cargo test --workspace

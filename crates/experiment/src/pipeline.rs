@@ -355,6 +355,151 @@ fn has_both_outcomes(d: &Dataset) -> bool {
     ok > 0 && ok < d.episodes.len()
 }
 
+/// What a method's policy trains on.
+struct TrainingSet {
+    /// The episodes.
+    data: Dataset,
+    /// Per episode, per frame: its loss weight (`None`: every frame 1).
+    frame_weights: Option<Vec<Vec<f32>>>,
+    /// Demos kept per strategy, (kept, total), as the results report them.
+    kept: BTreeMap<String, (usize, usize)>,
+    /// Rollouts added to the demos.
+    rollouts_used: usize,
+    /// The policy sees each episode's success flag (return-conditioned).
+    success_conditioned: bool,
+}
+
+impl TrainingSet {
+    /// Every demo, unweighted.
+    fn demos(demos: Dataset) -> TrainingSet {
+        TrainingSet {
+            kept: crate::training_sets::kept_per_strategy(&demos, None),
+            data: demos,
+            frame_weights: None,
+            rollouts_used: 0,
+            success_conditioned: false,
+        }
+    }
+
+    /// Every demo and the `extra` rollout episodes.
+    fn demos_plus<'d>(
+        demos: &'d Dataset,
+        extra: impl Iterator<Item = &'d Dataset>,
+        success_conditioned: bool,
+    ) -> Result<TrainingSet> {
+        let mut parts = vec![demos];
+        parts.extend(extra);
+        let data = crate::training_sets::combine(&parts)?;
+        Ok(TrainingSet {
+            rollouts_used: data.episodes.len() - demos.episodes.len(),
+            kept: crate::training_sets::kept_per_strategy(demos, None),
+            data,
+            frame_weights: None,
+            success_conditioned,
+        })
+    }
+
+    /// The demos at `picks`.
+    fn picked(demos: &Dataset, picks: &[usize]) -> TrainingSet {
+        use crate::training_sets as ts;
+        let w = ts::pick_weights(demos.episodes.len(), picks);
+        TrainingSet {
+            kept: ts::kept_per_strategy(demos, Some(&w)),
+            data: ts::subset(demos, picks),
+            frame_weights: None,
+            rollouts_used: 0,
+            success_conditioned: false,
+        }
+    }
+
+    /// No episode, or none with any weight.
+    fn is_empty(&self) -> bool {
+        self.data.episodes.is_empty()
+            || self
+                .frame_weights
+                .as_ref()
+                .is_some_and(|w| w.iter().flatten().all(|&x| x == 0.0))
+    }
+}
+
+/// A method's training set, or why it has none.
+enum Built {
+    Set(Box<TrainingSet>),
+    Untrained {
+        why: String,
+        kept: BTreeMap<String, (usize, usize)>,
+    },
+}
+
+/// A curation that kept no demos: nothing to train.
+fn kept_nothing(dir: &Path, s: &ScoresFile) -> Built {
+    Built::Untrained {
+        why: format!(
+            "Demo-SCORE kept no demos (see {})",
+            dir.join("scores.json").display()
+        ),
+        kept: s.summary.kept_per_strategy(),
+    }
+}
+
+/// The kept demos and some of the kept successful rollouts: the last
+/// checkpoint's only, every one at a quarter of a demo's weight, or those
+/// scoring above the kept demos' median (the rollout studies).
+fn kept_demos_and_some_rollouts(
+    td: TrainingData,
+    dir: &Path,
+    s: &ScoresFile,
+) -> Result<TrainingSet> {
+    use crate::training_sets as ts;
+    let kept_demos = data::open(&dir.join("demos"), &ReadOptions::default())?;
+    let mut kept_scores: Vec<f32> = s.demos.iter().filter(|d| d.keep).map(|d| d.score).collect();
+    kept_scores.sort_by(f32::total_cmp);
+    let median = kept_scores
+        .get(kept_scores.len() / 2)
+        .copied()
+        .unwrap_or(0.0);
+    let last = s.summary.rollouts.len().saturating_sub(1);
+    let chosen: Vec<&demo_score_curate::summary::RolloutRow> = s
+        .successful_rollouts
+        .iter()
+        .filter(|r| r.keep)
+        .filter(|r| td != TrainingData::KeptDemosAndLastRollouts || r.set == last)
+        .filter(|r| td != TrainingData::KeptDemosAndStrictRollouts || r.score > median)
+        .collect();
+    let mut parts_owned: Vec<Dataset> = Vec::new();
+    for (si, info) in s.summary.rollouts.iter().enumerate() {
+        let picks: Vec<usize> = chosen
+            .iter()
+            .filter(|r| r.set == si)
+            .map(|r| r.episode)
+            .collect();
+        if picks.is_empty() {
+            continue;
+        }
+        let set = data::open(Path::new(&info.path), &ReadOptions::default())?;
+        parts_owned.push(ts::subset(&set, &picks));
+    }
+    let mut parts = vec![&kept_demos];
+    parts.extend(parts_owned.iter());
+    let data = ts::combine(&parts)?;
+    let demos_n = kept_demos.episodes.len();
+    // Light: the rollouts' frames count a quarter of a demo's.
+    let frame_weights = (td == TrainingData::KeptDemosAndLightRollouts).then(|| {
+        data.episodes
+            .iter()
+            .enumerate()
+            .map(|(i, e)| vec![if i < demos_n { 1.0 } else { 0.25 }; e.len])
+            .collect::<Vec<_>>()
+    });
+    Ok(TrainingSet {
+        rollouts_used: data.episodes.len() - demos_n,
+        data,
+        frame_weights,
+        kept: s.summary.kept_per_strategy(),
+        success_conditioned: false,
+    })
+}
+
 impl Ctx<'_> {
     fn cfg(&self) -> &PipelineConfig {
         &self.p.config
@@ -687,102 +832,101 @@ impl Ctx<'_> {
 
     fn train_method(&mut self, m: Method) -> Result<()> {
         let run = self.path(&StageGraph::run_id(m));
+        let set = match self.training_set(m)? {
+            Built::Set(set) => *set,
+            Built::Untrained { why, kept } => return self.record_untrained(m, &run, why, kept),
+        };
+        // A control sized by a curation that kept nothing (random, length) has
+        // nothing to train either.
+        if set.is_empty() {
+            let why = format!("{m}'s training set is empty");
+            return self.record_untrained(m, &run, why, set.kept);
+        }
         let base_last = checkpoint_path(&self.path("base"), None).map_err(Error::runtime)?;
         let init = (self.cfg().retrain == Retrain::Finetune && !m.success_conditioned())
-            .then(|| base_last.clone());
+            .then_some(base_last);
         let ckpts = vec![self.cfg().steps];
+        let flag = set.success_conditioned;
+        let req = self.request(ckpts, flag, if flag { None } else { init })?;
+        let seconds = self.train_run(
+            &set.data,
+            &req,
+            &run,
+            set.frame_weights.as_deref(),
+            m.name(),
+        )?;
+        write_json(
+            &run.join(TRAIN_RECORD),
+            &TrainRecord {
+                train_episodes: set.data.episodes.len(),
+                demos_kept_per_strategy: set.kept,
+                rollouts_used: set.rollouts_used,
+                seconds,
+                untrained: None,
+            },
+        )
+    }
+
+    /// What method `m`'s policy trains on, from the run's demos, rollouts
+    /// and curation.
+    fn training_set(&mut self, m: Method) -> Result<Built> {
+        use crate::training_sets as ts;
         let demos = self.demos()?.clone();
-        let curate_dir = m
-            .curation()
-            .map(|c| self.path(&format!("curate/{}", c.dir_name())));
-        let scores = match &curate_dir {
-            Some(d) => Some(ScoresFile::read(&d.join("scores.json"))?),
+        let curation = match m.curation() {
+            Some(c) => {
+                let dir = self.path(&format!("curate/{}", c.dir_name()));
+                let scores = ScoresFile::read(&dir.join("scores.json"))?;
+                Some((dir, scores))
+            }
             None => None,
         };
-        use crate::training_sets as ts;
-        let (ds, weights, kept, rollouts_used, flag) = match m.training_data() {
-            TrainingData::AllDemos => (
-                demos.clone(),
-                None,
-                ts::kept_per_strategy(&demos, None),
-                0,
-                false,
-            ),
+        let curated = || {
+            curation
+                .as_ref()
+                .ok_or_else(|| Error::runtime(format!("{m}: its curation is missing")))
+        };
+        let set = match m.training_data() {
+            TrainingData::AllDemos => TrainingSet::demos(demos),
             TrainingData::DemosAndSuccessfulRollouts => {
                 self.load_rollouts()?;
-                let succ: Vec<Dataset> = self
+                let successes: Vec<Dataset> = self
                     .rollout_sets()
                     .iter()
                     .map(|(_, _, d)| ts::successes(d))
                     .collect();
-                let mut parts = vec![&demos];
-                parts.extend(succ.iter());
-                let ds = ts::combine(&parts)?;
-                let n = ds.episodes.len() - demos.episodes.len();
-                (ds, None, ts::kept_per_strategy(&demos, None), n, false)
+                TrainingSet::demos_plus(&demos, successes.iter(), false)?
             }
             TrainingData::DemosAndRolloutsConditioned => {
-                let mut d = demos.clone();
-                for e in &mut d.episodes {
+                let mut flagged = demos.clone();
+                for e in &mut flagged.episodes {
                     e.success = Some(1.0);
                 }
                 self.load_rollouts()?;
                 let sets = self.rollout_sets();
-                let mut parts = vec![&d];
-                parts.extend(sets.iter().map(|(_, _, s)| *s));
-                let ds = ts::combine(&parts)?;
-                let n = ds.episodes.len() - demos.episodes.len();
-                (ds, None, ts::kept_per_strategy(&demos, None), n, true)
+                let mut set =
+                    TrainingSet::demos_plus(&flagged, sets.iter().map(|(_, _, s)| *s), true)?;
+                set.kept = ts::kept_per_strategy(&demos, None);
+                set
             }
-            TrainingData::LossWeightedDemos => {
-                let losses_path = self.path("train").join("loss-weight.losses.json");
-                if self.forced.contains(&format!("train/{m}")) {
-                    remove(&losses_path)?;
-                }
-                let losses: Vec<f64> = if losses_path.exists() {
-                    read_json(&losses_path)?
-                } else {
-                    let l = episode_losses(
-                        &demos,
-                        &base_last,
-                        8,
-                        self.cfg().seed,
-                        tch::Device::cuda_if_available(),
-                    )?;
-                    write_json(&losses_path, &l)?;
-                    l
-                };
-                let w = ts::loss_weights(&losses);
-                let frames: Vec<Vec<f32>> = demos
-                    .episodes
-                    .iter()
-                    .zip(&w)
-                    .map(|(e, &w)| vec![w; e.len])
-                    .collect();
-                let kept = ts::kept_per_strategy(&demos, Some(&w));
-                (demos.clone(), Some(frames), kept, 0, false)
-            }
+            TrainingData::LossWeightedDemos => self.loss_weighted(m, demos)?,
             TrainingData::KeptWindows => {
-                let s = scores
-                    .as_ref()
-                    .ok_or_else(|| Error::runtime("chunk curation missing"))?;
+                let (_, s) = curated()?;
                 let frames = ts::window_weights(&demos, s.kept_windows.as_deref().unwrap_or(&[]));
-                let kept = ts::kept_windows_per_strategy(&demos, &frames);
-                (demos.clone(), Some(frames), kept, 0, false)
+                TrainingSet {
+                    kept: ts::kept_windows_per_strategy(&demos, &frames),
+                    frame_weights: Some(frames),
+                    ..TrainingSet::demos(demos)
+                }
             }
             TrainingData::RandomDemos | TrainingData::ShortestDemos => {
-                let s = scores
-                    .as_ref()
-                    .ok_or_else(|| Error::runtime("curation missing"))?;
+                let (_, s) = curated()?;
                 let k = s.summary.demos_kept;
                 let picks = if m.training_data() == TrainingData::RandomDemos {
                     ts::random_picks(&demos, k, self.cfg().seed)
                 } else {
                     ts::shortest_picks(&demos, k)
                 };
-                let w = ts::pick_weights(demos.episodes.len(), &picks);
-                let kept = ts::kept_per_strategy(&demos, Some(&w));
-                (ts::subset(&demos, &picks), None, kept, 0, false)
+                TrainingSet::picked(&demos, &picks)
             }
             TrainingData::ReliableStrategyDemos => {
                 let task = demo_score_sim::tasks()
@@ -797,136 +941,80 @@ impl Ctx<'_> {
                     .filter(|s| s.reliable)
                     .map(|s| s.name)
                     .collect();
-                let picks = ts::reliable_picks(&demos, &reliable)?;
-                let w = ts::pick_weights(demos.episodes.len(), &picks);
-                let kept = ts::kept_per_strategy(&demos, Some(&w));
-                (ts::subset(&demos, &picks), None, kept, 0, false)
+                TrainingSet::picked(&demos, &ts::reliable_picks(&demos, &reliable)?)
             }
             TrainingData::KeptDemos | TrainingData::KeptDemosAndRollouts => {
-                let dir = curate_dir
-                    .as_ref()
-                    .ok_or_else(|| Error::runtime("curation missing"))?;
-                let s = scores
-                    .as_ref()
-                    .ok_or_else(|| Error::runtime("curation missing"))?;
+                let (dir, s) = curated()?;
+                if s.summary.demos_kept == 0 {
+                    return Ok(kept_nothing(dir, s));
+                }
                 // Algorithm 1 retrains on kept demos + kept successful rollouts;
                 // `demo-score-demos` is the ablation without the rollouts.
-                let train_path = if m.training_data() == TrainingData::KeptDemos {
-                    dir.join("demos")
+                let folder = if m.training_data() == TrainingData::KeptDemos {
+                    "demos"
                 } else {
-                    dir.join("demos_plus_rollouts")
+                    "demos_plus_rollouts"
                 };
-                if s.summary.demos_kept == 0 {
-                    let why = format!(
-                        "Demo-SCORE kept no demos (see {})",
-                        dir.join("scores.json").display()
-                    );
-                    return self.record_untrained(m, &run, why, s.summary.kept_per_strategy());
-                }
-                let ds = data::open(&train_path, &ReadOptions::default())?;
+                let data = data::open(&dir.join(folder), &ReadOptions::default())?;
                 let kept = s.summary.kept_per_strategy();
                 let kept_demos: usize = kept.values().map(|v| v.0).sum();
-                let n = ds.episodes.len().saturating_sub(kept_demos);
-                (ds, None, kept, n, false)
+                TrainingSet {
+                    rollouts_used: data.episodes.len().saturating_sub(kept_demos),
+                    data,
+                    frame_weights: None,
+                    kept,
+                    success_conditioned: false,
+                }
             }
             TrainingData::KeptDemosAndLastRollouts
             | TrainingData::KeptDemosAndLightRollouts
             | TrainingData::KeptDemosAndStrictRollouts => {
-                let dir = curate_dir
-                    .as_ref()
-                    .ok_or_else(|| Error::runtime("curation missing"))?;
-                let s = scores
-                    .as_ref()
-                    .ok_or_else(|| Error::runtime("curation missing"))?;
-                let kept_path = dir.join("demos");
+                let (dir, s) = curated()?;
                 if s.summary.demos_kept == 0 {
-                    let why = format!(
-                        "Demo-SCORE kept no demos (see {})",
-                        dir.join("scores.json").display()
-                    );
-                    return self.record_untrained(m, &run, why, s.summary.kept_per_strategy());
+                    return Ok(kept_nothing(dir, s));
                 }
-                let kept_demos = data::open(&kept_path, &ReadOptions::default())?;
-                let mut kept_scores: Vec<f32> =
-                    s.demos.iter().filter(|d| d.keep).map(|d| d.score).collect();
-                kept_scores.sort_by(f32::total_cmp);
-                let median = kept_scores
-                    .get(kept_scores.len() / 2)
-                    .copied()
-                    .unwrap_or(0.0);
-                let last = s.summary.rollouts.len().saturating_sub(1);
-                let td = m.training_data();
-                let chosen: Vec<&demo_score_curate::summary::RolloutRow> = s
-                    .successful_rollouts
-                    .iter()
-                    .filter(|r| r.keep)
-                    .filter(|r| td != TrainingData::KeptDemosAndLastRollouts || r.set == last)
-                    .filter(|r| td != TrainingData::KeptDemosAndStrictRollouts || r.score > median)
-                    .collect();
-                let mut parts_owned: Vec<Dataset> = Vec::new();
-                for (si, info) in s.summary.rollouts.iter().enumerate() {
-                    let picks: Vec<usize> = chosen
-                        .iter()
-                        .filter(|r| r.set == si)
-                        .map(|r| r.episode)
-                        .collect();
-                    if picks.is_empty() {
-                        continue;
-                    }
-                    let set = data::open(Path::new(&info.path), &ReadOptions::default())?;
-                    parts_owned.push(ts::subset(&set, &picks));
-                }
-                let mut parts = vec![&kept_demos];
-                parts.extend(parts_owned.iter());
-                let ds = ts::combine(&parts)?;
-                let n = ds.episodes.len() - kept_demos.episodes.len();
-                // Light: the rollouts' frames count a quarter of a demo's.
-                let weights = (td == TrainingData::KeptDemosAndLightRollouts).then(|| {
-                    ds.episodes
-                        .iter()
-                        .enumerate()
-                        .map(|(i, e)| {
-                            vec![
-                                if i < kept_demos.episodes.len() {
-                                    1.0
-                                } else {
-                                    0.25
-                                };
-                                e.len
-                            ]
-                        })
-                        .collect::<Vec<_>>()
-                });
-                (ds, weights, s.summary.kept_per_strategy(), n, false)
+                kept_demos_and_some_rollouts(m.training_data(), dir, s)?
             }
         };
-        // A control sized by a curation that kept nothing (random, length) has
-        // nothing to train either.
-        let empty = ds.episodes.is_empty()
-            || weights
-                .as_ref()
-                .is_some_and(|w| w.iter().flatten().all(|&x| x == 0.0));
-        if empty {
-            let why = format!("{m}'s training set is empty");
-            return self.record_untrained(m, &run, why, kept);
-        }
-        let req = self.request(ckpts, flag, if flag { None } else { init })?;
-        let seconds = self.train_run(&ds, &req, &run, weights.as_deref(), m.name())?;
-        write_json(
-            &run.join(TRAIN_RECORD),
-            &TrainRecord {
-                train_episodes: ds.episodes.len(),
-                demos_kept_per_strategy: kept,
-                rollouts_used,
-                seconds,
-                untrained: None,
-            },
-        )
+        Ok(Built::Set(Box::new(set)))
     }
 
-    /// A curation that kept no demos leaves nothing to train: record that,
-    /// so the benchmark carries on and counts the method's evaluation as all
-    /// failures instead of stopping every other method and seed.
+    /// The demos, each weighted by the base policy's loss on it (computed
+    /// once per run and kept beside the trainings).
+    fn loss_weighted(&mut self, m: Method, demos: Dataset) -> Result<TrainingSet> {
+        use crate::training_sets as ts;
+        let losses_path = self.path("train").join("loss-weight.losses.json");
+        if self.forced.contains(&format!("train/{m}")) {
+            remove(&losses_path)?;
+        }
+        let losses: Vec<f64> = if losses_path.exists() {
+            read_json(&losses_path)?
+        } else {
+            let base_last = checkpoint_path(&self.path("base"), None).map_err(Error::runtime)?;
+            let l = episode_losses(
+                &demos,
+                &base_last,
+                8,
+                self.cfg().seed,
+                tch::Device::cuda_if_available(),
+            )?;
+            write_json(&losses_path, &l)?;
+            l
+        };
+        let w = ts::loss_weights(&losses);
+        let frames: Vec<Vec<f32>> = demos
+            .episodes
+            .iter()
+            .zip(&w)
+            .map(|(e, &w)| vec![w; e.len])
+            .collect();
+        Ok(TrainingSet {
+            kept: ts::kept_per_strategy(&demos, Some(&w)),
+            frame_weights: Some(frames),
+            ..TrainingSet::demos(demos)
+        })
+    }
+
     fn record_untrained(
         &mut self,
         m: Method,

@@ -183,13 +183,15 @@ pub fn rollouts_with(
             Box::new(demo_score_sim::python_env::FailedEnv::new(spec.clone(), e))
         })
     };
-    let make_policy = |group: &[EpisodePlan]| -> Box<dyn runner::BatchPolicy> {
-        let policy = Loaded::load(dir).expect("loaded once above");
+    let make_policy = |group: &[EpisodePlan]| -> Result<Box<dyn runner::BatchPolicy>, String> {
+        // Each worker its own copy (loaded above once already, so a failure
+        // here is the checkpoint changing underfoot: every episode says so).
+        let policy = Loaded::load(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let salts: Vec<u64> = group.iter().map(|p| p.seed).collect();
-        Box::new(BatchSimActor {
+        Ok(Box::new(BatchSimActor {
             actor: BatchActor::new(policy, &salts),
             features: idx.clone(),
-        })
+        }))
     };
     let mut played = runner::run_batched(
         runner::features(&spec),

@@ -117,7 +117,9 @@ pub fn collect(
             attempts += need;
             let make = |_: &EpisodePlan| {
                 (
-                    crate::make_env(task).expect("checked above"),
+                    crate::try_make_env(task).unwrap_or_else(|e| {
+                        Box::new(crate::python_env::FailedEnv::new(spec.clone(), e))
+                    }),
                     crate::make_script(task, name, 0.0).expect("checked above"),
                 )
             };
@@ -314,7 +316,9 @@ pub fn stand_in_rollouts(
     seed: u64,
     checkpoint: &str,
 ) -> Result<Dataset, String> {
-    let env = crate::make_env(task).ok_or_else(|| format!("unknown task {task:?}"))?;
+    // The real reason when there is no env (MuJoCo missing, a Python env's
+    // import error), not "unknown task".
+    let env = crate::try_make_env(task)?;
     let spec = env.spec();
     let total: usize = mixture.iter().map(|m| m.1).sum();
     if total == 0 {
@@ -338,7 +342,8 @@ pub fn stand_in_rollouts(
     let make = |p: &EpisodePlan| {
         let name = p.strategy.as_deref().unwrap_or("");
         (
-            crate::make_env(task).expect("checked above"),
+            crate::try_make_env(task)
+                .unwrap_or_else(|e| Box::new(crate::python_env::FailedEnv::new(spec.clone(), e))),
             crate::make_script(task, name, noise).expect("strategy from the mixture"),
         )
     };

@@ -110,8 +110,10 @@ pub fn workers() -> usize {
 
 /// Builds the environment for one planned episode.
 pub type MakeEnv<'a> = dyn Fn(&EpisodePlan) -> Box<dyn Env> + Sync + 'a;
-/// Builds a batch policy for `slots` episodes (the plans of one batch).
-pub type MakeBatchPolicy<'a> = dyn Fn(&[EpisodePlan]) -> Box<dyn BatchPolicy> + Sync + 'a;
+/// Builds a batch policy for `slots` episodes (the plans of one batch), or
+/// says why it could not (every episode of the batch then fails with it).
+pub type MakeBatchPolicy<'a> =
+    dyn Fn(&[EpisodePlan]) -> Result<Box<dyn BatchPolicy>, String> + Sync + 'a;
 
 /// An episode a transient failure interrupted (its env's worker crashed,
 /// hung or passed its memory cap): played again with the same seed on a
@@ -268,9 +270,18 @@ fn play_batch(
         })
         .collect();
     let mut envs: Vec<Box<dyn Env>> = group.iter().map(make_env).collect();
-    let mut policy = make_policy(&group);
     let Some(spec) = envs.first().map(|e| e.spec()) else {
         return Vec::new();
+    };
+    let mut policy = match make_policy(&group) {
+        Ok(p) => p,
+        Err(why) => {
+            return which
+                .iter()
+                .zip(&group)
+                .map(|(&i, plan)| Try::Failed(failed_episode(&spec, i, plan.seed, &why)))
+                .collect()
+        }
     };
     let mut obs: Vec<crate::Observation> = Vec::with_capacity(group.len());
     for (i, (env, plan)) in envs.iter_mut().zip(&group).enumerate() {
