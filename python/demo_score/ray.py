@@ -134,9 +134,11 @@ def execute(
     elif not ray.is_initialized():
         ray.init(log_to_driver=False)
     try:
-        resources = ray.cluster_resources()
-        max_cpus = max(1, int(resources.get("CPU", 1)))
-        gpus = resources.get("GPU", 0) > 0
+        # A task runs on one node: a stage asking for more CPUs than the
+        # largest node has would wait forever, so it gets that node's count.
+        alive = [n["Resources"] for n in ray.nodes() if n.get("Alive")]
+        max_cpus = max([1, *(int(r.get("CPU", 0)) for r in alive)])
+        gpus = any(r.get("GPU", 0) > 0 for r in alive)
         task = ray.remote(run_stage)
         refs: dict[str, object] = {}
         key_of: dict[object, str] = {}

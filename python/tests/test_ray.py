@@ -22,7 +22,6 @@ import pytest
 
 BIN = os.environ.get("DEMO_SCORE_BIN")
 pytestmark = pytest.mark.skipif(not BIN, reason="DEMO_SCORE_BIN not set (make test-python sets it)")
-RAY = str(Path(sys.executable).with_name("ray"))
 BENCH = [
     "--task", "gap-reach", "--scale", "smoke", "--mixture", "default",
     "--seeds", "2", "--methods", "base,demo-score-demos",
@@ -36,19 +35,17 @@ def free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    port = free_port()
-    tmp = tmp_path_factory.mktemp("ray")
-    start = [
-        RAY, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
-        "--num-cpus", "2", "--include-dashboard", "false", "--disable-usage-stats",
-        "--temp-dir", str(tmp),
-    ]  # fmt: skip
-    subprocess.run(start, check=True, capture_output=True)
+def cluster():
+    # ray.cluster_utils, not `ray start` / `ray stop --force`: shutting down
+    # stops this cluster's own processes only, not every Ray on the machine.
+    from ray.cluster_utils import Cluster
+
+    head = {"num_cpus": 2, "gcs_server_port": free_port(), "include_dashboard": False}
+    c = Cluster(initialize_head=True, head_node_args=head)
     try:
-        yield f"127.0.0.1:{port}"
+        yield c.address
     finally:
-        subprocess.run([RAY, "stop", "--force"], capture_output=True)
+        c.shutdown()
 
 
 def driver(command: str, address: str, args: list[str]) -> subprocess.Popen:
