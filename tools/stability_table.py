@@ -55,14 +55,8 @@ for f in sorted((root / "stability").glob("*-seed*/scores.json")):
         f"{'gain' if predicted else 'no gain'} | {'yes' if left_out is None else f'no ({left_out})'} |"
     )
 
-print("# Does the keep set's stability predict a miss? (ALOHA insertion, cpu)\n")
-print(
-    "Rendered by `tools/stability_table.py evidence > docs/results/stability-aloha.md` from "
-    "`evidence/stability/*/scores.json` (`curate --stability 4`, 80% of the rollouts) and the "
-    "runs' `results.json`; do not edit by hand. Pre-registered in docs/experiments.md "
-    f"(2026-12-22): a gain (the kept demos ≥ base + 5 and ≥ `random`) is predicted exactly when "
-    f"agreement ≥ {THRESHOLD:.2f}.\n"
-)
+# The title and the line naming the records are the page's
+# (experiments/analyses-aloha.toml).
 print("| mixture | seed | agreement | verdict | base | kept demos (Δ) | random | outcome | predicted | counted |")
 print("|---|---|---|---|---|---|---|---|---|---|")
 print("\n".join(rows))

@@ -53,7 +53,7 @@ struct RenderArgs {
     /// The benchmark folder holding results.json (OUT/TASK/SCALE, e.g. runs/bench/gap-reach/quick).
     #[arg(long)]
     root: PathBuf,
-    /// The Markdown page to write (e.g. docs/results/gap-reach-quick.md).
+    /// The Markdown page to write (e.g. docs/results/aloha-insertion-cpu.md).
     #[arg(long)]
     out: PathBuf,
     /// Also write a self-contained HTML report with the charts here.

@@ -118,6 +118,13 @@ fn status(a: StatusArgs) -> Result<(), CliError> {
                 println!("  {:<14} {:<48} {}", u.part, u.unit, u.state.describe());
             }
         }
+        if units.is_empty() {
+            println!(
+                "  nothing to run: {} page(s) rendered by tools from committed records",
+                s.pages.len()
+            );
+            continue;
+        }
         let summary: Vec<String> = counts.iter().map(|(w, n)| format!("{n} {w}")).collect();
         let made: Vec<String> = commits.iter().map(|(c, n)| format!("{c} ×{n}")).collect();
         println!(

@@ -11,7 +11,10 @@
 //!   options as a typed `[bench.curate]` table;
 //! - `[[sweep]]`: curation only, on the same runs' demos and rollouts (no
 //!   retraining): each unit's `scores.json` under `seedS/sweep/NAME/`;
-//! - `[[page]]`: the pages in `docs/results/` rendered from those records.
+//! - `[[page]]`: the pages in `docs/results/` rendered from those records:
+//!   a bench's success over seeds, a sweep's scorers side by side, or the
+//!   table a measurement tool in `tools/` prints from its committed records
+//!   (`table = "tool"`, for analyses that are not a bench or a sweep).
 //!
 //! Runs and records share `out` (under `evidence/`): `evidence/.gitignore`
 //! keeps the small records tracked and the stage files (policies, rollouts)
@@ -125,6 +128,21 @@ pub struct PageSpec {
     /// `scorers`: the sweep whose records it reads.
     #[serde(default)]
     pub sweep: Option<String>,
+    /// `tool`: the Python script that prints the page's table (run by the
+    /// project's `.venv/bin/python`, else `python3`).
+    #[serde(default)]
+    pub tool: Option<PathBuf>,
+    /// `tool`: its arguments; a `*` in an argument's last component expands
+    /// to the matching paths, sorted (as the shell would).
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// `tool`: the page's title.
+    #[serde(default)]
+    pub title: Option<String>,
+    /// `tool`: what the table shows and where its records came from,
+    /// printed under the title.
+    #[serde(default)]
+    pub about: Option<String>,
 }
 
 /// The renderers of pages.
@@ -135,6 +153,8 @@ pub enum PageTable {
     Bench,
     /// Curation signals side by side ([`crate::scorers_page`]).
     Scorers,
+    /// The table a tool prints from committed records ([`PageSpec::tool`]).
+    Tool,
 }
 
 impl ExperimentSpec {
@@ -153,7 +173,9 @@ impl ExperimentSpec {
     /// Every mixture parses, every block has seeds, methods and mixtures,
     /// names are unique, and every page says what it renders.
     pub fn validate(&self) -> std::result::Result<(), String> {
-        if self.benches.is_empty() && self.sweeps.is_empty() {
+        let only_tool_pages =
+            !self.pages.is_empty() && self.pages.iter().all(|p| p.table == PageTable::Tool);
+        if self.benches.is_empty() && self.sweeps.is_empty() && !only_tool_pages {
             return Err("no [[bench]] and no [[sweep]]: nothing to run".into());
         }
         for (i, b) in self.benches.iter().enumerate() {
@@ -202,6 +224,11 @@ impl ExperimentSpec {
                     Some(n) => return Err(format!("{at}: no [[sweep]] named {n:?}")),
                     None => return Err(format!("{at}: a scorers page names its sweep")),
                 },
+                PageTable::Tool => {
+                    if p.tool.is_none() || p.title.is_none() {
+                        return Err(format!("{at}: a tool page names its tool and title"));
+                    }
+                }
             }
         }
         Ok(())
@@ -626,6 +653,10 @@ pub fn render(spec: &ExperimentSpec, check: bool) -> Result<Vec<PageOutcome>> {
                 let md = crate::scorers_page::markdown(&spec.out, sweep, &command)?;
                 crate::results::write_text(&md_tmp, &md)?;
             }
+            PageTable::Tool => {
+                let md = tool_page(page, &command)?;
+                crate::results::write_text(&md_tmp, &md)?;
+            }
         }
         let mut files = vec![(md_tmp, page.out.clone())];
         if let (Some(h), Some(out)) = (html_tmp, &page.html) {
@@ -650,6 +681,83 @@ pub fn render(spec: &ExperimentSpec, check: bool) -> Result<Vec<PageOutcome>> {
         });
     }
     Ok(outcomes)
+}
+
+/// A tool page: its title, the line naming the spec's command and the
+/// tool's, what it shows, then what the tool prints.
+fn tool_page(page: &PageSpec, command: &str) -> Result<String> {
+    let (Some(tool), Some(title)) = (&page.tool, &page.title) else {
+        return Err(Error::bad("a tool page names its tool and title"));
+    };
+    let venv = Path::new(".venv/bin/python");
+    let python = if venv.exists() {
+        venv.as_os_str()
+    } else {
+        "python3".as_ref()
+    };
+    let mut args = Vec::new();
+    for a in &page.args {
+        args.extend(expand_glob(a)?);
+    }
+    let out = std::process::Command::new(python)
+        .arg(tool)
+        .args(&args)
+        .output()
+        .map_err(|e| Error::runtime(format!("running {}: {e}", tool.display())))?;
+    if !out.status.success() {
+        return Err(Error::runtime(format!(
+            "{} {} failed ({}): {}",
+            tool.display(),
+            page.args.join(" "),
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    let shown = std::iter::once(tool.display().to_string())
+        .chain(page.args.iter().cloned())
+        .collect::<Vec<_>>()
+        .join(" ");
+    let mut md = format!(
+        "# {title}\n\nRendered by `{command}` (which runs `{shown}`); do not edit by hand."
+    );
+    if let Some(about) = &page.about {
+        md.push(' ');
+        md.push_str(about.trim());
+    }
+    md.push_str("\n\n");
+    md.push_str(&String::from_utf8_lossy(&out.stdout));
+    Ok(md)
+}
+
+/// `dir/pre*post` → the sorted paths in `dir` whose names match (one `*`
+/// per argument, in the last component); an argument without `*` as is.
+fn expand_glob(arg: &str) -> Result<Vec<String>> {
+    let path = Path::new(arg);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let Some((pre, post)) = name.split_once('*') else {
+        return Ok(vec![arg.to_string()]);
+    };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let mut found: Vec<String> = std::fs::read_dir(dir)
+        .map_err(|e| Error::bad(format!("{arg}: {}: {e}", dir.display())))?
+        .flatten()
+        .filter_map(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            (n.len() >= pre.len() + post.len() && n.starts_with(pre) && n.ends_with(post))
+                .then(|| dir.join(n).to_string_lossy().into_owned())
+        })
+        .collect();
+    if found.is_empty() {
+        return Err(Error::bad(format!("{arg}: no file matches")));
+    }
+    found.sort();
+    Ok(found)
 }
 
 fn self_root(out: &Path, task: &str, scale: ScaleName) -> PathBuf {
@@ -774,11 +882,48 @@ mod tests {
                 &format!("{BENCH}[bench.curate]\nbag_keep_frequency = 1.5\n"),
                 "bench 1.curate",
             ),
+            (
+                &format!("{BENCH}[[page]]\nout = \"p.md\"\ntable = \"tool\"\ntitle = \"t\"\n"),
+                "names its tool and title",
+            ),
         ];
         for (text, want) in cases {
             let e = parse(text).err().unwrap_or_default();
             assert!(e.contains(want), "{want:?} not in {e:?}");
         }
+    }
+
+    #[test]
+    fn a_tool_page_is_its_title_the_commands_and_what_the_tool_prints() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        for n in ["b.json", "a.json", "c.txt"] {
+            std::fs::write(d.join(n), "").unwrap();
+        }
+        let tool = d.join("table.py");
+        std::fs::write(
+            &tool,
+            "import sys, os\nprint('|' + ' | '.join(os.path.basename(a) for a in sys.argv[1:]) + '|')\n",
+        )
+        .unwrap();
+        let spec = parse(&format!(
+            "question = \"q\"\nout = \"e\"\n[[page]]\nout = \"p.md\"\ntable = \"tool\"\ntool = {:?}\nargs = [\"--table\", {:?}]\ntitle = \"T\"\nabout = \"From x.\"\n",
+            tool.display().to_string(),
+            d.join("*.json").display().to_string(),
+        ))
+        .unwrap();
+        let md = tool_page(&spec.pages[0], "demo-score experiment render s.toml").unwrap();
+        let shown = format!("{} --table {}", tool.display(), d.join("*.json").display());
+        assert_eq!(
+            md,
+            format!("# T\n\nRendered by `demo-score experiment render s.toml` (which runs `{shown}`); do not edit by hand. From x.\n\n|--table | a.json | b.json|\n")
+        );
+        let none = expand_glob(&d.join("*.csv").display().to_string()).unwrap_err();
+        assert!(none.to_string().contains("no file matches"), "{none}");
+        // A tool that fails names itself and what it printed.
+        std::fs::write(&tool, "import sys\nsys.exit('no records here')\n").unwrap();
+        let e = tool_page(&spec.pages[0], "c").unwrap_err().to_string();
+        assert!(e.contains("table.py") && e.contains("no records here"), "{e}");
     }
 
     #[test]
