@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Keep rates and signal of `curate` with other classifier features, beside the default.
 
-Reads evidence/features-aloha/MIXTURE-seedS-VARIANT/scores.json (written by
-`curate --dry-run` with the variant's features, on a bench run's own demos and
-rollouts) and, for the same run, the bench's own curation
+Reads evidence/aloha-insertion/cpu/MIXTURE/seedS/sweep/VARIANT/scores.json
+(the sweeps of experiments/curation-followups-aloha.toml: a curation with the
+variant's features, on a bench run's own demos and rollouts) and, for the same run, the bench's own curation
 evidence/aloha-insertion/cpu/MIXTURE/seedS/curate/demo-score/scores.json
 (`default`: the robot state, not standardised). Prints one Markdown row per
 run and variant: the verdict, the held-out AUROC, demos kept and each
@@ -27,14 +27,12 @@ def summary(path):
 def main(root):
     root = Path(root)
     runs = {}
-    for f in sorted(root.glob("features-aloha/*-seed*-*/scores.json")):
-        name = f.parent.name
-        for v in VARIANTS[1:]:
-            if name.endswith("-" + v):
-                mixture, seed = name[: -len(v) - 1].rsplit("-seed", 1)
-                runs.setdefault((mixture, int(seed)), {})[v] = summary(f)
+    for v in VARIANTS[1:]:
+        for f in sorted(root.glob(f"aloha-insertion/cpu/*/seed*/sweep/{v}/scores.json")):
+            mixture, seed = f.parts[-5], int(f.parts[-4].removeprefix("seed"))
+            runs.setdefault((mixture, seed), {})[v] = summary(f)
     if not runs:
-        sys.exit(f"{root}/features-aloha: no */scores.json")
+        sys.exit(f"{root}/aloha-insertion/cpu: no */seed*/sweep/{{state,objects}}-norm/scores.json")
     print("| mixture | seed | features | verdict | AUROC [90%] | demos kept | keep rate per strategy |")
     print("|---|---|---|---|---|---|---|")
     for (mixture, seed), got in sorted(runs.items()):

@@ -2,22 +2,20 @@
 """Render curations as a Markdown table from their scores.json files (every
 one under ROOT): per curation, the chosen (checkpoint, epoch), held-out BCE,
 skill, AUROC with its interval, verdict, gamma, and the keep rate of every
-strategy. Used for the ALOHA selection-rule comparison
-(tools/selection_rules_aloha.sh) and the rollouts-needed ablation
-(tools/rollouts_needed_aloha.sh).
-Usage: tools/rules_table.py [ROOT] > table.md
+strategy. Used for the ALOHA selection-rule comparison (the select-* sweeps of
+experiments/curation-followups-aloha.toml; page by experiments/analyses-aloha.toml).
+Usage: tools/rules_table.py [ROOT]   (default: evidence/aloha-insertion/cpu)
 """
 import json
 import pathlib
 import sys
 
-root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "runs/rules-aloha")
+root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "evidence/aloha-insertion/cpu")
 rows = []
-for f in sorted(root.glob("**/scores.json")):
-    # .../MIXTURE/seedS/<curation or rule>[/...]/scores.json
-    parts = f.relative_to(root).parts[:-1]
-    at = next(i for i, p in enumerate(parts) if p.startswith("seed"))
-    mix, seed, rule = parts[at - 1], parts[at], "/".join(parts[at + 1:])
+# ROOT/MIXTURE/seedS/sweep/select-RULE/scores.json: the selection-rule sweeps
+# of experiments/curation-followups-aloha.toml.
+for f in sorted(root.glob("*/seed*/sweep/select-*/scores.json")):
+    mix, seed, rule = f.parts[-5], f.parts[-4], f.parts[-2].removeprefix("select-")
     s = json.load(open(f))["summary"]
     ch = s["chosen"]
     sig = s.get("signal") or {}

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Render the pre-registered stability test (docs/experiments.md, 2026-12-22,
 "does the keep set's stability predict a miss?") from the records: per ALOHA
-evidence run with a stability curation (evidence/stability/MIXTURE-seedS),
+evidence run with a stability curation (the `stability` sweep of
+experiments/curation-followups-aloha.toml: MIXTURE/seedS/sweep/stability),
 its agreement across rollout subsamples, the paper-rule verdict, base,
 the recommended output (demo-score-demos) and `random`, the outcome (a gain:
 at least 5 points over base and not below random), the prediction (a gain
@@ -24,11 +25,9 @@ BEFORE = {"even"}
 
 root = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "evidence")
 rows, right, counted, above = [], 0, 0, 0
-for f in sorted((root / "stability").glob("*-seed*/scores.json")):
-    name = f.parent.name
-    mix, seed = name.rsplit("-seed", 1)
-    seed = int(seed)
-    run = root / "aloha-insertion" / "cpu" / mix / f"seed{seed}" / "results.json"
+for f in sorted((root / "aloha-insertion" / "cpu").glob("*/seed*/sweep/stability/scores.json")):
+    mix, seed = f.parts[-5], int(f.parts[-4].removeprefix("seed"))
+    run = f.parents[2] / "results.json"
     if not run.exists():
         continue
     summary = json.load(open(f))["summary"]

@@ -11,6 +11,8 @@
 //!   options as a typed `[bench.curate]` table;
 //! - `[[sweep]]`: curation only, on the same runs' demos and rollouts (no
 //!   retraining): each unit's `scores.json` under `seedS/sweep/NAME/`;
+//! - `[[measure]]`: a tool in `tools/` run on each run's stage files (say,
+//!   which demonstrated strategy each rollout follows), one record per run;
 //! - `[[page]]`: the pages in `docs/results/` rendered from those records:
 //!   a bench's success over seeds, a sweep's scorers side by side, or the
 //!   table a measurement tool in `tools/` prints from its committed records
@@ -52,6 +54,9 @@ pub struct ExperimentSpec {
     /// Curation-only sweeps on the benchmarks' runs.
     #[serde(default, rename = "sweep")]
     pub sweeps: Vec<SweepSpec>,
+    /// Measurements by a tool in `tools/` on each run's stage files.
+    #[serde(default, rename = "measure")]
+    pub measures: Vec<MeasureSpec>,
     /// The pages rendered from the records.
     #[serde(default, rename = "page")]
     pub pages: Vec<PageSpec>,
@@ -106,6 +111,42 @@ pub struct SweepSpec {
     /// The options (`seed` is the run's).
     #[serde(default)]
     pub curate: CurateConfig,
+}
+
+/// A measurement of each run by a tool (a Python script in `tools/`) that
+/// reads the run's stage files (its demos, base checkpoints, rollouts) and
+/// writes one record: for analyses that are not a curation, such as which
+/// demonstrated strategy each rollout follows.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeasureSpec {
+    /// Its name (shown by `status`).
+    pub name: String,
+    /// The task.
+    pub task: String,
+    /// The budgets (of the runs it measures).
+    pub scale: ScaleName,
+    /// The mixtures.
+    pub mixtures: Vec<String>,
+    /// The seeds.
+    pub seeds: Vec<u64>,
+    /// The script, run by the project's `.venv/bin/python` (else `python3`).
+    pub tool: PathBuf,
+    /// Its arguments: `{run}` is the run's folder, `{record}` the file to
+    /// write (a temporary, renamed to the record when the tool succeeds).
+    pub args: Vec<String>,
+    /// The record's path: `{mixture}` and `{seed}` are the unit's.
+    pub record: String,
+}
+
+impl MeasureSpec {
+    fn record_of(&self, mixture: &str, seed: u64) -> PathBuf {
+        PathBuf::from(
+            self.record
+                .replace("{mixture}", mixture)
+                .replace("{seed}", &seed.to_string()),
+        )
+    }
 }
 
 /// A page and how it renders.
@@ -175,8 +216,26 @@ impl ExperimentSpec {
     pub fn validate(&self) -> std::result::Result<(), String> {
         let only_tool_pages =
             !self.pages.is_empty() && self.pages.iter().all(|p| p.table == PageTable::Tool);
-        if self.benches.is_empty() && self.sweeps.is_empty() && !only_tool_pages {
-            return Err("no [[bench]] and no [[sweep]]: nothing to run".into());
+        if self.benches.is_empty()
+            && self.sweeps.is_empty()
+            && self.measures.is_empty()
+            && !only_tool_pages
+        {
+            return Err("no [[bench]], [[sweep]] or [[measure]]: nothing to run".into());
+        }
+        for m in &self.measures {
+            let at = format!("measure {:?}", m.name);
+            check_runs(&at, &m.task, &m.mixtures, &m.seeds)?;
+            if !m.args.iter().any(|a| a.contains("{record}")) {
+                return Err(format!(
+                    "{at}: no argument names {{record}}, the file the tool writes"
+                ));
+            }
+            if !(m.record.contains("{mixture}") && m.record.contains("{seed}")) {
+                return Err(format!(
+                    "{at}: record must contain {{mixture}} and {{seed}}"
+                ));
+            }
         }
         for (i, b) in self.benches.iter().enumerate() {
             let at = format!("bench {}", i + 1);
@@ -270,19 +329,31 @@ impl ExperimentSpec {
     /// that they share the base policy and rollouts), else the scale's
     /// pipeline with Demo-SCORE's kept demos as its only method.
     fn sweep_pipeline(&self, s: &SweepSpec, mixture: &str, seed: u64) -> Result<Pipeline> {
+        self.unit_pipeline(&s.task, s.scale, mixture, seed)
+    }
+
+    /// The run of (task, scale, mixture, seed) that a sweep or a measure
+    /// reads: see [`ExperimentSpec::sweep_pipeline`].
+    fn unit_pipeline(
+        &self,
+        task: &str,
+        scale: ScaleName,
+        mixture: &str,
+        seed: u64,
+    ) -> Result<Pipeline> {
         let covering = self.benches.iter().find(|b| {
-            b.task == s.task
-                && b.scale == s.scale
+            b.task == task
+                && b.scale == scale
                 && b.mixtures.iter().any(|m| m == mixture)
                 && b.seeds.contains(&seed)
         });
         let b = match covering {
             Some(b) => self.bench_config(b),
             None => BenchConfig {
-                task: s.task.clone(),
+                task: task.to_string(),
                 mixtures: vec![mixture.to_string()],
                 methods: Some(vec![Method::DemoScoreDemos]),
-                scale: s.scale,
+                scale,
                 seeds: seed + 1,
                 out: self.out.clone(),
                 policy: None,
@@ -421,7 +492,40 @@ pub fn status(spec: &ExperimentSpec) -> Result<Vec<UnitStatus>> {
             }
         }
     }
+    for m in &spec.measures {
+        for mixture in &m.mixtures {
+            for &seed in &m.seeds {
+                let record = m.record_of(mixture, seed);
+                let state = if record.is_file() {
+                    // A tool's record names no commit: the tool stands for it.
+                    UnitState::Done(
+                        m.tool
+                            .file_name()
+                            .map(|n| n.to_string_lossy().into_owned())
+                            .unwrap_or_default(),
+                    )
+                } else {
+                    let p = spec.unit_pipeline(&m.task, m.scale, mixture, seed)?;
+                    UnitState::Missing(stages_on_disk(&p))
+                };
+                out.push(UnitStatus {
+                    part: format!("measure {}", m.name),
+                    unit: unit_name(&m.task, m.scale, mixture, seed),
+                    state,
+                });
+            }
+        }
+    }
     Ok(out)
+}
+
+/// The stages of `p` a sweep or a measure reads that are on this machine.
+fn stages_on_disk(p: &Pipeline) -> Vec<String> {
+    ["demos", "base", "rollouts"]
+        .into_iter()
+        .filter(|st| p.out.join(st).is_dir())
+        .map(String::from)
+        .collect()
 }
 
 fn unit_name(task: &str, scale: ScaleName, mixture: &str, seed: u64) -> String {
@@ -446,13 +550,7 @@ fn sweep_state(p: &Pipeline, s: &SweepSpec, seed: u64) -> Result<UnitState> {
     }
     let file = dir.join("scores.json");
     if !file.is_file() {
-        let mut st = Vec::new();
-        for stage in ["demos", "base", "rollouts"] {
-            if p.out.join(stage).is_dir() {
-                st.push(stage.to_string());
-            }
-        }
-        return Ok(UnitState::Missing(st));
+        return Ok(UnitState::Missing(stages_on_disk(p)));
     }
     let record = ScoresFile::read(&file)?;
     let asked = sweep_options(s, seed);
@@ -532,7 +630,82 @@ pub fn run(spec: &ExperimentSpec, log: &dyn Fn(&str)) -> Result<()> {
             }
         }
     }
+    for m in &spec.measures {
+        for mixture in &m.mixtures {
+            for &seed in &m.seeds {
+                let unit = unit_name(&m.task, m.scale, mixture, seed);
+                let record = m.record_of(mixture, seed);
+                if record.is_file() {
+                    log(&format!("[measure {}] {unit}: recorded, skipped", m.name));
+                    continue;
+                }
+                let p = spec.unit_pipeline(&m.task, m.scale, mixture, seed)?;
+                measure_unit(&p, m, &record, &unit, log)?;
+            }
+        }
+    }
     Ok(())
+}
+
+/// The run's demos, base policy and rollouts (resumed or made), then the
+/// tool, writing its record whole or not at all.
+fn measure_unit(
+    p: &Pipeline,
+    m: &MeasureSpec,
+    record: &Path,
+    unit: &str,
+    log: &dyn Fn(&str),
+) -> Result<()> {
+    for node in p.plan().nodes {
+        if matches!(node.stage, Stage::Demos | Stage::Base | Stage::Rollouts) {
+            log(&format!("[measure {}] {unit}: {}", m.name, node.id));
+            p.run_node(&node.id, log)?;
+        }
+    }
+    log(&format!(
+        "[measure {}] {unit}: {}",
+        m.name,
+        m.tool.display()
+    ));
+    demo_score_data::atomic::write_file(record, |tmp| {
+        let args: Vec<String> = m
+            .args
+            .iter()
+            .map(|a| {
+                a.replace("{run}", &p.out.display().to_string())
+                    .replace("{record}", &tmp.display().to_string())
+            })
+            .collect();
+        let out = std::process::Command::new(python())
+            .arg(&m.tool)
+            .args(&args)
+            .output()
+            .map_err(|e| {
+                demo_score_data::DataError::io(format!("running {}", m.tool.display()), e)
+            })?;
+        if !out.status.success() || !tmp.is_file() {
+            return Err(demo_score_data::DataError::runtime(
+                format!("{} on {unit}", m.tool.display()),
+                format!(
+                    "failed ({}): {}",
+                    out.status,
+                    String::from_utf8_lossy(&out.stderr).trim()
+                ),
+            ));
+        }
+        Ok(())
+    })?;
+    Ok(())
+}
+
+/// The project's Python (`.venv/bin/python`, made by `make setup`), else `python3`.
+fn python() -> PathBuf {
+    let venv = Path::new(".venv/bin/python");
+    if venv.exists() {
+        venv.to_path_buf()
+    } else {
+        PathBuf::from("python3")
+    }
 }
 
 fn sweep_unit(
@@ -689,17 +862,11 @@ fn tool_page(page: &PageSpec, command: &str) -> Result<String> {
     let (Some(tool), Some(title)) = (&page.tool, &page.title) else {
         return Err(Error::bad("a tool page names its tool and title"));
     };
-    let venv = Path::new(".venv/bin/python");
-    let python = if venv.exists() {
-        venv.as_os_str()
-    } else {
-        "python3".as_ref()
-    };
     let mut args = Vec::new();
     for a in &page.args {
         args.extend(expand_glob(a)?);
     }
-    let out = std::process::Command::new(python)
+    let out = std::process::Command::new(python())
         .arg(tool)
         .args(&args)
         .output()
@@ -886,6 +1053,14 @@ mod tests {
                 &format!("{BENCH}[[page]]\nout = \"p.md\"\ntable = \"tool\"\ntitle = \"t\"\n"),
                 "names its tool and title",
             ),
+            (
+                &format!("{BENCH}[[measure]]\nname = \"m\"\ntask = \"gap-reach\"\nscale = \"quick\"\nmixtures = [\"even\"]\nseeds = [0]\ntool = \"t.py\"\nargs = [\"{{run}}\"]\nrecord = \"r/{{mixture}}-{{seed}}.json\"\n"),
+                "no argument names {record}",
+            ),
+            (
+                &format!("{BENCH}[[measure]]\nname = \"m\"\ntask = \"gap-reach\"\nscale = \"quick\"\nmixtures = [\"even\"]\nseeds = [0]\ntool = \"t.py\"\nargs = [\"{{record}}\"]\nrecord = \"r/{{mixture}}.json\"\n"),
+                "record must contain {mixture} and {seed}",
+            ),
         ];
         for (text, want) in cases {
             let e = parse(text).err().unwrap_or_default();
@@ -923,7 +1098,35 @@ mod tests {
         // A tool that fails names itself and what it printed.
         std::fs::write(&tool, "import sys\nsys.exit('no records here')\n").unwrap();
         let e = tool_page(&spec.pages[0], "c").unwrap_err().to_string();
-        assert!(e.contains("table.py") && e.contains("no records here"), "{e}");
+        assert!(
+            e.contains("table.py") && e.contains("no records here"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_measure_unit_is_done_when_its_record_exists() {
+        let dir = tempfile::tempdir().unwrap();
+        let record = dir.path().join("{mixture}-seed{seed}.json");
+        let s = parse(&format!(
+            "{BENCH}[[measure]]\nname = \"m\"\ntask = \"gap-reach\"\nscale = \"quick\"\nmixtures = [\"even\"]\nseeds = [0, 1]\ntool = \"tools/t.py\"\nargs = [\"{{run}}\", \"{{record}}\"]\nrecord = {:?}\n",
+            record.display().to_string()
+        ))
+        .unwrap();
+        std::fs::write(dir.path().join("even-seed1.json"), "{}").unwrap();
+        let units: Vec<_> = status(&s)
+            .unwrap()
+            .into_iter()
+            .filter(|u| u.part == "measure m")
+            .map(|u| (u.unit, u.state.word()))
+            .collect();
+        assert_eq!(
+            units,
+            vec![
+                ("gap-reach/quick/even/seed0".to_string(), "missing"),
+                ("gap-reach/quick/even/seed1".to_string(), "done"),
+            ]
+        );
     }
 
     #[test]

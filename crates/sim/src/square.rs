@@ -93,7 +93,8 @@ pub struct Variant {
 /// measured: the `cpu` scale's Diffusion Policy (`resmlp`, 20k steps) on 100
 /// demos of one strategy succeeds 79% on `handle-far`, 52% on
 /// `handle-center` and 53% on `unaligned` (100 episodes each;
-/// `tools/square_strategies.sh`, docs/experiments.md).
+/// formerly `tools/square_strategies.sh`, now `experiments/square-strategies.toml`;
+/// docs/experiments.md).
 const STRATEGIES: [(&str, Variant, &str, bool); 3] = [
     (
         "handle-center",
