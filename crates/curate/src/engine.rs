@@ -707,83 +707,188 @@ fn score(
         .map(|(k, _)| all_sets[*k].name.clone())
         .collect();
 
-    if cfg.classifier == ClassifierKind::Trajectory {
-        #[cfg(not(feature = "trajectory"))]
-        return Err(bad(demos, TRAJECTORY_MISSING));
-        #[cfg(feature = "trajectory")]
-        {
-            let inputs = traj::Inputs {
-                demos: &demo_m,
-                sets: &set_m,
-                labels: &labels,
-                candidates: &cand_eps,
-                val: &val_eps,
-                names: &names,
-            };
-            let (chosen, reports, gamma, demo_scores, rollout_probs) =
-                traj::train_and_score(&inputs, cfg, progress)?;
-            let (set, eps) = &cand_eps[chosen];
-            let coverage = coverage(&demo_m, &select(&set_m[*set], eps));
-            let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
-                .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
-                .collect();
-            let (demo_keep, weights, kept_windows, windows_total) =
-                decide(&demo_scores, &step_scores, gamma, cfg);
-            // One "state" per held-out rollout: the trajectory classifier scores rollouts.
-            let (vset, veps) = (&val_eps.0, &val_eps.1);
-            let vp: Vec<f32> = veps.iter().map(|&e| rollout_probs[*vset][e]).collect();
-            let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
-            let offsets: Vec<usize> = (0..=vp.len()).collect();
-            let signal = measure(&vp, &vl, &offsets, cfg.seed);
-            let held_out = HeldOutScores {
-                set: *vset,
-                episodes: veps.clone(),
-                probs: veps
-                    .iter()
-                    .zip(&vp)
-                    .map(|(&e, &p)| vec![p; set_m[*vset].episode_len(e)])
-                    .collect(),
-                labels: vl.clone(),
-            };
-            let mut rollout_scores = Vec::new();
-            for (si, probs) in rollout_probs.iter().enumerate() {
-                for (e, &score) in probs.iter().enumerate() {
-                    if labels[si][e] >= 0.5 {
-                        rollout_scores.push(RolloutScore {
-                            set: si,
-                            episode: e,
-                            score,
-                            keep: score > gamma,
-                            distance_to_demos: f32::NAN,
-                        });
-                    }
-                }
+    let prepared = Prepared {
+        demos,
+        keys: &keys,
+        demo_m: &demo_m,
+        set_m: &set_m,
+        labels: &labels,
+        cand_eps: &cand_eps,
+        val_eps: &val_eps,
+        names: &names,
+    };
+    let measured = if cfg.classifier == ClassifierKind::Trajectory {
+        measure_trajectories(&prepared, cfg, progress)?
+    } else {
+        measure_frames(&prepared, cfg, progress)?
+    };
+    Ok(finish(
+        measured, &demo_m, &set_m, &labels, normalizer, keys, cfg,
+    ))
+}
+
+/// The checked, featurised (and normalised) inputs every classifier reads.
+struct Prepared<'a> {
+    demos: &'a Dataset,
+    keys: &'a [String],
+    demo_m: &'a StateMatrix,
+    /// The training checkpoints' rollout sets, then the held-out one.
+    set_m: &'a [StateMatrix],
+    labels: &'a [Vec<f32>],
+    /// Which (set, episodes) each candidate trains on.
+    cand_eps: &'a [EpisodeList],
+    val_eps: &'a EpisodeList,
+    names: &'a [String],
+}
+
+/// What a classifier measured, before any keep rule: the chosen candidate,
+/// γ, every demo's score (and each frame's), every rollout episode's score,
+/// and the held-out check. Frame and trajectory classifiers both end here,
+/// and [`finish`] turns either into a [`CurateResult`].
+struct Measured {
+    gamma: f32,
+    chosen: usize,
+    candidates: Vec<CandidateReport>,
+    demo_scores: Vec<f32>,
+    step_scores: Vec<Vec<f32>>,
+    /// Per rollout set, per episode.
+    rollout_episode_scores: Vec<Vec<f32>>,
+    coverage: Coverage,
+    signal: Signal,
+    held_out: HeldOutScores,
+}
+
+/// The keep decisions, the kept successful rollouts and their distance to
+/// the demos: the tail every classifier shares.
+fn finish(
+    m: Measured,
+    demo_m: &StateMatrix,
+    set_m: &[StateMatrix],
+    labels: &[Vec<f32>],
+    normalizer: Option<Normalizer>,
+    features: Vec<String>,
+    cfg: &CurateConfig,
+) -> CurateResult {
+    let (demo_keep, weights, kept_windows, windows_total) =
+        decide(&m.demo_scores, &m.step_scores, m.gamma, cfg);
+    let mut rollout_scores = Vec::new();
+    for (si, scores) in m.rollout_episode_scores.iter().enumerate() {
+        for (e, &score) in scores.iter().enumerate() {
+            if labels[si][e] >= 0.5 {
+                rollout_scores.push(RolloutScore {
+                    set: si,
+                    episode: e,
+                    score,
+                    keep: score > m.gamma,
+                    distance_to_demos: f32::NAN,
+                });
             }
-            rollout_distances(&set_m, &mut rollout_scores, &demo_m);
-            return Ok(CurateResult {
-                gamma,
-                chosen,
-                candidates: reports,
-                demo_scores,
-                demo_keep,
-                step_scores,
-                weights,
-                kept_windows,
-                windows_total,
-                rollout_scores,
-                normalizer,
-                features: keys.clone(),
-                input_dims: dims,
-                coverage,
-                signal,
-                kept_all_for_no_signal: false,
-                stability: None,
-                held_out,
-                scorers: None,
-            });
         }
     }
+    rollout_distances(set_m, &mut rollout_scores, demo_m);
+    CurateResult {
+        gamma: m.gamma,
+        chosen: m.chosen,
+        candidates: m.candidates,
+        demo_scores: m.demo_scores,
+        demo_keep,
+        step_scores: m.step_scores,
+        weights,
+        kept_windows,
+        windows_total,
+        rollout_scores,
+        normalizer,
+        features,
+        input_dims: demo_m.dims,
+        coverage: m.coverage,
+        signal: m.signal,
+        kept_all_for_no_signal: false,
+        stability: None,
+        held_out: m.held_out,
+        scorers: None,
+    }
+}
 
+/// The trajectory classifier: one score per episode (demo or rollout).
+#[cfg(not(feature = "trajectory"))]
+fn measure_trajectories(
+    p: &Prepared,
+    _cfg: &CurateConfig,
+    _progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Measured, DataError> {
+    Err(bad(p.demos, TRAJECTORY_MISSING))
+}
+
+/// The trajectory classifier: one score per episode (demo or rollout).
+#[cfg(feature = "trajectory")]
+fn measure_trajectories(
+    p: &Prepared,
+    cfg: &CurateConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Measured, DataError> {
+    let (demo_m, set_m, labels, cand_eps, val_eps) =
+        (p.demo_m, p.set_m, p.labels, p.cand_eps, p.val_eps);
+    {
+        let inputs = traj::Inputs {
+            demos: demo_m,
+            sets: set_m,
+            labels,
+            candidates: cand_eps,
+            val: val_eps,
+            names: p.names,
+        };
+        let (chosen, candidates, gamma, demo_scores, rollout_episode_scores) =
+            traj::train_and_score(&inputs, cfg, progress)?;
+        let (set, eps) = &cand_eps[chosen];
+        let coverage = coverage(demo_m, &select(&set_m[*set], eps));
+        let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
+            .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
+            .collect();
+        // One "state" per held-out rollout: the trajectory classifier scores rollouts.
+        let (vset, veps) = (&val_eps.0, &val_eps.1);
+        let vp: Vec<f32> = veps
+            .iter()
+            .map(|&e| rollout_episode_scores[*vset][e])
+            .collect();
+        let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
+        let offsets: Vec<usize> = (0..=vp.len()).collect();
+        let signal = measure(&vp, &vl, &offsets, cfg.seed);
+        let held_out = HeldOutScores {
+            set: *vset,
+            episodes: veps.clone(),
+            probs: veps
+                .iter()
+                .zip(&vp)
+                .map(|(&e, &p)| vec![p; set_m[*vset].episode_len(e)])
+                .collect(),
+            labels: vl,
+        };
+        Ok(Measured {
+            gamma,
+            chosen,
+            candidates,
+            demo_scores,
+            step_scores,
+            rollout_episode_scores,
+            coverage,
+            signal,
+            held_out,
+        })
+    }
+}
+
+/// The paper's frame classifier: candidates trained per checkpoint, the
+/// one with the lowest held-out criterion chosen, episodes scored by the
+/// mean over their frames.
+fn measure_frames(
+    p: &Prepared,
+    cfg: &CurateConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Measured, DataError> {
+    let (demos, keys, demo_m, set_m, labels, cand_eps, val_eps, names) = (
+        p.demos, p.keys, p.demo_m, p.set_m, p.labels, p.cand_eps, p.val_eps, p.names,
+    );
+    let dims = demo_m.dims;
     let cand_data: Vec<TrainData> = cand_eps
         .iter()
         .map(|(k, eps)| gather(&set_m[*k], &labels[*k], eps, cfg))
@@ -847,9 +952,9 @@ fn score(
     };
     let own_probs = pool.install(|| score_states(model, &own_m));
     let gamma = gamma_from(&own_probs, &own.offsets, cfg.threshold);
-    let coverage = pool.install(|| coverage(&demo_m, &own_m));
+    let coverage = pool.install(|| coverage(demo_m, &own_m));
 
-    let demo_probs = pool.install(|| score_states(model, &demo_m));
+    let demo_probs = pool.install(|| score_states(model, demo_m));
     if let Some(i) = demo_probs.iter().position(|p| !p.is_finite()) {
         return Err(DataError::bad(
             Location::file(demos.origin()).field(keys.join(",")),
@@ -860,46 +965,20 @@ fn score(
     let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
         .map(|e| demo_probs[demo_m.offsets[e]..demo_m.offsets[e + 1]].to_vec())
         .collect();
-    let (demo_keep, weights, kept_windows, windows_total) =
-        decide(&demo_scores, &step_scores, gamma, cfg);
-
-    let mut rollout_scores = Vec::new();
-    for (si, m) in set_m.iter().enumerate() {
-        let probs = pool.install(|| score_states(model, m));
-        let means = episode_means(&probs, &m.offsets);
-        for (e, &score) in means.iter().enumerate() {
-            if labels[si][e] >= 0.5 {
-                rollout_scores.push(RolloutScore {
-                    set: si,
-                    episode: e,
-                    score,
-                    keep: score > gamma,
-                    distance_to_demos: f32::NAN,
-                });
-            }
-        }
-    }
-    pool.install(|| rollout_distances(&set_m, &mut rollout_scores, &demo_m));
-    Ok(CurateResult {
+    let rollout_episode_scores: Vec<Vec<f32>> = set_m
+        .iter()
+        .map(|m| episode_means(&pool.install(|| score_states(model, m)), &m.offsets))
+        .collect();
+    Ok(Measured {
         gamma,
         chosen,
         candidates: trained.into_iter().map(|t| t.report).collect(),
         demo_scores,
-        demo_keep,
         step_scores,
-        weights,
-        kept_windows,
-        windows_total,
-        rollout_scores,
-        normalizer,
-        features: keys,
-        input_dims: dims,
+        rollout_episode_scores,
         coverage,
         signal,
-        kept_all_for_no_signal: false,
-        stability: None,
         held_out,
-        scorers: None,
     })
 }
 
