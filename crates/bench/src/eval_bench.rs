@@ -81,7 +81,7 @@ pub fn run(
         0,
         &|_, _| {},
     )?;
-    let config = PolicyConfig::preset(&cfg.policy, &cfg.preset)?;
+    let config = PolicyConfig::preset(&cfg.policy, &cfg.preset).map_err(|e| e.to_string())?;
     let spec = demo_score_sim::try_make_env(&cfg.task)?.spec();
     let req = TrainRequest {
         config,

@@ -196,7 +196,7 @@ pub fn measure(
     let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
     let ckpt = dir.path().join("ckpt");
     trainer.save(&ckpt).map_err(|e| e.to_string())?;
-    let policy = Loaded::load(&ckpt)?;
+    let policy = Loaded::load(&ckpt).map_err(|e| e.to_string())?;
     let history = vec![0.1f32; policy.meta.config.obs_horizon() * DIMS];
     let mut rng = demo_score_policy::rng::seeded(1);
     policy.sample(&history, &mut rng);

@@ -45,11 +45,9 @@ impl CameraArgs {
                 "--cameras: images are written to ALOHA folders; add --format aloha (got {format})"
             )));
         }
-        let mut spec = CameraSpec::parse(cameras, &self.image_size).map_err(CliError::bad_input)?;
+        let mut spec = CameraSpec::parse(cameras, &self.image_size)?;
         spec.shadows = !self.no_shadows;
-        AlohaFrames::new(&spec)
-            .map(Some)
-            .map_err(CliError::bad_input)
+        Ok(Some(AlohaFrames::new(&spec)?))
     }
 }
 

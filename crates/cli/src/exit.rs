@@ -47,6 +47,15 @@ impl From<demo_score_experiment::Error> for CliError {
     }
 }
 
+impl From<demo_score_sim::SimError> for CliError {
+    fn from(e: demo_score_sim::SimError) -> Self {
+        CliError {
+            bad_input: e.is_bad_input(),
+            message: e.to_string(),
+        }
+    }
+}
+
 impl From<DataError> for CliError {
     fn from(e: DataError) -> Self {
         CliError {

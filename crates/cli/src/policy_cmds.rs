@@ -99,9 +99,9 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     let _lock = data::atomic::OutputLock::acquire(&a.out)?;
     let mut config = match &a.policy_config {
         Some(path) => crate::pipeline::read_policy_config(path)?,
-        None => PolicyConfig::preset(&a.policy, &a.preset).map_err(CliError::bad_input)?,
+        None => PolicyConfig::preset(&a.policy, &a.preset)?,
     };
-    let device = parse_device(&a.device).map_err(CliError::bad_input)?;
+    let device = parse_device(&a.device)?;
     if a.threads > 0 {
         tch::set_num_threads(a.threads as i32);
     }
@@ -196,7 +196,7 @@ pub fn losses_cmd(a: LossesArgs) -> Result<(), CliError> {
             &[("--run", a.run.as_path()), ("--data", a.data.as_path())],
         )?;
     }
-    let device = parse_device(&a.device).map_err(CliError::bad_input)?;
+    let device = parse_device(&a.device)?;
     let dir = resolve(&a.run, &a.checkpoint)?;
     let ds = data::open(&a.data, &ReadOptions::default())?;
     let losses = episode_losses(&ds, &dir, a.draws, a.seed, device)?;
@@ -230,7 +230,7 @@ fn resolve(run: &Path, checkpoint: &str) -> Result<PathBuf, CliError> {
             ))
         })?),
     };
-    checkpoint_path(run, step).map_err(CliError::bad_input)
+    Ok(checkpoint_path(run, step)?)
 }
 
 #[derive(Args)]
@@ -328,8 +328,7 @@ pub fn env_config(task: &str, file: Option<&Path>) -> Result<(), CliError> {
     let Some(file) = file else {
         return Ok(());
     };
-    let config =
-        demo_score_sim::python_env::EnvConfig::from_json_file(file).map_err(CliError::bad_input)?;
+    let config = demo_score_sim::python_env::EnvConfig::from_json_file(file)?;
     if !demo_score_sim::python_env::is_python_task(task) {
         return Err(CliError::bad_input(format!(
             "--env-config is for Python environments (gym:ID, python:MODULE:FACTORY), not {task}"

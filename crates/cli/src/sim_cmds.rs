@@ -90,8 +90,8 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
         ))
     })?;
     let mut renderer = a.cameras.renderer(&a.task, format)?;
-    let items = collect::parse_strategies(&a.strategy).map_err(CliError::bad_input)?;
-    let counts = collect::resolve_counts(&items, a.episodes).map_err(CliError::bad_input)?;
+    let items = collect::parse_strategies(&a.strategy)?;
+    let counts = collect::resolve_counts(&items, a.episodes)?;
     let total: usize = counts.iter().map(|c| c.1).sum();
     if total == 0 {
         return Err(CliError::bad_input(
@@ -104,11 +104,10 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
-    let ds = collect::collect(&a.task, &counts, a.seed, &|d, _| bar.set_position(d as u64))
-        .map_err(CliError::bad_input)?;
+    let ds = collect::collect(&a.task, &counts, a.seed, &|d, _| bar.set_position(d as u64))?;
     bar.finish_and_clear();
     let ds = match a.episode_len {
-        Some(n) => collect::pad_to(ds, n).map_err(CliError::bad_input)?,
+        Some(n) => collect::pad_to(ds, n)?,
         None => ds,
     };
     let ds = collect::for_format(ds, format);
@@ -158,7 +157,7 @@ pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
         .renderer(demo_score_sim::aloha::NAME, Format::Aloha)?;
     let ds = data::open(&a.data, &data::ReadOptions::default())?;
     let ds = match a.episode_len {
-        Some(n) => collect::pad_to(ds, n).map_err(CliError::bad_input)?,
+        Some(n) => collect::pad_to(ds, n)?,
         None => ds,
     };
     let ds = collect::for_format(ds, Format::Aloha);

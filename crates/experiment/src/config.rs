@@ -188,7 +188,7 @@ impl PipelineConfig {
             return bad("batch must be positive".into());
         }
         if self.policy_config.is_none() {
-            PolicyConfig::preset(&self.policy, &self.preset).map_err(Error::bad)?;
+            PolicyConfig::preset(&self.policy, &self.preset)?;
         }
         if self.curate.seed != 0 && self.curate.seed != self.seed {
             return bad(format!(
@@ -251,7 +251,7 @@ impl PipelineConfig {
     pub fn policy(&self) -> Result<PolicyConfig> {
         let mut c = match &self.policy_config {
             Some(c) => c.clone(),
-            None => PolicyConfig::preset(&self.policy, &self.preset).map_err(Error::bad)?,
+            None => PolicyConfig::preset(&self.policy, &self.preset)?,
         };
         let o = c.optim_mut();
         if let Some(b) = self.batch {

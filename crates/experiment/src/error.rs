@@ -36,5 +36,16 @@ impl Error {
     }
 }
 
+/// A simulator's error keeps its kind: the user's task, strategy or env
+/// config (exit 2), or the simulator's own failure (exit 1).
+impl From<demo_score_sim::SimError> for Error {
+    fn from(e: demo_score_sim::SimError) -> Error {
+        match e {
+            demo_score_sim::SimError::BadInput(m) => Error::BadInput(m),
+            demo_score_sim::SimError::Runtime(m) => Error::Runtime(m),
+        }
+    }
+}
+
 /// The crate's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;

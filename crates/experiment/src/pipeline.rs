@@ -561,10 +561,10 @@ impl Ctx<'_> {
     }
 
     fn collect_demos(&mut self, task: &str, mixture: &str, seed: u64, out: &Path) -> Result<()> {
-        let items = collect::parse_strategies(mixture).map_err(Error::bad)?;
-        let counts = collect::resolve_counts(&items, None).map_err(Error::bad)?;
+        let items = collect::parse_strategies(mixture)?;
+        let counts = collect::resolve_counts(&items, None)?;
         (self.log)(&format!("demos: collecting {mixture} on {task}"));
-        let ds = collect::collect(task, &counts, seed, &|_, _| {}).map_err(Error::bad)?;
+        let ds = collect::collect(task, &counts, seed, &|_, _| {})?;
         data::write_new(&ds, Format::LeRobot, out)?;
         Ok(())
     }

@@ -138,7 +138,7 @@ pub fn rollouts_with(
 ) -> Result<Played, String> {
     let env = demo_score_sim::try_make_env(task)?;
     let spec = env.spec();
-    let probe = Loaded::load(dir)?;
+    let probe = Loaded::load(dir).map_err(|e| e.to_string())?;
     let idx = feature_indices(&probe.meta.obs_keys, &spec)
         .map_err(|e| format!("{}: {e}", dir.display()))?;
     let dims: usize = idx.iter().map(|&i| spec.observation[i].1).sum();

@@ -4,6 +4,7 @@
 //! tasks on CPUs, such as ALOHA) and `paper` (the sizes the Demo-SCORE paper
 //! and LeRobot use; for GPUs).
 
+use demo_score_data::{DataError, Location};
 use serde::{Deserialize, Serialize};
 
 /// AdamW with linear warm-up, then cosine decay to 0 (or a constant rate).
@@ -324,16 +325,21 @@ pub enum PolicyConfig {
 impl PolicyConfig {
     /// `policy`: diffusion | act; `preset`: cpu | paper, and resmlp for
     /// diffusion.
-    pub fn preset(policy: &str, preset: &str) -> Result<PolicyConfig, String> {
+    pub fn preset(policy: &str, preset: &str) -> Result<PolicyConfig, DataError> {
+        // The flag stands where a file would: "--preset: unknown preset …".
+        let bad = |flag: &str, m: String| Err(DataError::bad(Location::file(flag), m));
         match (policy, preset) {
             ("diffusion", "cpu") => Ok(PolicyConfig::Diffusion(DiffusionConfig::cpu())),
             ("diffusion", "resmlp") => Ok(PolicyConfig::Diffusion(DiffusionConfig::resmlp())),
             ("diffusion", "paper") => Ok(PolicyConfig::Diffusion(DiffusionConfig::paper())),
             ("act", "cpu") => Ok(PolicyConfig::Act(ActConfig::cpu())),
             ("act", "paper") => Ok(PolicyConfig::Act(ActConfig::paper())),
-            ("diffusion", p) => Err(format!("unknown preset {p:?} (cpu, resmlp, paper)")),
-            ("act", p) => Err(format!("unknown preset {p:?} (cpu, paper)")),
-            (p, _) => Err(format!("unknown policy {p:?} (diffusion, act)")),
+            ("diffusion", p) => bad(
+                "--preset",
+                format!("unknown preset {p:?} (cpu, resmlp, paper)"),
+            ),
+            ("act", p) => bad("--preset", format!("unknown preset {p:?} (cpu, paper)")),
+            (p, _) => bad("--policy", format!("unknown policy {p:?} (diffusion, act)")),
         }
     }
 

@@ -1,5 +1,6 @@
 //! One interface over both policy classes, and the checkpoints they live in.
 
+use demo_score_data::{DataError, Location};
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -112,18 +113,21 @@ impl CheckpointMeta {
 }
 
 /// `auto` picks CUDA when LibTorch sees a GPU.
-pub fn parse_device(s: &str) -> Result<Device, String> {
+pub fn parse_device(s: &str) -> Result<Device, DataError> {
     match s {
         "cpu" => Ok(Device::Cpu),
         "cuda" => {
             if tch::Cuda::is_available() {
                 Ok(Device::Cuda(0))
             } else {
-                Err("--device cuda: LibTorch sees no CUDA device (no GPU visible, or this build links the CPU-only LibTorch: `make cuda` relinks against the CUDA wheel)".into())
+                Err(DataError::bad(Location::file("--device"), "cuda: LibTorch sees no CUDA device (no GPU visible, or this build links the CPU-only LibTorch: `make cuda` relinks against the CUDA wheel)"))
             }
         }
         "auto" => Ok(Device::cuda_if_available()),
-        other => Err(format!("unknown device {other:?} (cpu, cuda, auto)")),
+        other => Err(DataError::bad(
+            Location::file("--device"),
+            format!("unknown device {other:?} (cpu, cuda, auto)"),
+        )),
     }
 }
 
@@ -138,17 +142,21 @@ pub struct Loaded {
 
 impl Loaded {
     /// Load the checkpoint in `dir` on the CPU.
-    pub fn load(dir: &Path) -> Result<Loaded, String> {
+    ///
+    /// A folder that is not a checkpoint, or one whose files do not match
+    /// its config, is bad input naming the file.
+    pub fn load(dir: &Path) -> Result<Loaded, DataError> {
         Loaded::load_on(dir, Device::Cpu)
     }
 
     /// Load the checkpoint in `dir` on `device`.
-    pub fn load_on(dir: &Path, device: Device) -> Result<Loaded, String> {
+    pub fn load_on(dir: &Path, device: Device) -> Result<Loaded, DataError> {
         let cfg_path = dir.join("config.json");
-        let text = std::fs::read_to_string(&cfg_path)
-            .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
-        let meta: CheckpointMeta =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+        let at = |path: &Path, e: &dyn std::fmt::Display| {
+            DataError::bad(Location::file(path), e.to_string())
+        };
+        let text = std::fs::read_to_string(&cfg_path).map_err(|e| at(&cfg_path, &e))?;
+        let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| at(&cfg_path, &e))?;
         let mut vs = nn::VarStore::new(device);
         let model = Model::new(
             &vs.root(),
@@ -156,10 +164,9 @@ impl Loaded {
             meta.cond_dims(),
             meta.shapes.action_dims,
         )
-        .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+        .map_err(|e| at(&cfg_path, &e))?;
         let weights = dir.join("model.safetensors");
-        vs.load(&weights)
-            .map_err(|e| format!("{}: {e}", weights.display()))?;
+        vs.load(&weights).map_err(|e| at(&weights, &e))?;
         Ok(Loaded {
             meta,
             _vs: vs,

@@ -197,19 +197,19 @@ pub fn saved_checkpoints(run: &Path) -> Vec<usize> {
 }
 
 /// The folder of checkpoint `step` (or the latest when `None`).
-pub fn checkpoint_path(run: &Path, step: Option<usize>) -> Result<PathBuf, String> {
+pub fn checkpoint_path(run: &Path, step: Option<usize>) -> Result<PathBuf, DataError> {
     let saved = saved_checkpoints(run);
     let step = match step {
         Some(s) if saved.contains(&s) => s,
         Some(s) => {
-            return Err(format!(
-                "{}: no checkpoint at step {s} (have {saved:?})",
-                run.display()
+            return Err(DataError::bad(
+                Location::file(run),
+                format!("no checkpoint at step {s} (have {saved:?})"),
             ))
         }
         None => *saved
             .last()
-            .ok_or_else(|| format!("{}: no checkpoints", run.display()))?,
+            .ok_or_else(|| DataError::bad(Location::file(run), "no checkpoints"))?,
     };
     Ok(checkpoint_dir(run, step))
 }

@@ -14,6 +14,7 @@
 //! `observation.velocity` = the matching qvel, `observation.environment_state`
 //! = peg and socket poses (xyz + wxyz each).
 
+use crate::SimError;
 use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
@@ -52,22 +53,22 @@ pub fn assets_dir() -> PathBuf {
 
 /// The compiled joint-space scene, loaded once per process (mesh processing
 /// takes ~0.1–0.3 s) and shared by every environment.
-pub fn model() -> Result<Arc<MjModel>, String> {
-    static MODEL: OnceLock<Result<Arc<MjModel>, String>> = OnceLock::new();
+pub fn model() -> Result<Arc<MjModel>, SimError> {
+    static MODEL: OnceLock<Result<Arc<MjModel>, SimError>> = OnceLock::new();
     MODEL.get_or_init(|| load_model().map(Arc::new)).clone()
 }
 
 /// A fresh compile of the scene, for a caller that changes it (the camera
 /// renderer without shadows).
-pub fn load_model() -> Result<MjModel, String> {
+pub fn load_model() -> Result<MjModel, SimError> {
     let path = assets_dir().join("bimanual_viperx_insertion.xml");
     if !path.exists() {
-        return Err(format!(
+        return Err(SimError::runtime(format!(
             "{}: gym-aloha's scene files are missing; run `make setup` (it installs tools/requirements-mujoco.txt into .deps/mujoco-py) or set DEMO_SCORE_ALOHA_ASSETS",
             path.display()
-        ));
+        )));
     }
-    MjModel::from_xml(&path).map_err(|e| format!("{}: {e}", path.display()))
+    MjModel::from_xml(&path).map_err(|e| SimError::runtime(format!("{}: {e}", path.display())))
 }
 
 /// NumPy's legacy `RandomState(seed)`: MT19937 seeded with `init_genrand`,
@@ -150,11 +151,13 @@ pub(crate) struct Geoms {
 }
 
 impl Geoms {
-    pub(crate) fn find(model: &MjModel) -> Result<Geoms, String> {
+    pub(crate) fn find(model: &MjModel) -> Result<Geoms, SimError> {
         let id = |n: &str| {
             let i = model.name_to_id(MjtObj::mjOBJ_GEOM, n);
             if i < 0 {
-                Err(format!("the insertion scene has no geom {n:?}"))
+                Err(SimError::runtime(format!(
+                    "the insertion scene has no geom {n:?}"
+                )))
             } else {
                 Ok(i)
             }
@@ -213,7 +216,7 @@ pub struct AlohaInsertion {
 
 impl AlohaInsertion {
     /// Load the scene (from the gym-aloha files `make setup` installs).
-    pub fn new() -> Result<AlohaInsertion, String> {
+    pub fn new() -> Result<AlohaInsertion, SimError> {
         let model = model()?;
         let geoms = Geoms::find(&model)?;
         Ok(AlohaInsertion {

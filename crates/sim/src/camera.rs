@@ -14,6 +14,7 @@
 //! second finger of each gripper is placed as the mirror of the first (the
 //! observation records one), as the gripper's own ctrl mapping drives them.
 
+use crate::SimError;
 use std::sync::Arc;
 
 use demo_score_data::{keys, Episode, Format, FrameSource};
@@ -41,16 +42,22 @@ pub struct CameraSpec {
 
 impl CameraSpec {
     /// Parse `--cameras top,angle` and `--image-size 480x640` (height × width).
-    pub fn parse(cameras: &str, size: &str) -> Result<CameraSpec, String> {
+    pub fn parse(cameras: &str, size: &str) -> Result<CameraSpec, SimError> {
         let names: Vec<String> = cameras
             .split(',')
             .map(|c| c.trim().to_string())
             .filter(|c| !c.is_empty())
             .collect();
         if names.is_empty() {
-            return Err("--cameras: name at least one camera, e.g. top".into());
+            return Err(SimError::bad(
+                "--cameras: name at least one camera, e.g. top",
+            ));
         }
-        let bad = || format!("--image-size: expected HEIGHTxWIDTH, e.g. 480x640, got {size:?}");
+        let bad = || {
+            SimError::bad(format!(
+                "--image-size: expected HEIGHTxWIDTH, e.g. 480x640, got {size:?}"
+            ))
+        };
         let (h, w) = size.split_once('x').ok_or_else(bad)?;
         let height: usize = h.trim().parse().map_err(|_| bad())?;
         let width: usize = w.trim().parse().map_err(|_| bad())?;
@@ -78,7 +85,7 @@ impl Cameras {
     /// Fails with the reason when the scene lacks a camera, the size exceeds
     /// the model's offscreen buffer, or there is no EGL (install Mesa's
     /// `libegl1` and `libegl-mesa0`).
-    pub fn new(model: Arc<MjModel>, spec: &CameraSpec) -> Result<Cameras, String> {
+    pub fn new(model: Arc<MjModel>, spec: &CameraSpec) -> Result<Cameras, SimError> {
         let mut ids = Vec::new();
         for name in &spec.names {
             let id = model.name_to_id(MjtObj::mjOBJ_CAMERA, name);
@@ -86,26 +93,26 @@ impl Cameras {
                 let known: Vec<String> = (0..model.ffi().ncam)
                     .filter_map(|i| model.id_to_name(MjtObj::mjOBJ_CAMERA, i).map(String::from))
                     .collect();
-                return Err(format!(
+                return Err(SimError::bad(format!(
                     "--cameras: the scene has no camera {name:?}; it has: {}",
                     known.join(", ")
-                ));
+                )));
             }
             ids.push(id as u32);
         }
         let global = &model.ffi().vis.global;
         let (max_h, max_w) = (global.offheight as usize, global.offwidth as usize);
         if spec.height > max_h || spec.width > max_w {
-            return Err(format!(
+            return Err(SimError::bad(format!(
                 "--image-size {}x{}: larger than the scene's offscreen buffer, {max_h}x{max_w}",
                 spec.height, spec.width
-            ));
+            )));
         }
         let renderer = MjRenderer::builder()
             .height(spec.height as u32)
             .width(spec.width as u32)
             .build(model)
-            .map_err(|e| format!("offscreen rendering needs EGL (Mesa's libegl1 and libegl-mesa0 on a machine without a GPU): {e}"))?;
+            .map_err(|e| SimError::runtime(format!("offscreen rendering needs EGL (Mesa's libegl1 and libegl-mesa0 on a machine without a GPU): {e}")))?;
         Ok(Cameras {
             renderer,
             ids,
@@ -144,7 +151,7 @@ pub struct AlohaFrames {
 
 impl AlohaFrames {
     /// A renderer of ALOHA insertion's scene.
-    pub fn new(spec: &CameraSpec) -> Result<AlohaFrames, String> {
+    pub fn new(spec: &CameraSpec) -> Result<AlohaFrames, SimError> {
         let model = if spec.shadows {
             aloha::model()?
         } else {
@@ -240,7 +247,7 @@ mod tests {
     fn frames_or_skip(spec: &CameraSpec) -> Option<AlohaFrames> {
         match AlohaFrames::new(spec) {
             Ok(f) => Some(f),
-            Err(e) if e.contains("needs EGL") => {
+            Err(e) if e.to_string().contains("needs EGL") => {
                 assert!(std::env::var_os("DEMO_SCORE_REQUIRE_EGL").is_none(), "{e}");
                 eprintln!("skipped: {e}");
                 None
@@ -341,6 +348,7 @@ mod tests {
         assert!(CameraSpec::parse("", "48x64").is_err());
         assert!(CameraSpec::parse("top", "48")
             .unwrap_err()
+            .to_string()
             .contains("HEIGHTxWIDTH"));
         assert!(CameraSpec::parse("top", "0x64").is_err());
     }

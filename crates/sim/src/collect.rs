@@ -2,6 +2,7 @@
 //! on distinct seeds, keeps only successful episodes (as the ACT/ALOHA
 //! recorders do), and labels every episode with its strategy.
 
+use crate::SimError;
 use demo_score_data::{Dataset, Format};
 
 use crate::runner::{self, EpisodePlan};
@@ -16,7 +17,7 @@ pub struct StrategyCount {
 }
 
 /// Parse `wide=50,narrow=50` (counts optional).
-pub fn parse_strategies(s: &str) -> Result<Vec<StrategyCount>, String> {
+pub fn parse_strategies(s: &str) -> Result<Vec<StrategyCount>, SimError> {
     s.split(',')
         .filter(|p| !p.trim().is_empty())
         .map(|p| match p.split_once('=') {
@@ -27,7 +28,11 @@ pub fn parse_strategies(s: &str) -> Result<Vec<StrategyCount>, String> {
                     name: n.trim().into(),
                     count: Some(c),
                 })
-                .map_err(|_| format!("--strategy: {p:?}: count must be a non-negative integer")),
+                .map_err(|_| {
+                    SimError::bad(format!(
+                        "--strategy: {p:?}: count must be a non-negative integer"
+                    ))
+                }),
             None => Ok(StrategyCount {
                 name: p.trim().into(),
                 count: None,
@@ -40,19 +45,21 @@ pub fn parse_strategies(s: &str) -> Result<Vec<StrategyCount>, String> {
 pub fn resolve_counts(
     items: &[StrategyCount],
     episodes: Option<usize>,
-) -> Result<Vec<(String, usize)>, String> {
+) -> Result<Vec<(String, usize)>, SimError> {
     let fixed: usize = items.iter().filter_map(|i| i.count).sum();
     let open = items.iter().filter(|i| i.count.is_none()).count();
     let rest = match (episodes, open) {
         (_, 0) => 0,
         (Some(n), _) if n >= fixed => n - fixed,
         (Some(n), _) => {
-            return Err(format!(
+            return Err(SimError::bad(format!(
                 "--episodes {n} is fewer than the {fixed} demos the counts ask for"
-            ))
+            )))
         }
         (None, _) => {
-            return Err("give a count for every strategy (name=COUNT) or --episodes".into())
+            return Err(SimError::bad(
+                "give a count for every strategy (name=COUNT) or --episodes",
+            ))
         }
     };
     let mut out = Vec::new();
@@ -67,9 +74,9 @@ pub fn resolve_counts(
     }
     if let (Some(n), 0) = (episodes, open) {
         if n != fixed {
-            return Err(format!(
+            return Err(SimError::bad(format!(
                 "--episodes {n} disagrees with the strategy counts, which sum to {fixed}"
-            ));
+            )));
         }
     }
     Ok(out)
@@ -81,7 +88,7 @@ pub fn collect(
     counts: &[(String, usize)],
     seed: u64,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Dataset, String> {
+) -> Result<Dataset, SimError> {
     let env = crate::try_make_env(task)?;
     let spec = env.spec();
     for (name, _) in counts {
@@ -91,10 +98,10 @@ pub fn collect(
                 .find(|t| t.name == task)
                 .map(|t| t.strategies.iter().map(|s| s.name).collect())
                 .unwrap_or_default();
-            return Err(format!(
+            return Err(SimError::bad(format!(
                 "task {task} has no strategy {name:?}; it has: {}",
                 known.join(", ")
-            ));
+            )));
         }
     }
     let features = runner::features(&spec);
@@ -130,10 +137,10 @@ pub fn collect(
             .complete()?;
             kept.extend(ds.episodes.into_iter().filter(|e| e.success == Some(1.0)));
             if attempts > 20 * count + 100 {
-                return Err(format!(
+                return Err(SimError::runtime(format!(
                     "strategy {name}: only {} of {attempts} scripted episodes succeeded",
                     kept.len()
-                ));
+                )));
             }
         }
         out.episodes.extend(kept);
@@ -150,13 +157,13 @@ pub fn collect(
 /// episode runs its full length after the task is done; ACT's loader stacks
 /// episodes, so they must all have one length). Refuses an episode already
 /// longer than `len`.
-pub fn pad_to(mut ds: Dataset, len: usize) -> Result<Dataset, String> {
+pub fn pad_to(mut ds: Dataset, len: usize) -> Result<Dataset, SimError> {
     for ep in &mut ds.episodes {
         if ep.len > len {
-            return Err(format!(
+            return Err(SimError::bad(format!(
                 "--episode-len {len}: episode {} already has {} frames",
                 ep.source_index, ep.len
-            ));
+            )));
         }
         if ep.len == 0 {
             continue;
@@ -227,7 +234,10 @@ mod tests {
             [1.0, 2.0, 3.0, 4.0, 3.0, 4.0, 3.0, 4.0]
         );
         p.validate().unwrap();
-        assert!(pad_to(ds, 1).unwrap_err().contains("already has 2 frames"));
+        assert!(pad_to(ds, 1)
+            .unwrap_err()
+            .to_string()
+            .contains("already has 2 frames"));
     }
 
     #[test]
@@ -298,6 +308,7 @@ mod tests {
         assert!(
             collect("gap-reach", &[("diagonal".into(), 1)], 0, &|_, _| {})
                 .unwrap_err()
+                .to_string()
                 .contains("wide-loop")
         );
     }
@@ -315,14 +326,14 @@ pub fn stand_in_rollouts(
     episodes: usize,
     seed: u64,
     checkpoint: &str,
-) -> Result<Dataset, String> {
+) -> Result<Dataset, SimError> {
     // The real reason when there is no env (MuJoCo missing, a Python env's
     // import error), not "unknown task".
     let env = crate::try_make_env(task)?;
     let spec = env.spec();
     let total: usize = mixture.iter().map(|m| m.1).sum();
     if total == 0 {
-        return Err("empty strategy mixture".into());
+        return Err(SimError::bad("empty strategy mixture"));
     }
     let mut rng = crate::rng::Rng::salted(seed, crate::rng::SIM_STREAM);
     let plans: Vec<EpisodePlan> = (0..episodes)

@@ -44,11 +44,14 @@ pub mod aloha;
 pub mod aloha_script;
 pub mod camera;
 pub mod collect;
+pub mod error;
 pub mod gap_reach;
 pub mod python_env;
 pub mod rng;
 pub mod runner;
 pub mod square;
+
+pub use error::SimError;
 
 use serde::Serialize;
 
@@ -206,15 +209,15 @@ pub fn make_env(task: &str) -> Option<Box<dyn Env>> {
 }
 
 /// A fresh environment for `task`, or why there is none.
-pub fn try_make_env(task: &str) -> Result<Box<dyn Env>, String> {
+pub fn try_make_env(task: &str) -> Result<Box<dyn Env>, SimError> {
     match task {
         gap_reach::NAME => Ok(Box::new(gap_reach::GapReach::new())),
         aloha::NAME => Ok(Box::new(aloha::AlohaInsertion::new()?)),
         square::NAME => Ok(Box::new(square::make()?)),
         t if python_env::is_python_task(t) => Ok(Box::new(python_env::PyEnv::make(t)?)),
-        other => Err(format!(
+        other => Err(SimError::bad(format!(
             "unknown task {other:?}; `demo-score tasks` lists them"
-        )),
+        ))),
     }
 }
 

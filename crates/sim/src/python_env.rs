@@ -13,6 +13,7 @@
 //! episodes on that worker: [`Env::failure`] carries the Python traceback, and
 //! the runner names the environment, the episode and its seed.
 
+use crate::SimError;
 use std::collections::{HashMap, HashSet};
 use std::io::{BufReader, Read, Write};
 use std::path::PathBuf;
@@ -445,21 +446,25 @@ pub const EPISODE_RETRIES: usize = 2;
 
 impl EnvConfig {
     /// Check the fields against each other.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SimError> {
         if self.success_key.is_some() && self.success_reward.is_some() {
-            return Err("give success_key or success_reward, not both".into());
+            return Err(SimError::bad(
+                "give success_key or success_reward, not both",
+            ));
         }
         if self.max_steps == Some(0) {
-            return Err("max_steps must be positive".into());
+            return Err(SimError::bad("max_steps must be positive"));
         }
         if let Some(f) = self.fps {
             if !(f > 0.0 && f.is_finite()) {
-                return Err(format!("fps must be positive, got {f}"));
+                return Err(SimError::bad(format!("fps must be positive, got {f}")));
             }
         }
         if let Some(r) = self.success_reward {
             if !r.is_finite() {
-                return Err(format!("success_reward must be finite, got {r}"));
+                return Err(SimError::bad(format!(
+                    "success_reward must be finite, got {r}"
+                )));
             }
         }
         for (name, v) in [
@@ -468,7 +473,7 @@ impl EnvConfig {
         ] {
             if let Some(v) = v {
                 if !(v > 0.0 && v.is_finite()) {
-                    return Err(format!("{name} must be positive, got {v}"));
+                    return Err(SimError::bad(format!("{name} must be positive, got {v}")));
                 }
             }
         }
@@ -476,12 +481,11 @@ impl EnvConfig {
     }
 
     /// Read a JSON file (bad input names the file and the field).
-    pub fn from_json_file(path: &std::path::Path) -> Result<EnvConfig, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let c: EnvConfig =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        c.validate()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn from_json_file(path: &std::path::Path) -> Result<EnvConfig, SimError> {
+        let at = |e: &dyn std::fmt::Display| SimError::bad(format!("{}: {e}", path.display()));
+        let text = std::fs::read_to_string(path).map_err(|e| at(&e))?;
+        let c: EnvConfig = serde_json::from_str(&text).map_err(|e| at(&e))?;
+        c.validate().map_err(|e| at(&e))?;
         Ok(c)
     }
 }
@@ -521,23 +525,40 @@ impl PyEnv {
     }
 
     /// Make `task` in this thread's worker.
-    pub fn make(task: &str) -> Result<PyEnv, String> {
+    ///
+    /// An exception the environment's own code raised while being made (an
+    /// unknown id, a missing module, a bad argument) is the user's to fix
+    /// ([`SimError::BadInput`]); a worker that could not start or died is not.
+    pub fn make(task: &str) -> Result<PyEnv, SimError> {
         let config = config(task);
         let python = config.python.clone().unwrap_or_else(interpreter);
-        let worker = thread_worker(&python)?;
+        let worker = thread_worker(&python).map_err(SimError::Runtime)?;
         let request = serde_json::json!({"env": task, "config": config}).to_string();
         let mut frame = b"M".to_vec();
         frame.extend_from_slice(request.as_bytes());
-        let (tag, body) = worker
-            .lock()
-            .map_err(|_| "the worker's lock is poisoned".to_string())?
-            .call_limited(&frame, Limits::of(&config))
-            .map_err(|e| format!("making {task}: {e}"))?;
+        let (reply, dead) = {
+            let mut w = worker
+                .lock()
+                .map_err(|_| SimError::runtime("the worker's lock is poisoned"))?;
+            let r = w.call_limited(&frame, Limits::of(&config));
+            (r, w.dead)
+        };
+        let (tag, body) = reply.map_err(|e| {
+            let m = format!("making {task}: {e}");
+            if dead {
+                SimError::Runtime(m)
+            } else {
+                SimError::BadInput(m)
+            }
+        })?;
         if tag != b'K' {
-            return Err(format!("making {task}: unexpected reply {:?}", tag as char));
+            return Err(SimError::runtime(format!(
+                "making {task}: unexpected reply {:?}",
+                tag as char
+            )));
         }
         let s: WorkerSpec = serde_json::from_slice(&body)
-            .map_err(|e| format!("making {task}: unreadable spec ({e})"))?;
+            .map_err(|e| SimError::runtime(format!("making {task}: unreadable spec ({e})")))?;
         let spec = EnvSpec {
             name: intern(task),
             observation: s.observation.iter().map(|(k, d)| (intern(k), *d)).collect(),
@@ -692,8 +713,11 @@ pub struct FailedEnv {
 
 impl FailedEnv {
     /// An env of `spec`'s shape that fails with `why`.
-    pub fn new(spec: EnvSpec, why: String) -> FailedEnv {
-        FailedEnv { spec, why }
+    pub fn new(spec: EnvSpec, why: impl Into<String>) -> FailedEnv {
+        FailedEnv {
+            spec,
+            why: why.into(),
+        }
     }
 }
 

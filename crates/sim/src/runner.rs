@@ -3,6 +3,7 @@
 //! and record them as data-model episodes: `observation.*` before each action,
 //! `action`, `next.reward`, `next.success`.
 
+use crate::SimError;
 use demo_score_data::{Dataset, Episode, FeatureSpec, Format};
 use rayon::prelude::*;
 
@@ -154,7 +155,7 @@ impl Played {
 
     /// The dataset, refusing lost episodes (collecting demos: every planned
     /// episode or nothing).
-    pub fn complete(self) -> Result<Dataset, String> {
+    pub fn complete(self) -> Result<Dataset, SimError> {
         let lost: Vec<String> = self
             .incidents
             .iter()
@@ -164,11 +165,11 @@ impl Played {
         if lost.is_empty() {
             Ok(self.dataset)
         } else {
-            Err(format!(
+            Err(SimError::Runtime(format!(
                 "{} episode(s) lost after their retries:\n{}",
                 lost.len(),
                 lost.join("\n")
-            ))
+            )))
         }
     }
 }
@@ -205,7 +206,7 @@ pub fn run_batched(
     make_env: &MakeEnv,
     make_policy: &MakeBatchPolicy,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Played, String> {
+) -> Result<Played, SimError> {
     let done = std::sync::atomic::AtomicUsize::new(0);
     let indices: Vec<usize> = (0..plans.len()).collect();
     let batches: Vec<Part> = indices
@@ -348,10 +349,10 @@ fn collect_played(
     fps: f64,
     total: usize,
     parts: Vec<Part>,
-) -> Result<Played, String> {
+) -> Result<Played, SimError> {
     let failures: Vec<String> = parts.iter().flat_map(|p| p.failures.clone()).collect();
     if !failures.is_empty() {
-        return Err(failures_message(total, &failures));
+        return Err(SimError::Runtime(failures_message(total, &failures)));
     }
     let mut finished: Vec<(usize, Episode)> = Vec::new();
     let mut incidents: Vec<Incident> = Vec::new();
@@ -385,7 +386,7 @@ pub fn run(
     plans: &[EpisodePlan],
     make: &MakeEpisode,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> Result<Played, String> {
+) -> Result<Played, SimError> {
     let done = std::sync::atomic::AtomicUsize::new(0);
     let parts: Vec<Part> = plans
         .par_iter()

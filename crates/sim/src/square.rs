@@ -37,13 +37,13 @@ pub fn interpreter() -> PathBuf {
 }
 
 /// A fresh Square environment in this thread's robosuite worker.
-pub fn make() -> Result<PyEnv, String> {
+pub fn make() -> Result<PyEnv, crate::SimError> {
     let python = interpreter();
     if !python.exists() {
-        return Err(format!(
+        return Err(crate::SimError::bad(format!(
             "task {NAME} needs robosuite: run `make square-setup` (or set DEMO_SCORE_SQUARE_PYTHON); {} does not exist",
             python.display()
-        ));
+        )));
     }
     python_env::set_config(
         TARGET,

@@ -38,6 +38,11 @@ fn collects_labelled_scripted_demos_deterministically() {
     )
     .unwrap_err();
     assert!(
+        err.is_bad_input(),
+        "an unknown strategy is the user's: {err:?}"
+    );
+    let err = err.to_string();
+    assert!(
         err.contains("peg-center") && err.contains("high-meet"),
         "{err}"
     );

@@ -38,10 +38,10 @@ fn plans(n: u64) -> Vec<EpisodePlan> {
 }
 
 fn run(task: &str, n: u64) -> Result<demo_score_data::Dataset, String> {
-    played(task, n).map(|p| p.dataset)
+    played(task, n).map(|p| p.dataset).map_err(String::from)
 }
 
-fn played(task: &str, n: u64) -> Result<runner::Played, String> {
+fn played(task: &str, n: u64) -> Result<runner::Played, demo_score_sim::SimError> {
     let spec = try_make_env(task)?.spec();
     let make = |_: &EpisodePlan| -> (Box<dyn Env>, Box<dyn Policy>) {
         (try_make_env(task).unwrap(), Box::new(Homing))
@@ -186,6 +186,8 @@ fn an_episode_that_keeps_crashing_is_lost_after_its_retries_and_the_run_goes_on(
     let played_seeds: Vec<i64> = p.dataset.episodes.iter().map(|e| e.source_index).collect();
     assert_eq!(played_seeds, [0, 1, 3]);
     // Collecting demos wants every episode: a lost one is an error naming it.
+    // A simulator failure, not the user's input.
     let err = p.complete().unwrap_err();
-    assert!(err.contains("episode 2 (seed 2)"), "{err}");
+    assert!(!err.is_bad_input(), "{err:?}");
+    assert!(err.to_string().contains("episode 2 (seed 2)"), "{err}");
 }
