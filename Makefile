@@ -52,7 +52,7 @@ test-python: python
 	DEMO_SCORE_BIN=$(abspath target/debug/demo-score) $(VENV)/bin/python -m pytest -q python/tests
 
 bench-io: setup
-	cargo run --release -p demo-score -- bench io
+	cargo run --release -p demo-score -- perf io
 
 # Regenerate the committed test fixtures with the formats' reference writers.
 fixtures: setup
@@ -98,13 +98,13 @@ bench-setup: setup
 	.venv-ref/bin/python -m pip install --quiet --no-deps gym-aloha==0.1.5
 
 bench-curate: bench-setup
-	cargo run --release -p demo-score -- bench curate
+	cargo run --release -p demo-score -- perf curate
 
 bench-aloha: bench-setup
-	cargo run --release -p demo-score -- bench sim --task aloha-insertion --episodes 50 --noise 0,0.01
+	cargo run --release -p demo-score -- perf sim --task aloha-insertion --episodes 50 --noise 0,0.01
 
 bench-policy: bench-setup
-	cargo run --release -p demo-score -- bench policy
+	cargo run --release -p demo-score -- perf policy
 
 # Build against the full CUDA torch wheel (in .venv-ref) instead of the lean CPU
 # libraries; `make cpu` switches back. Each relinks torch-sys and what uses it.

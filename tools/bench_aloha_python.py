@@ -1,4 +1,4 @@
-"""Python reference for `demo-score bench sim --task aloha-insertion`: env
+"""Python reference for `demo-score perf sim --task aloha-insertion`: env
 steps/s of gym-aloha's insertion task code (action mapping, reward,
 observations) on Python `mujoco` of the same wheel, rendering off, one core.
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference for `demo-score bench curate`: a straightforward PyTorch CPU
+"""Reference for `demo-score perf curate`: a straightforward PyTorch CPU
 implementation of the same classifier training (Demo-SCORE step classifier:
 MLP [8, 8], ReLU, dropout 0.3, sigmoid; AdamW lr 1e-4, wd 0.1; batch 1024;
 weight = label + 1/3; held-out BCE after every epoch, best state kept), one

@@ -1,4 +1,4 @@
-"""gym-aloha's own env for `demo-score bench sim --task aloha-insertion`:
+"""gym-aloha's own env for `demo-score perf sim --task aloha-insertion`:
 env steps/s of `gym_aloha/AlohaInsertion-v0` (dm_control under gymnasium) with
 rendering replaced by zeros, one core, the same actions as demo-score's run.
 Needs the packages `make bench-setup` installs into .venv-ref. Prints one JSON line.

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference for `demo-score bench io`: the same work with pyarrow + numpy.
+"""Reference for `demo-score perf io`: the same work with pyarrow + numpy.
 
 read: load every data parquet and turn each vector feature into a float32
 numpy matrix (frames x dims), grouped by episode (what a curation tool needs).

@@ -1,4 +1,4 @@
-"""PyTorch-from-Python reference for `demo-score bench policy`.
+"""PyTorch-from-Python reference for `demo-score perf policy`.
 
 The same networks as crates/policy (MLP denoiser, LeRobot-style conditional
 U-Net, state-only ACT), the same training step (random batch from an in-memory

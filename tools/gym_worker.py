@@ -166,7 +166,7 @@ def main():
 
 def bench(name, steps, config):
     """The environment's own loop in Python (zero actions, reset when done):
-    the reference `demo-score bench sim --env` measures the bridge against."""
+    the reference `demo-score perf sim --env` measures the bridge against."""
     import time
 
     h = Hosted(make(name, config), config)

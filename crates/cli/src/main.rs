@@ -14,6 +14,7 @@ mod demo;
 mod exit;
 mod experiment_cmds;
 mod inspect;
+mod perf_cmds;
 mod pipeline;
 mod policy_cmds;
 mod sim_cmds;
@@ -53,8 +54,10 @@ enum Command {
     Losses(policy_cmds::LossesArgs),
     /// The quick end-to-end demo on the built-in default.
     Demo(demo::DemoArgs),
-    /// Benchmarks that print their figures.
+    /// Does curation help? The pipeline over mixtures × seeds × methods with the controls, and its pages.
     Bench(bench_cmds::BenchArgs),
+    /// Speed and memory, beside a reference: I/O, curation, policies, the simulator, evaluation.
+    Perf(perf_cmds::PerfArgs),
     /// Experiments as files (experiments/*.toml): run what is missing, show where they stand, render their pages.
     Experiment(experiment_cmds::ExperimentArgs),
 }
@@ -71,7 +74,8 @@ impl Command {
             | Command::Losses(_)
             | Command::Pipeline(_)
             | Command::Demo(_)
-            | Command::Bench(_) => true,
+            | Command::Bench(_)
+            | Command::Perf(_) => true,
             Command::Experiment(a) => a.runs_policies(),
             Command::Inspect(_)
             | Command::Curate(_)
@@ -123,7 +127,7 @@ fn exit_with_parent() {
 ///   loaded, before `main`), so a training starves anything else on the
 ///   same cores: a second training or a build makes it, and itself, many
 ///   times slower. `GOMP_SPINCOUNT=3000`: 14% slower alone, two trainings at
-///   once each about 2.2× their solo time instead of 16×; `bench policy
+///   once each about 2.2× their solo time instead of 16×; `perf policy
 ///   --contention` measures it. Numerics are unchanged: only how idle
 ///   threads wait.
 /// - the kernel pins of [`demo_score_experiment::machine::kernel_pins`]:
@@ -196,6 +200,7 @@ fn main() -> ExitCode {
         Command::Cameras(a) => sim_cmds::cameras(a),
         Command::Experiment(a) => experiment_cmds::run(a),
         Command::Bench(b) => bench_cmds::run(b),
+        Command::Perf(p) => perf_cmds::run(p),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -223,6 +228,9 @@ mod tests {
         };
         assert!(runs(&["experiment", "run", "x.toml"]));
         assert!(runs(&["bench", "--task", "gap-reach"]));
+        assert!(runs(&["perf", "policy"]));
+        // The old name of a speed benchmark still parses (hidden from help).
+        assert!(runs(&["bench", "policy"]));
         assert!(runs(&["demo"]));
         assert!(!runs(&["experiment", "status", "x.toml"]));
         assert!(!runs(&["experiment", "render", "--check", "x.toml"]));

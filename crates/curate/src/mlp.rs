@@ -2,7 +2,7 @@
 //! sigmoid output, trained with AdamW on a weighted BCE — written by hand.
 //!
 //! Why not tch: for a network this small, framework overhead per op dominates.
-//! `demo-score bench curate` measures the hand-written version against a PyTorch
+//! `demo-score perf curate` measures the hand-written version against a PyTorch
 //! implementation of the same training. Weights are stored transposed
 //! (`in × out`, row-major) so the inner loops run over the output dimension,
 //! which is contiguous and vectorises.

@@ -122,7 +122,7 @@ pub enum Inference {
     /// Each worker steps a batch of episodes: one network call per step.
     Batched,
     /// One episode at a time per worker, one call per episode and step (the
-    /// reference `bench eval` measures batching against).
+    /// reference `perf eval` measures batching against).
     OneAtATime,
 }
 

@@ -10,7 +10,7 @@
 //! On CPU each parameter is updated in one fused pass over (θ, g, m, v), split
 //! across the rayon pool; LibTorch's per-parameter AdamW makes about ten
 //! passes over memory, which for the `paper` networks (40–63 M parameters) is
-//! a tenth of the training step (`demo-score bench policy`). Other devices
+//! a tenth of the training step (`demo-score perf policy`). Other devices
 //! (CUDA) use the same arithmetic as in-place tensor ops.
 
 use std::path::Path;

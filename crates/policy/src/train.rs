@@ -445,7 +445,7 @@ impl Trainer {
     }
 
     /// [`Trainer::step`], adding each phase's wall seconds to `phases`
-    /// (`bench policy`'s breakdown; the same arithmetic).
+    /// (`perf policy`'s breakdown; the same arithmetic).
     pub fn step_timed(&mut self, phases: &mut StepPhases) -> f64 {
         self.step_with(Some(phases))
     }

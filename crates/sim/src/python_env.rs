@@ -135,7 +135,7 @@ fn readable_within(fd: std::os::fd::RawFd, deadline: std::time::Duration) -> boo
 }
 
 /// Pinning a worker and its driving thread to one core. Measured with
-/// `bench sim --env` on gym-aloha's insertion (2 cores): 22–29% added to the
+/// `perf sim --env` on gym-aloha's insertion (2 cores): 22–29% added to the
 /// env's own step time with the two free to run on either core (each request
 /// wakes the other process on the other core), 3.6% on one core.
 #[cfg(target_os = "linux")]

@@ -1,4 +1,4 @@
-//! `demo-score bench sim`: environment throughput (1 and 2 threads) and each
+//! `demo-score perf sim`: environment throughput (1 and 2 threads) and each
 //! strategy's success rate, scripted and under action noise.
 
 use std::time::Instant;
@@ -232,7 +232,7 @@ pub fn format_report(r: &SimBenchReport) -> String {
     s
 }
 
-/// `bench sim --env`: one environment's steps through the bridge beside the
+/// `perf sim --env`: one environment's steps through the bridge beside the
 /// same environment's own loop in Python.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BridgeReport {

@@ -1,4 +1,4 @@
-//! `demo-score bench curate`: the whole curation (3 candidates trained
+//! `demo-score perf curate`: the whole curation (3 candidates trained
 //! concurrently, cross-validated, γ, scoring) at the paper's scale, beside a
 //! straightforward PyTorch CPU implementation of the same training.
 
@@ -122,7 +122,7 @@ pub struct CurateBenchReport {
     pub peak_rss_mb: f64,
 }
 
-/// One size of `bench curate --scale`, measured in its own process.
+/// One size of `perf curate --scale`, measured in its own process.
 #[derive(Debug, Clone, Serialize)]
 pub struct ScaleRow {
     /// Demos.
@@ -143,7 +143,7 @@ pub struct ScaleRow {
 /// 2.5× and 5× the rollouts (up to 2,000 demos × 400 frames, 4 × 500 rollouts).
 pub const SCALE_SIZES: [(usize, usize); 3] = [(100, 100), (500, 250), (2000, 500)];
 
-/// Run each of [`SCALE_SIZES`] as `exe bench curate ... --json` in its own
+/// Run each of [`SCALE_SIZES`] as `exe perf curate ... --json` in its own
 /// process (so each peak memory is that size's alone).
 pub fn scale(
     exe: &Path,
@@ -158,7 +158,7 @@ pub fn scale(
         ));
         let out = Command::new(exe)
             .args([
-                "bench",
+                "perf",
                 "curate",
                 "--json",
                 "--repeats",
@@ -185,7 +185,7 @@ pub fn scale(
             .output()
             .map_err(|e| format!("running {}: {e}", exe.display()))?;
         if !out.status.success() {
-            return Err(format!("bench curate at {demos} demos failed ({})", out.status).into());
+            return Err(format!("perf curate at {demos} demos failed ({})", out.status).into());
         }
         let r: serde_json::Value = serde_json::from_slice(&out.stdout)?;
         let num = |k: &str| {
@@ -313,7 +313,7 @@ pub fn run(
                 && last.swap(p.epoch, std::sync::atomic::Ordering::Relaxed) != p.epoch
             {
                 eprintln!(
-                    "[bench curate] candidate 0: epoch {}/{} ({:.0} s)",
+                    "[perf curate] candidate 0: epoch {}/{} ({:.0} s)",
                     p.epoch,
                     p.epochs,
                     t.elapsed().as_secs_f64()

@@ -1,4 +1,4 @@
-//! `demo-score bench policy`: training steps/s, peak memory and inference
+//! `demo-score perf policy`: training steps/s, peak memory and inference
 //! latency per action chunk for each policy and preset (batch 256 for
 //! diffusion, 64 for ACT; 14-d observations and actions, ALOHA's sizes),
 //! beside a PyTorch-from-Python reference of the same network
@@ -331,7 +331,7 @@ pub fn run(
             ));
             let m = run_json(
                 Command::new(exe)
-                    .args(["bench", "policy", "--one", name])
+                    .args(["perf", "policy", "--one", name])
                     .args(&shared),
                 &format!("demo-score on {name}"),
             )?;
@@ -507,7 +507,7 @@ impl ContentionRow {
     }
 }
 
-/// Train `network` for `steps` in child processes (`exe bench policy --one`)
+/// Train `network` for `steps` in child processes (`exe perf policy --one`)
 /// under each wait policy: once alone, then two at once.
 pub fn contention(
     exe: &Path,
@@ -518,7 +518,7 @@ pub fn contention(
 ) -> Result<Vec<ContentionRow>, String> {
     let child = |var: &str, value: &str| {
         let mut c = std::process::Command::new(exe);
-        c.args(["bench", "policy", "--no-reference", "--one", network])
+        c.args(["perf", "policy", "--no-reference", "--one", network])
             .args([
                 "--steps",
                 &steps.to_string(),

@@ -1,4 +1,4 @@
-//! `demo-score bench eval`: evaluation throughput of a policy in simulation,
+//! `demo-score perf eval`: evaluation throughput of a policy in simulation,
 //! with the network called once per step for a batch of episodes (what
 //! `rollout`, `eval` and the pipeline do) beside once per episode and step
 //! (the reference). Both play the same seeds with the same checkpoint.
