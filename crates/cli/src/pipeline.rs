@@ -390,6 +390,7 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         bench::run(&b, &|line| eprintln!("{line}"))?
     };
     print!("{md}");
+    print!("{}", bench::stage_breakdown(&b)?);
     Ok(())
 }
 

@@ -173,9 +173,17 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
         .is_some());
     // The resumed invocation times what it ran, retraining and evaluation included.
     let t = &read(&out.join("run.json"))["timings_seconds_this_invocation"];
+    let cpu = &read(&out.join("run.json"))["cpu_seconds_this_invocation"];
     for k in ["train/auto-il", "eval/base", "eval/demo-score-no-cv"] {
         assert!(t[k].as_f64().is_some_and(|s| s > 0.0), "{k}: {t}");
+        // CPU seconds beside wall seconds: a training keeps a core busy.
+        assert!(cpu[k].as_f64().is_some_and(|s| s > 0.0), "{k}: {cpu}");
     }
+    let (wall, busy) = (
+        t["train/auto-il"].as_f64().unwrap(),
+        cpu["train/auto-il"].as_f64().unwrap(),
+    );
+    assert!(busy > 0.3 * wall, "train/auto-il: {busy} CPU s in {wall} s");
     // Base's training time counts the killed invocation's first half too.
     let base_seconds = read(&out.join("base/pipeline_train.json"))["seconds"]
         .as_f64()

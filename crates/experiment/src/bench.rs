@@ -776,6 +776,57 @@ fn write(root: &Path, b: &BenchConfig, rows: &[BenchRow]) -> Result<String> {
     Ok(md)
 }
 
+/// Where the time of the benchmark's runs went, per kind of stage (demos,
+/// base, rollouts, curate, train, eval), from each run's `run.json`: wall
+/// and CPU seconds summed over the runs, as the invocation that last wrote
+/// each record measured them. A Markdown table; empty when no run has one.
+pub fn stage_breakdown(b: &BenchConfig) -> Result<String> {
+    let mut by_kind: BTreeMap<String, (usize, f64, f64)> = BTreeMap::new();
+    let mut recorded = 0;
+    for r in runs(b)? {
+        let path = r.pipeline.out.join("run.json");
+        let Ok(rec) = crate::results::read_json::<crate::pipeline::RunRecord>(&path) else {
+            continue;
+        };
+        recorded += 1;
+        for (id, wall) in &rec.timings_seconds_this_invocation {
+            let kind = id.split('/').next().unwrap_or(id).to_string();
+            let e = by_kind.entry(kind).or_default();
+            e.0 += 1;
+            e.1 += wall;
+            e.2 += rec
+                .cpu_seconds_this_invocation
+                .get(id)
+                .copied()
+                .unwrap_or(f64::NAN);
+        }
+    }
+    if by_kind.is_empty() {
+        return Ok(String::new());
+    }
+    let total: f64 = by_kind.values().map(|v| v.1).sum();
+    let mut md = format!(
+        "\n## Where the time went ({recorded} run(s), from run.json)\n\n| stage | nodes | wall s | share | CPU s | cores busy |\n|---|---|---|---|---|---|\n"
+    );
+    for (kind, (n, wall, cpu)) in &by_kind {
+        let busy = if cpu.is_finite() && *wall > 0.0 {
+            format!("{:.2}", cpu / wall)
+        } else {
+            "—".into()
+        };
+        let cpu = if cpu.is_finite() {
+            format!("{cpu:.1}")
+        } else {
+            "—".into()
+        };
+        md.push_str(&format!(
+            "| {kind} | {n} | {wall:.1} | {:.0}% | {cpu} | {busy} |\n",
+            100.0 * wall / total.max(f64::MIN_POSITIVE)
+        ));
+    }
+    Ok(md)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -879,6 +930,7 @@ mod tests {
             },
             rollouts_per_checkpoint: vec![],
             timings_seconds_this_invocation: Default::default(),
+            cpu_seconds_this_invocation: Default::default(),
             wall_seconds_this_invocation: 0.0,
             warnings: vec![],
             score_length_correlation: Default::default(),

@@ -143,6 +143,7 @@ struct Ctx<'a> {
     forced: BTreeSet<String>,
     log: &'a dyn Fn(&str),
     timings: BTreeMap<String, f64>,
+    cpu: BTreeMap<String, f64>,
     demos: Option<Dataset>,
     rollouts: BTreeMap<usize, Dataset>,
 }
@@ -167,6 +168,7 @@ impl Pipeline {
             forced,
             log,
             timings: BTreeMap::new(),
+            cpu: BTreeMap::new(),
             demos: None,
             rollouts: BTreeMap::new(),
         }
@@ -274,6 +276,7 @@ impl Ctx<'_> {
             return Ok(None);
         }
         let t = Instant::now();
+        let cpu0 = cpu_seconds();
         match &node.job {
             Job::CollectDemos {
                 task,
@@ -298,8 +301,20 @@ impl Ctx<'_> {
         }
         self.timings
             .insert(node.id.clone(), t.elapsed().as_secs_f64());
+        self.cpu.insert(node.id.clone(), cpu_seconds() - cpu0);
         Ok(None)
     }
+}
+
+/// This process's CPU time so far, user + system, in seconds.
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes into the zeroed struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
 }
 
 fn remove(p: &Path) -> Result<()> {
@@ -1265,6 +1280,7 @@ impl Ctx<'_> {
                 },
                 rollouts_per_checkpoint: rates,
                 timings_seconds_this_invocation: self.timings.clone(),
+                cpu_seconds_this_invocation: self.cpu.clone(),
                 wall_seconds_this_invocation: started.elapsed().as_secs_f64(),
                 warnings,
                 score_length_correlation: correlations,
@@ -1321,6 +1337,11 @@ pub struct RunRecord {
     pub rollouts_per_checkpoint: Vec<CheckpointRollouts>,
     /// Seconds per node this invocation ran (skipped nodes are absent).
     pub timings_seconds_this_invocation: BTreeMap<String, f64>,
+    /// CPU seconds (user + system, every thread of this process; an env
+    /// worker process's own are not counted) per node this invocation ran:
+    /// beside the wall seconds, how well a stage used the cores.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub cpu_seconds_this_invocation: BTreeMap<String, f64>,
     /// This invocation's wall time.
     pub wall_seconds_this_invocation: f64,
     /// Warnings about the rollouts.
