@@ -106,6 +106,9 @@ def test_bench_on_ray_equals_local_and_survives_a_killed_worker(cluster, tmp_pat
     assert d.returncode == 0, err
     assert killed, "no base training was caught running"
     assert "| default | 1 | demo-score-demos |" in out
+    # Where the time went, though every stage ran in its own process.
+    assert "## Where the time went (2 run(s), from run.json)" in out, out
+    assert "| train | 2 |" in out and "| base | 2 |" in out, out
     assert "stages done" in err
     a, b = comparable(local), comparable(remote)
     assert len(a["evals"]) == 4 and len(a["scores"]) == 2

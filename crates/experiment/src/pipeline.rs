@@ -264,8 +264,40 @@ impl Pipeline {
         if ctx.forced.contains(&node.id) {
             clear(&node)?;
         }
-        ctx.execute(&node, Instant::now())
+        if node.stage == Stage::Report {
+            // Each node ran in its own process: its timing is in its sidecar.
+            for n in &ctx.graph.nodes {
+                if let Ok(t) = crate::results::read_json::<NodeTiming>(&self.timing_path(&n.id)) {
+                    ctx.timings.insert(n.id.clone(), t.wall_seconds);
+                    ctx.cpu.insert(n.id.clone(), t.cpu_seconds);
+                }
+            }
+        }
+        let r = ctx.execute(&node, Instant::now())?;
+        if let (Some(wall), Some(cpu)) = (ctx.timings.get(&node.id), ctx.cpu.get(&node.id)) {
+            let timing = NodeTiming {
+                wall_seconds: *wall,
+                cpu_seconds: *cpu,
+            };
+            write_json(&self.timing_path(&node.id), &timing)?;
+        }
+        Ok(r)
     }
+
+    /// Where a node run on its own (`--node`) leaves its wall and CPU
+    /// seconds for the report's `run.json`.
+    fn timing_path(&self, id: &str) -> PathBuf {
+        self.out
+            .join(".node-timings")
+            .join(format!("{}.json", id.replace('/', "__")))
+    }
+}
+
+/// One node's wall and CPU seconds, left by `--node` for the report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct NodeTiming {
+    wall_seconds: f64,
+    cpu_seconds: f64,
 }
 
 impl Ctx<'_> {
