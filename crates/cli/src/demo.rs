@@ -72,6 +72,13 @@ pub fn run(a: DemoArgs) -> Result<(), CliError> {
         eval_episodes: a.eval_episodes,
         seed: a.seed,
         methods,
+        // Its early checkpoints have few successes (3–17 of 60): four
+        // curations on subsamples (a second each here) say whether the keep
+        // set depends on which rollouts were drawn, instead of advising more.
+        curate: demo_score_curate::CurateConfig {
+            stability: 4,
+            ..Default::default()
+        },
         ..Default::default()
     };
     eprintln!(

@@ -40,7 +40,21 @@ fn demo_runs_the_loop_and_resumes() {
         text.contains("base") && text.contains("demo-score") && text.contains("report.html"),
         "{text}"
     );
-    let per = &read(&out.join("curate/demo-score/scores.json"))["summary"]["demos_per_strategy"];
+    // Its early checkpoints have few successes; it measures the keep set's
+    // stability and says what that shows instead of advising more rollouts.
+    let log = String::from_utf8_lossy(&o.stderr);
+    let summary = &read(&out.join("curate/demo-score/scores.json"))["summary"];
+    let agreement = summary["stability"]["agreement"].as_f64().unwrap();
+    if agreement >= 0.9 {
+        assert!(log.contains("these rollouts sufficed"), "{log}");
+        assert!(!log.contains("advice:"), "{log}");
+    } else {
+        assert!(
+            log.contains("the keep set moves between rollout subsamples"),
+            "{log}"
+        );
+    }
+    let per = &summary["demos_per_strategy"];
     assert!(per["narrow"]["keep_rate"].as_f64().unwrap() <= 0.2, "{per}");
     assert!(per["wide"]["keep_rate"].as_f64().unwrap() >= 0.8, "{per}");
     let r = read(&out.join("results.json"));

@@ -835,12 +835,38 @@ impl Ctx<'_> {
             curation.dir_name(),
             named.len()
         ));
-        for a in demo_score_curate::readiness::check(&named).advice {
-            (self.log)(&format!("curate {}: advice: {a}", curation.dir_name()));
-        }
+        let advice = demo_score_curate::readiness::check(&named).advice;
         // The one entry point `curate` and the Python package use: the
         // stability measurement and the other scorers come with it.
         let r = demo_score_curate::job::curate_sets(&demos, &named, false, &cfg, &|_| {})?;
+        // Few of a checkpoint's minority outcome moved keep sets between
+        // draws of rollouts on ALOHA insertion and did not on gap-reach: where
+        // the run measured its own stability, that decides whether the advice
+        // to collect more stands.
+        match r.stability.as_ref().filter(|_| !advice.is_empty()) {
+            Some(st) if st.stable => (self.log)(&format!(
+                "curate {}: {} rollout set(s) have fewer than {} of their minority outcome, yet the keep set is stable over {} subsamples of {:.0}% of the rollouts ({:.1}% agreement): these rollouts sufficed",
+                curation.dir_name(),
+                advice.len(),
+                demo_score_curate::readiness::FEW_OUTCOMES,
+                st.draws,
+                100.0 * st.fraction,
+                100.0 * st.agreement
+            )),
+            measured => {
+                for a in &advice {
+                    (self.log)(&format!("curate {}: advice: {a}", curation.dir_name()));
+                }
+                if let Some(st) = measured {
+                    (self.log)(&format!(
+                        "curate {}: and the keep set moves between rollout subsamples ({:.1}% agreement over {} draws)",
+                        curation.dir_name(),
+                        100.0 * st.agreement,
+                        st.draws
+                    ));
+                }
+            }
+        }
         let w = write_outputs(
             out,
             &demos,
