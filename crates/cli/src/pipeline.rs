@@ -281,6 +281,12 @@ pub struct MixtureBenchArgs {
     /// For a Python environment: a JSON file saying how to read it (as for `eval --env-config`).
     #[arg(long)]
     pub env_config: Option<PathBuf>,
+    /// How retrained policies start: scratch (the paper) or finetune (from the base's last checkpoint).
+    #[arg(long, value_enum, default_value_t = Retrain::Scratch)]
+    pub retrain: Retrain,
+    /// Training steps of every retrained policy (default: the scale's steps).
+    #[arg(long, value_name = "K")]
+    pub retrain_steps: Option<usize>,
     /// Your own demo datasets, comma-separated, instead of --mixture: each is
     /// benchmarked like a mixture, its runs named by its folder.
     #[arg(long, value_delimiter = ',', conflicts_with = "mixture")]
@@ -368,6 +374,8 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         policy_config,
         curate: crate::curate::config_from_flags(&a.curate)?,
         curate_note: a.curate.join(" "),
+        retrain: a.retrain,
+        retrain_steps: a.retrain_steps,
         config_files,
         demos: a.demos.clone(),
         env,

@@ -54,6 +54,11 @@ pub struct BenchConfig {
     pub curate: CurateConfig,
     /// How `curate` was given, recorded in the results (e.g. the flags).
     pub curate_note: String,
+    /// How retrained policies start (`scratch`, the paper's, or `finetune`
+    /// from the base's last checkpoint).
+    pub retrain: crate::method::Retrain,
+    /// Training steps of every retrained policy (default: the scale's).
+    pub retrain_steps: Option<usize>,
     /// Files the config was read from, which `out` must not overlap.
     pub config_files: Vec<(String, PathBuf)>,
     /// Your own demo datasets, each benchmarked as a "mixture" named by its
@@ -361,6 +366,8 @@ pub fn runs(b: &BenchConfig) -> Result<Vec<BenchRun>> {
                 seed,
                 methods: b.methods.clone().unwrap_or_else(Method::defaults),
                 curate: b.curate.clone(),
+                retrain: b.retrain,
+                retrain_steps: b.retrain_steps,
                 ..Default::default()
             };
             out.push(BenchRun {
@@ -896,6 +903,8 @@ mod tests {
             policy_config: None,
             curate: CurateConfig::default(),
             curate_note: String::new(),
+            retrain: Default::default(),
+            retrain_steps: None,
             config_files: vec![],
             demos: vec![],
             env: None,

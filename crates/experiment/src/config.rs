@@ -47,6 +47,10 @@ pub struct PipelineConfig {
     pub methods: Vec<Method>,
     /// How retrained policies start.
     pub retrain: Retrain,
+    /// Training steps of every retrained policy (default: `steps`). With
+    /// `retrain = "finetune"`, a fraction of them fine-tunes the base policy.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub retrain_steps: Option<usize>,
     /// Demo-SCORE's options (the `[curate]` table; `demo-score curate`'s
     /// flags without dashes). Each variant applies its own change on top.
     #[serde(deserialize_with = "curate_table")]
@@ -83,6 +87,7 @@ impl Default for PipelineConfig {
             seed: 0,
             methods: Method::defaults(),
             retrain: Retrain::Scratch,
+            retrain_steps: None,
             curate: CurateConfig::default(),
             threads: 2,
             obs: Vec::new(),
@@ -145,6 +150,9 @@ impl PipelineConfig {
                 return bad(format!("{name} must be positive"));
             }
         }
+        if self.retrain_steps == Some(0) {
+            return bad("retrain_steps must be positive".into());
+        }
         if self.checkpoints > self.steps {
             return bad(format!(
                 "checkpoints ({}) cannot exceed steps ({})",
@@ -200,6 +208,11 @@ impl PipelineConfig {
             .validate()
             .map_err(|e| Error::bad(format!("curate: {e}")))?;
         Ok(())
+    }
+
+    /// Training steps of a retrained policy.
+    pub fn retrain_steps(&self) -> usize {
+        self.retrain_steps.unwrap_or(self.steps)
     }
 
     /// The curation config every variant starts from, seeded by the run.

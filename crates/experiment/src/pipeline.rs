@@ -377,7 +377,11 @@ fn is_done(ctx: &Ctx, node: &StageNode) -> bool {
             let run = &node.outputs[0];
             let record = run.join(TRAIN_RECORD);
             let untrained = read_json::<TrainRecord>(&record).is_ok_and(|r| r.untrained.is_some());
-            record.is_file() && (untrained || saved_checkpoints(run).last() == Some(&cfg.steps))
+            let steps = match node.job {
+                Job::TrainBase { .. } => cfg.steps,
+                _ => cfg.retrain_steps(),
+            };
+            record.is_file() && (untrained || saved_checkpoints(run).last() == Some(&steps))
         }
         Job::Curate { .. } => curation_complete(&node.outputs[0]),
         Job::Evaluate { .. } => node.outputs[0].is_file(),
@@ -618,13 +622,14 @@ impl Ctx<'_> {
 
     fn request(
         &self,
+        steps: usize,
         checkpoints: Vec<usize>,
         success_flag: bool,
         init_from: Option<PathBuf>,
     ) -> Result<TrainRequest> {
         Ok(TrainRequest {
             config: self.cfg().policy()?,
-            steps: self.cfg().steps,
+            steps,
             checkpoints,
             obs_keys: self.cfg().obs_keys(),
             action_key: demo_score_data::keys::ACTION.into(),
@@ -716,7 +721,7 @@ impl Ctx<'_> {
 
     fn train_base(&mut self, checkpoints: &[usize]) -> Result<()> {
         let run = self.path("base");
-        let req = self.request(checkpoints.to_vec(), false, None)?;
+        let req = self.request(self.cfg().steps, checkpoints.to_vec(), false, None)?;
         let demos = self.demos()?.clone();
         let seconds = self.train_run(&demos, &req, &run, None, "base")?;
         write_json(
@@ -918,9 +923,9 @@ impl Ctx<'_> {
         let base_last = checkpoint_path(&self.path("base"), None).map_err(Error::runtime)?;
         let init = (self.cfg().retrain == Retrain::Finetune && !m.success_conditioned())
             .then_some(base_last);
-        let ckpts = vec![self.cfg().steps];
+        let steps = self.cfg().retrain_steps();
         let flag = set.success_conditioned;
-        let req = self.request(ckpts, flag, if flag { None } else { init })?;
+        let req = self.request(steps, vec![steps], flag, if flag { None } else { init })?;
         let seconds = self.train_run(
             &set.data,
             &req,

@@ -92,6 +92,12 @@ pub struct BenchSpec {
     /// (the flags it was first run with, e.g. `--select=auc`).
     #[serde(default)]
     pub curate_note: String,
+    /// How retrained policies start: `scratch` (the paper's) or `finetune`.
+    #[serde(default)]
+    pub retrain: crate::method::Retrain,
+    /// Training steps of every retrained policy (default: the scale's).
+    #[serde(default)]
+    pub retrain_steps: Option<usize>,
 }
 
 /// A curation of each run's demos against its rollouts, nothing retrained.
@@ -318,6 +324,8 @@ impl ExperimentSpec {
             policy_config: None,
             curate: b.curate.clone(),
             curate_note: b.curate_note.clone(),
+            retrain: b.retrain,
+            retrain_steps: b.retrain_steps,
             config_files: vec![("experiment spec".into(), self.path.clone())],
             demos: Vec::new(),
             env: None,
@@ -360,6 +368,8 @@ impl ExperimentSpec {
                 policy_config: None,
                 curate: CurateConfig::default(),
                 curate_note: String::new(),
+                retrain: Default::default(),
+                retrain_steps: None,
                 config_files: vec![("experiment spec".into(), self.path.clone())],
                 demos: Vec::new(),
                 env: None,
