@@ -147,6 +147,16 @@ fn render(a: RenderArgs) -> Result<(), CliError> {
     for path in &a.specs {
         let s = ExperimentSpec::read(path)?;
         for p in spec::render(&s, a.check)? {
+            if p.pending {
+                for f in &p.files {
+                    println!(
+                        "pending {} (its runs have no records yet: `demo-score experiment run {}`)",
+                        f.display(),
+                        path.display()
+                    );
+                }
+                continue;
+            }
             differ.extend(p.differs);
             rendered.extend(p.files);
         }

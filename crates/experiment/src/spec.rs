@@ -811,6 +811,9 @@ pub struct PageOutcome {
     pub files: Vec<PathBuf>,
     /// With `check`: the files whose rendering differs from what is there.
     pub differs: Vec<PathBuf>,
+    /// A bench page whose runs have not run yet (no aggregate) and that is
+    /// not in the tree either: nothing to render, nothing out of sync.
+    pub pending: bool,
 }
 
 /// Render every page of the spec from its records. With `check`, nothing
@@ -829,6 +832,15 @@ pub fn render(spec: &ExperimentSpec, check: bool) -> Result<Vec<PageOutcome>> {
                     return Err(Error::bad("a bench page names its task and scale"));
                 };
                 let root = self_root(&spec.out, task, scale);
+                if !root.join("results.json").is_file() && !page.out.exists() {
+                    let _ = std::fs::remove_dir_all(&tmp);
+                    outcomes.push(PageOutcome {
+                        files: vec![page.out.clone()],
+                        differs: vec![],
+                        pending: true,
+                    });
+                    continue;
+                }
                 crate::render::render(&root, &md_tmp, html_tmp.as_deref(), &command)?;
             }
             PageTable::Scorers => {
@@ -861,6 +873,7 @@ pub fn render(spec: &ExperimentSpec, check: bool) -> Result<Vec<PageOutcome>> {
         outcomes.push(PageOutcome {
             files: files.into_iter().map(|(_, c)| c).collect(),
             differs,
+            pending: false,
         });
     }
     Ok(outcomes)
@@ -1112,6 +1125,20 @@ mod tests {
             e.contains("table.py") && e.contains("no records here"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_bench_page_whose_runs_have_not_run_is_pending_not_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().display().to_string();
+        let text = BENCH.replace("evidence/x", &format!("{d}/evidence"))
+            + &format!("[[page]]\nout = \"{d}/p.md\"\ntable = \"bench\"\ntask = \"gap-reach\"\nscale = \"quick\"\n");
+        let s = parse(&text).unwrap();
+        let out = render(&s, true).unwrap();
+        assert!(out[0].pending && out[0].differs.is_empty(), "{out:?}");
+        // A committed page without its records is out of sync, not pending.
+        std::fs::write(dir.path().join("p.md"), "# old\n").unwrap();
+        assert!(render(&s, true).is_err());
     }
 
     #[test]
