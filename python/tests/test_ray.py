@@ -8,10 +8,8 @@ About three minutes on 2 cores.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,18 +18,17 @@ from pathlib import Path
 
 import pytest
 
+# One definition of what no executor may change (and of a free port), shared
+# with the soak of the same executor.
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
+from ray_soak import comparable, free_port  # noqa: E402
+
 BIN = os.environ.get("DEMO_SCORE_BIN")
 pytestmark = pytest.mark.skipif(not BIN, reason="DEMO_SCORE_BIN not set (make test-python sets it)")
 BENCH = [
     "--task", "gap-reach", "--scale", "smoke", "--mixture", "default",
     "--seeds", "2", "--methods", "base,demo-score-demos",
 ]  # fmt: skip
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -73,24 +70,6 @@ def kill_worker_during(stage: str, out: Path, stop: threading.Event, killed: lis
                 killed.append((ppid, " ".join(argv)))
                 return
         time.sleep(0.2)
-
-
-def comparable(run_root: Path) -> dict:
-    """What must not depend on the executor: every result but wall times,
-    every evaluation's per-episode outcomes, every curation's scores."""
-    r = json.loads((run_root / "gap-reach" / "smoke" / "results.json").read_text())
-    for row in r["rows"]:
-        for k in ("train_seconds", "eval_seconds"):
-            row["result"].pop(k, None)
-    evals = {
-        str(p.relative_to(run_root)): json.loads(p.read_text())["outcomes"]
-        for p in sorted(run_root.glob("gap-reach/smoke/*/seed*/eval/*.json"))
-    }
-    scores = {
-        str(p.relative_to(run_root)): json.loads(p.read_text())["demos"]
-        for p in sorted(run_root.glob("gap-reach/smoke/*/seed*/curate/*/scores.json"))
-    }
-    return {"results": r, "evals": evals, "scores": scores}
 
 
 def test_bench_on_ray_equals_local_and_survives_a_killed_worker(cluster, tmp_path):

@@ -9,10 +9,8 @@ fn demo_score(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-#[test]
-fn trains_from_a_policy_config_file_and_names_a_bad_one() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = |name: &str| dir.path().join(name).display().to_string();
+/// Three scripted gap-reach demos in `out`.
+fn collect_demos(out: &str) {
     let o = demo_score(&[
         "collect",
         "--task",
@@ -20,17 +18,29 @@ fn trains_from_a_policy_config_file_and_names_a_bad_one() {
         "--strategy",
         "wide=3",
         "--out",
-        &p("demos"),
+        out,
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let config = serde_json::json!({
+}
+
+/// A tiny diffusion config with a residual-MLP denoiser.
+fn res_mlp_config(width: usize, batch: usize) -> serde_json::Value {
+    serde_json::json!({
         "policy": "diffusion", "obs_horizon": 2, "pred_horizon": 8, "action_horizon": 4,
         "train_timesteps": 50, "inference_steps": 5, "prediction": "sample",
-        "denoiser": {"kind": "res_mlp", "width": 32, "blocks": 1, "expansion": 2, "timestep_embedding": 16},
+        "denoiser": {"kind": "res_mlp", "width": width, "blocks": 1, "expansion": 2, "timestep_embedding": 16},
         "optim": {"lr": 1e-3, "weight_decay": 1e-6, "beta1": 0.95, "beta2": 0.999,
-                  "warmup_steps": 5, "cosine": true, "batch": 16},
+                  "warmup_steps": 5, "cosine": true, "batch": batch},
         "ema_power": 0.75, "ema_max": 0.9999, "coherent_samples": 2
-    });
+    })
+}
+
+#[test]
+fn trains_from_a_policy_config_file_and_names_a_bad_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    collect_demos(&p("demos"));
+    let config = res_mlp_config(32, 16);
     std::fs::write(p("policy.json"), config.to_string()).unwrap();
     let train = |cfg: &str, out: &str| {
         demo_score(&[
@@ -95,24 +105,8 @@ fn the_same_seed_trains_the_same_policy_under_either_kernel_choice() {
     }
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).display().to_string();
-    let o = demo_score(&[
-        "collect",
-        "--task",
-        "gap-reach",
-        "--strategy",
-        "wide=3",
-        "--out",
-        &p("demos"),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let config = serde_json::json!({
-        "policy": "diffusion", "obs_horizon": 2, "pred_horizon": 8, "action_horizon": 4,
-        "train_timesteps": 50, "inference_steps": 5, "prediction": "sample",
-        "denoiser": {"kind": "res_mlp", "width": 64, "blocks": 1, "expansion": 2, "timestep_embedding": 16},
-        "optim": {"lr": 1e-3, "weight_decay": 1e-6, "beta1": 0.95, "beta2": 0.999,
-                  "warmup_steps": 5, "cosine": true, "batch": 32},
-        "ema_power": 0.75, "ema_max": 0.9999, "coherent_samples": 2
-    });
+    collect_demos(&p("demos"));
+    let config = res_mlp_config(64, 32);
     std::fs::write(p("policy.json"), config.to_string()).unwrap();
     let train = |name: &str, env: &[(&str, &str)]| -> Vec<u8> {
         let mut c = Command::new(env!("CARGO_BIN_EXE_demo-score"));

@@ -828,53 +828,51 @@ fn measure_trajectories(
 ) -> Result<Measured, DataError> {
     let (demo_m, set_m, labels, cand_eps, val_eps) =
         (p.demo_m, p.set_m, p.labels, p.cand_eps, p.val_eps);
-    {
-        let inputs = traj::Inputs {
-            demos: demo_m,
-            sets: set_m,
-            labels,
-            candidates: cand_eps,
-            val: val_eps,
-            names: p.names,
-        };
-        let (chosen, candidates, gamma, demo_scores, rollout_episode_scores) =
-            traj::train_and_score(&inputs, cfg, progress)?;
-        let (set, eps) = &cand_eps[chosen];
-        let coverage = coverage(demo_m, &select(&set_m[*set], eps));
-        let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
-            .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
-            .collect();
-        // One "state" per held-out rollout: the trajectory classifier scores rollouts.
-        let (vset, veps) = (&val_eps.0, &val_eps.1);
-        let vp: Vec<f32> = veps
+    let inputs = traj::Inputs {
+        demos: demo_m,
+        sets: set_m,
+        labels,
+        candidates: cand_eps,
+        val: val_eps,
+        names: p.names,
+    };
+    let (chosen, candidates, gamma, demo_scores, rollout_episode_scores) =
+        traj::train_and_score(&inputs, cfg, progress)?;
+    let (set, eps) = &cand_eps[chosen];
+    let coverage = coverage(demo_m, &select(&set_m[*set], eps));
+    let step_scores: Vec<Vec<f32>> = (0..demo_m.episodes())
+        .map(|e| vec![demo_scores[e]; demo_m.episode_len(e)])
+        .collect();
+    // One "state" per held-out rollout: the trajectory classifier scores rollouts.
+    let (vset, veps) = (&val_eps.0, &val_eps.1);
+    let vp: Vec<f32> = veps
+        .iter()
+        .map(|&e| rollout_episode_scores[*vset][e])
+        .collect();
+    let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
+    let offsets: Vec<usize> = (0..=vp.len()).collect();
+    let signal = measure(&vp, &vl, &offsets, cfg.seed);
+    let held_out = HeldOutScores {
+        set: *vset,
+        episodes: veps.clone(),
+        probs: veps
             .iter()
-            .map(|&e| rollout_episode_scores[*vset][e])
-            .collect();
-        let vl: Vec<f32> = veps.iter().map(|&e| labels[*vset][e]).collect();
-        let offsets: Vec<usize> = (0..=vp.len()).collect();
-        let signal = measure(&vp, &vl, &offsets, cfg.seed);
-        let held_out = HeldOutScores {
-            set: *vset,
-            episodes: veps.clone(),
-            probs: veps
-                .iter()
-                .zip(&vp)
-                .map(|(&e, &p)| vec![p; set_m[*vset].episode_len(e)])
-                .collect(),
-            labels: vl,
-        };
-        Ok(Measured {
-            gamma,
-            chosen,
-            candidates,
-            demo_scores,
-            step_scores,
-            rollout_episode_scores,
-            coverage,
-            signal,
-            held_out,
-        })
-    }
+            .zip(&vp)
+            .map(|(&e, &p)| vec![p; set_m[*vset].episode_len(e)])
+            .collect(),
+        labels: vl,
+    };
+    Ok(Measured {
+        gamma,
+        chosen,
+        candidates,
+        demo_scores,
+        step_scores,
+        rollout_episode_scores,
+        coverage,
+        signal,
+        held_out,
+    })
 }
 
 /// The paper's frame classifier: candidates trained per checkpoint, the

@@ -333,15 +333,10 @@ impl ExperimentSpec {
         }
     }
 
-    /// The run a sweep unit curates: the first bench's that covers it (so
-    /// that they share the base policy and rollouts), else the scale's
-    /// pipeline with Demo-SCORE's kept demos as its only method.
-    fn sweep_pipeline(&self, s: &SweepSpec, mixture: &str, seed: u64) -> Result<Pipeline> {
-        self.unit_pipeline(&s.task, s.scale, mixture, seed)
-    }
-
     /// The run of (task, scale, mixture, seed) that a sweep or a measure
-    /// reads: see [`ExperimentSpec::sweep_pipeline`].
+    /// reads: the first bench's that covers it (so that they share the base
+    /// policy and rollouts), else the scale's pipeline with Demo-SCORE's
+    /// kept demos as its only method.
     fn unit_pipeline(
         &self,
         task: &str,
@@ -493,7 +488,7 @@ pub fn status(spec: &ExperimentSpec) -> Result<Vec<UnitStatus>> {
     for s in &spec.sweeps {
         for m in &s.mixtures {
             for &seed in &s.seeds {
-                let p = spec.sweep_pipeline(s, m, seed)?;
+                let p = spec.unit_pipeline(&s.task, s.scale, m, seed)?;
                 out.push(UnitStatus {
                     part: format!("sweep {}", s.name),
                     unit: unit_name(&s.task, s.scale, m, seed),
@@ -621,7 +616,7 @@ pub fn run(spec: &ExperimentSpec, log: &dyn Fn(&str)) -> Result<()> {
     for s in &spec.sweeps {
         for m in &s.mixtures {
             for &seed in &s.seeds {
-                let p = spec.sweep_pipeline(s, m, seed)?;
+                let p = spec.unit_pipeline(&s.task, s.scale, m, seed)?;
                 let unit = unit_name(&s.task, s.scale, m, seed);
                 match sweep_state(&p, s, seed)? {
                     UnitState::Done(_) => {
@@ -1172,7 +1167,9 @@ mod tests {
             "{BENCH}[[sweep]]\nname = \"auto\"\ntask = \"gap-reach\"\nscale = \"quick\"\nmixtures = [\"even\"]\nseeds = [1, 3]\n"
         ))
         .unwrap();
-        let covered = s.sweep_pipeline(&s.sweeps[0], "even", 1).unwrap();
+        let covered = s
+            .unit_pipeline("gap-reach", ScaleName::Quick, "even", 1)
+            .unwrap();
         assert_eq!(
             covered.config.methods,
             vec![Method::Base, Method::DemoScoreDemos]
@@ -1182,7 +1179,9 @@ mod tests {
             Path::new("evidence/x/gap-reach/quick/even/seed1")
         );
         // Seed 3 has no bench: the scale's pipeline, the same stages' seeds.
-        let alone = s.sweep_pipeline(&s.sweeps[0], "even", 3).unwrap();
+        let alone = s
+            .unit_pipeline("gap-reach", ScaleName::Quick, "even", 3)
+            .unwrap();
         assert_eq!(alone.config.methods, vec![Method::DemoScoreDemos]);
         assert_eq!(alone.config.seed, 3);
         assert_eq!(alone.config.steps, covered.config.steps);
