@@ -222,7 +222,7 @@ fn run(
     let readiness = inputs.readiness().lines();
     let started = Instant::now();
     let result: CurateResult = py
-        .detach(|| inputs.curate(&cfg, &progress_fn(&progress)))
+        .detach(|| inputs.curate(&cfg, None, &progress_fn(&progress)))
         .map_err(py_err)?;
     let elapsed = started.elapsed().as_secs_f64();
     if require_signal && result.signal.verdict == Verdict::NoSignal {

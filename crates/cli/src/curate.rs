@@ -6,6 +6,7 @@ use std::time::Instant;
 use clap::Args;
 use demo_score_curate::job::InputPaths;
 use demo_score_curate::output::OutputOptions;
+use demo_score_curate::scorers::PolicyProbe;
 use demo_score_curate::{
     ClassifierKind, CurateConfig, Level, OnNoSignal, Scorer, Selection, Threshold,
 };
@@ -55,6 +56,11 @@ pub struct CurateArgs {
     /// (held-out AUROC indistinguishable from chance).
     #[arg(long)]
     pub require_signal: bool,
+    /// The base policy the rollouts came from (a checkpoint folder, or a
+    /// `train` run whose last checkpoint is taken): the policy-loss and
+    /// gradient-similarity scorers read it.
+    #[arg(long, value_name = "DIR")]
+    pub policy: Option<PathBuf>,
     #[command(flatten)]
     pub options: CurateOptions,
 }
@@ -140,8 +146,9 @@ pub struct CurateOptions {
     #[arg(long, value_enum)]
     pub on_no_signal: Option<OnNoSignalArg>,
     /// Which signal decides the keep set: demo-score (the paper's), bagged,
-    /// rollout-similarity, mutual-info, ensemble, the nulls length and
-    /// random, or auto (the scorer that best predicts the held-out
+    /// rollout-similarity, mutual-info, policy-loss and gradient-similarity
+    /// (these two read the base policy: --policy), ensemble, the nulls
+    /// length and random, or auto (the scorer that best predicts the held-out
     /// checkpoint's rollout outcomes, or every demo if none is informative).
     #[arg(long, value_parser = parse_scorer, default_value = "demo-score")]
     pub scorer: Scorer,
@@ -156,6 +163,21 @@ pub struct CurateOptions {
     /// bagged: keep a demo when at least this share of the bags keep it.
     #[arg(long, default_value_t = 0.5)]
     pub bag_keep_frequency: f32,
+    /// gradient-similarity: the ridge term λ, in units of the demos' mean
+    /// gradient variance per sketch dimension (0: the plain inverse; the
+    /// default 100 is close to plain inner products).
+    #[arg(long, default_value_t = 100.0)]
+    pub gradient_ridge: f64,
+    /// gradient-similarity: dimensions of the gradient sketch.
+    #[arg(long, default_value_t = 512)]
+    pub gradient_dims: usize,
+    /// policy scorers: training windows per episode each gradient reads.
+    #[arg(long, default_value_t = 128)]
+    pub probe_windows: usize,
+    /// policy scorers: draws of the training noise each frame's loss and each
+    /// window's gradient average.
+    #[arg(long, default_value_t = 4)]
+    pub loss_draws: usize,
     /// Also curate N times on seeded subsamples of the rollouts, each with
     /// its own classifier seed, and report how often each demo keeps its flag
     /// (N more curations' time): a keep set that moves with the draw of
@@ -313,6 +335,10 @@ impl CurateOptions {
             compare_scorers: self.compare_scorers,
             bags: self.bags,
             bag_keep_frequency: self.bag_keep_frequency,
+            gradient_ridge: self.gradient_ridge,
+            gradient_dims: self.gradient_dims,
+            probe_windows: self.probe_windows,
+            loss_draws: self.loss_draws,
         };
         cfg.validate()
             .map_err(|e| CliError::bad_input(e.to_string()))?;
@@ -369,8 +395,12 @@ pub fn run(a: CurateArgs) -> Result<(), CliError> {
             100.0 * cfg.stability_fraction
         );
     }
+    let probe = match &a.policy {
+        Some(dir) => demo_score_experiment::policy_probe::BaseProbe::if_needed(dir, &cfg)?,
+        None => None,
+    };
     let started = Instant::now();
-    let result = inputs.curate(&cfg, &|p| {
+    let result = inputs.curate(&cfg, probe.as_ref().map(|p| p as &dyn PolicyProbe), &|p| {
         if let Some(b) = bars.get(p.candidate) {
             b.set_position(p.epoch as u64);
             b.set_message(format!("held-out BCE {:.4}", p.val_loss));

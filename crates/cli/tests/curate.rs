@@ -731,9 +731,16 @@ fn scorers_side_by_side_and_auto_decides() {
     let c = &s["summary"]["scorers"];
     assert_eq!(c["asked"], "auto", "{c}");
     assert_eq!(c["kept_all"], false, "{c}");
-    // Six of seven: the synthetic demos carry no actions for mutual-info.
+    // Six of nine: the synthetic demos carry no actions for mutual-info, and
+    // without --policy the two policy scorers say what they need.
     assert_eq!(c["scorers"].as_array().unwrap().len(), 6, "{c}");
     assert_eq!(c["skipped"][0][0], "mutual-info", "{c}");
+    assert_eq!(c["skipped"][1][0], "policy-loss", "{c}");
+    assert_eq!(c["skipped"][2][0], "gradient-similarity", "{c}");
+    assert!(
+        c["skipped"][2][1].as_str().unwrap().contains("--policy"),
+        "{c}"
+    );
     assert!(
         s["scorers"]["scorers"][1]["keep_frequency"].is_array(),
         "bagged's frequencies"

@@ -535,7 +535,7 @@ fn the_pipeline_curates_as_curate_does_stability_and_scorers_included() {
     let config = dir.path().join("run.toml");
     std::fs::write(
         &config,
-        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"rollout-similarity-demos\"]\n[curate]\nepochs = 200\nstability = 2\n",
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"rollout-similarity-demos\", \"gradient-similarity-demos\"]\n[curate]\nepochs = 200\nstability = 2\n",
     )
     .unwrap();
     let out = dir.path().join("run");
@@ -556,10 +556,23 @@ fn the_pipeline_curates_as_curate_does_stability_and_scorers_included() {
         // demo-score's count is noise without signal: every demo is kept.
         assert_eq!(kept(&r), s["summary"]["demos_total"].as_u64().unwrap());
     }
+    // The policy scorers read the run's own base policy.
+    let g = read(&out.join("curate/scorer-gradient-similarity/scores.json"));
+    assert_eq!(g["summary"]["scorers"]["chosen"], "gradient-similarity");
+    assert!(
+        g["summary"]["scorers"]["skipped"].is_null(),
+        "{}",
+        g["summary"]["scorers"]
+    );
     let results = read(&out.join("results.json"));
-    assert!(results["results"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|x| x["method"] == "rollout-similarity-demos"));
+    for method in ["rollout-similarity-demos", "gradient-similarity-demos"] {
+        assert!(
+            results["results"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|x| x["method"] == method),
+            "{method}"
+        );
+    }
 }

@@ -90,11 +90,20 @@ pub enum Scorer {
     /// DemInf's KSG estimate of each frame's contribution to I(state; action),
     /// from the demos alone.
     MutualInfo,
+    /// The base policy's training loss on each demo, lower = better (a demo
+    /// the policy cannot fit is often one it cannot imitate); needs the base
+    /// checkpoint.
+    PolicyLoss,
+    /// QoQ/CUPID-style: each demo's sketched loss gradient against the mean
+    /// gradient of the successful minus the failed training rollouts, through
+    /// a ridge-regularised inverse of the demos' gradient covariance
+    /// (`gradient_ridge`); needs the base checkpoint.
+    GradientSimilarity,
     /// Shortest first: a null (curation scores often reduce to length).
     Length,
     /// A seeded random ranking: a null.
     Random,
-    /// The rank average of demo-score, bagged, rollout-similarity and mutual-info.
+    /// The rank average of every other non-null scorer computed.
     Ensemble,
     /// The rule: the scorer whose ranking best predicts the held-out
     /// checkpoint's rollout outcomes, if its check is informative; else
@@ -105,11 +114,13 @@ pub enum Scorer {
 impl Scorer {
     /// Every scorer that ranks demos itself, in the order they are compared
     /// (and ties broken); [`Scorer::Auto`] chooses among them.
-    pub const ALL: [Scorer; 7] = [
+    pub const ALL: [Scorer; 9] = [
         Scorer::DemoScore,
         Scorer::Bagged,
         Scorer::RolloutSimilarity,
         Scorer::MutualInfo,
+        Scorer::PolicyLoss,
+        Scorer::GradientSimilarity,
         Scorer::Ensemble,
         Scorer::Length,
         Scorer::Random,
@@ -122,6 +133,8 @@ impl Scorer {
             Scorer::Bagged => "bagged",
             Scorer::RolloutSimilarity => "rollout-similarity",
             Scorer::MutualInfo => "mutual-info",
+            Scorer::PolicyLoss => "policy-loss",
+            Scorer::GradientSimilarity => "gradient-similarity",
             Scorer::Length => "length",
             Scorer::Random => "random",
             Scorer::Ensemble => "ensemble",
@@ -140,6 +153,11 @@ impl Scorer {
     /// A null: never chosen by [`Scorer::Auto`], there to measure against.
     pub fn is_null(self) -> bool {
         matches!(self, Scorer::Length | Scorer::Random)
+    }
+
+    /// Reads the base policy (its checkpoint), not only demos and rollouts.
+    pub fn needs_policy(self) -> bool {
+        matches!(self, Scorer::PolicyLoss | Scorer::GradientSimilarity)
     }
 }
 
@@ -273,6 +291,44 @@ pub struct CurateConfig {
     /// `bagged`: a demo is kept when at least this share of the bags keep it.
     #[serde(default = "default_bag_keep_frequency")]
     pub bag_keep_frequency: f32,
+    /// `gradient-similarity`: the ridge term λ, in units of the demos'
+    /// mean gradient variance per sketch dimension (0 = the plain inverse,
+    /// reported close to random on diffusion policies; large, the default
+    /// 100, ≈ plain inner products).
+    #[serde(default = "default_gradient_ridge")]
+    pub gradient_ridge: f64,
+    /// `gradient-similarity`: dimensions of the gradient sketch.
+    #[serde(default = "default_gradient_dims")]
+    pub gradient_dims: usize,
+    /// The policy scorers: training windows per episode each gradient reads
+    /// (spread evenly over the episode).
+    #[serde(default = "default_probe_windows")]
+    pub probe_windows: usize,
+    /// The policy scorers: draws of the training noise each frame's loss and
+    /// each window's gradient average.
+    #[serde(default = "default_loss_draws")]
+    pub loss_draws: usize,
+}
+
+/// Large: close to plain inner products, which ranked the demos better than
+/// a whitened inverse on the synthetic ground truth (AUROC 0.83 at 100
+/// against 0.66 at 1 and 0.57 at 10⁻⁴) and on gap-reach `few-unreliable`
+/// seed 0 (65% of `narrow` kept at 100, 75% at 1, 80% at 0.01), as reported
+/// for diffusion policies (docs/experiments.md, 2026-12-25).
+fn default_gradient_ridge() -> f64 {
+    100.0
+}
+
+fn default_gradient_dims() -> usize {
+    512
+}
+
+fn default_probe_windows() -> usize {
+    128
+}
+
+fn default_loss_draws() -> usize {
+    4
 }
 
 fn default_bags() -> usize {
@@ -370,6 +426,10 @@ impl Default for CurateConfig {
             compare_scorers: false,
             bags: default_bags(),
             bag_keep_frequency: default_bag_keep_frequency(),
+            gradient_ridge: default_gradient_ridge(),
+            gradient_dims: default_gradient_dims(),
+            probe_windows: default_probe_windows(),
+            loss_draws: default_loss_draws(),
         }
     }
 }
@@ -409,6 +469,23 @@ impl CurateConfig {
             "--stability-fraction",
             || format!("must lie in (0, 1), got {}", self.stability_fraction),
         )?;
+        check(
+            self.gradient_ridge.is_finite() && self.gradient_ridge >= 0.0,
+            "--gradient-ridge",
+            || format!("must be a finite number ≥ 0, got {}", self.gradient_ridge),
+        )?;
+        check(self.gradient_dims >= 2, "--gradient-dims", || {
+            format!(
+                "a sketch needs at least 2 dimensions, got {}",
+                self.gradient_dims
+            )
+        })?;
+        check(self.probe_windows >= 1, "--probe-windows", || {
+            "must be at least 1".into()
+        })?;
+        check(self.loss_draws >= 1, "--loss-draws", || {
+            "must be at least 1".into()
+        })?;
         check(self.bags >= 2, "--bags", || {
             format!("bagging needs at least 2 bags, got {}", self.bags)
         })?;

@@ -14,6 +14,7 @@ use crate::config::{CurateConfig, OnNoSignal};
 use crate::engine::{curate, CurateResult, Progress, RolloutSet};
 use crate::output::{write_outputs, OutputOptions, Written};
 use crate::readiness::{self, Readiness};
+use crate::scorers::PolicyProbe;
 use crate::summary::{ScoresFile, ScoresSummary};
 
 /// The datasets of one curation, by path, as `curate`'s flags give them.
@@ -149,10 +150,12 @@ impl Inputs {
     }
 
     /// Run Demo-SCORE ([`curate_sets`]): the last set is held out when
-    /// cross-validating (or when it was given as `val`).
+    /// cross-validating (or when it was given as `val`). `probe`: the base
+    /// policy, for the scorers that read it.
     pub fn curate(
         &self,
         cfg: &CurateConfig,
+        probe: Option<&dyn PolicyProbe>,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<CurateResult, DataError> {
         curate_sets(
@@ -160,6 +163,7 @@ impl Inputs {
             &self.rollout_sets(),
             self.val_given,
             cfg,
+            probe,
             progress,
         )
     }
@@ -204,13 +208,15 @@ impl Inputs {
 /// set last when cross-validating or when `val_given`): Demo-SCORE, then
 /// with `stability` its keep set's agreement across rollout subsamples, then
 /// with another `scorer` (or `compare_scorers`) every scorer side by side and
-/// the keep set the chosen one decides. The CLI, the Python package and the
-/// pipeline all curate through this.
+/// the keep set the chosen one decides (`probe`, the base policy, for the
+/// scorers that read it). The CLI, the Python package and the pipeline all
+/// curate through this.
 pub fn curate_sets(
     demos: &Dataset,
     named: &[RolloutSet],
     val_given: bool,
     cfg: &CurateConfig,
+    probe: Option<&dyn PolicyProbe>,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CurateResult, DataError> {
     let run = |sets: &[RolloutSet], cfg: &CurateConfig, progress: &(dyn Fn(Progress) + Sync)| {
@@ -248,14 +254,21 @@ pub fn curate_sets(
     if cfg.stability > 0 {
         r.stability = Some(stability(&raw, &r)?);
     }
-    let comparison = crate::scorers::compare(demos, named, cfg, &r, &|sets, seed| {
-        let bag = CurateConfig {
-            seed,
-            stability: 0,
-            ..raw.clone()
-        };
-        run(sets, &bag, &|_| {})
-    })?;
+    let comparison = crate::scorers::compare(
+        demos,
+        named,
+        cfg,
+        &r,
+        &|sets, seed| {
+            let bag = CurateConfig {
+                seed,
+                stability: 0,
+                ..raw.clone()
+            };
+            run(sets, &bag, &|_| {})
+        },
+        probe,
+    )?;
     if comparison.kept_all {
         crate::engine::keep_everything(&mut r, cfg);
     } else if let Some(keep) = comparison.final_keep() {

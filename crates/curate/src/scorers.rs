@@ -145,6 +145,27 @@ impl Comparison {
     }
 }
 
+/// What the scorers that read the base policy need from it. The policy
+/// crate's probe implements it (behind `demo-score-experiment`'s adapter),
+/// so that this crate needs no LibTorch and the Python extension none.
+pub trait PolicyProbe {
+    /// Per listed episode of `ds`, per frame: the policy's training loss.
+    fn frame_losses(&self, ds: &Dataset, episodes: &[usize]) -> Result<Vec<Vec<f32>>, DataError>;
+    /// Per listed episode of `ds`: the sketched gradient of its mean loss
+    /// over its first `prefix` frames (all of them when `None`); every
+    /// call shares one sketch.
+    fn gradients(
+        &self,
+        ds: &Dataset,
+        episodes: &[usize],
+        prefix: Option<usize>,
+    ) -> Result<Vec<Vec<f32>>, DataError>;
+}
+
+/// What a policy scorer says where no base policy was given.
+pub const NEEDS_POLICY: &str =
+    "needs the base policy's checkpoint (curate --policy DIR; the pipeline passes its own)";
+
 /// One Demo-SCORE curation of the given rollout sets (held-out last) with
 /// the given classifier seed, thresholded at γ (no `on_no_signal` applied).
 pub type CurateWith<'a> = dyn Fn(&[RolloutSet], u64) -> Result<CurateResult, DataError> + 'a;
@@ -170,6 +191,7 @@ pub fn compare(
     cfg: &CurateConfig,
     ds: &CurateResult,
     curate_with: &CurateWith,
+    probe: Option<&dyn PolicyProbe>,
 ) -> Result<Comparison, DataError> {
     let held = HeldOut::of(ds, sets);
     let n = demos.episodes.len();
@@ -251,6 +273,31 @@ pub fn compare(
                 }
                 Err(e) => return Err(e),
             },
+            Scorer::PolicyLoss | Scorer::GradientSimilarity => {
+                let computed = match probe {
+                    None => Err(DataError::bad(
+                        demo_score_data::Location::file(demos.source.clone().unwrap_or_default()),
+                        format!("{}: {NEEDS_POLICY}", scorer.name()),
+                    )),
+                    Some(p) if scorer == Scorer::PolicyLoss => {
+                        policy_loss(demos, p, &held).map(|(frames, held_frames)| {
+                            let scores = frames.iter().map(|f| mean(f)).collect();
+                            let h = held.prefix_means(&held_frames);
+                            (scores, Some(frames), h)
+                        })
+                    }
+                    Some(p) => gradient_similarity(demos, sets, cfg, p, &held)
+                        .map(|(scores, h)| (scores, None, h)),
+                };
+                match computed {
+                    Ok((scores, frames, h)) => ranking(scorer, scores, frames, Some(h), 0x9a0d),
+                    Err(e) if cfg.scorer != scorer => {
+                        skipped.push((scorer, e.to_string()));
+                        continue;
+                    }
+                    Err(e) => return Err(e),
+                }
+            }
             Scorer::Length => {
                 let scores = demos.episodes.iter().map(|e| -(e.len as f32)).collect();
                 ranking(scorer, scores, None, None, 0)
@@ -515,6 +562,146 @@ fn bagged(
         frame_scores: None,
         held_scores: Some(h),
     })
+}
+
+/// Policy loss: per frame, minus the base policy's training loss (higher =
+/// fitted better). Returns (per demo, per held-out rollout) frame scores.
+#[allow(clippy::type_complexity)]
+fn policy_loss(
+    demos: &Dataset,
+    probe: &dyn PolicyProbe,
+    held: &HeldOut,
+) -> Result<(Vec<Vec<f32>>, Vec<Vec<f32>>), DataError> {
+    let negate = |v: Vec<Vec<f32>>| -> Vec<Vec<f32>> {
+        v.into_iter()
+            .map(|f| f.into_iter().map(|x| -x).collect())
+            .collect()
+    };
+    let all: Vec<usize> = (0..demos.episodes.len()).collect();
+    let frames = negate(probe.frame_losses(demos, &all)?);
+    let held_frames = negate(probe.frame_losses(held.data, &held.episodes)?);
+    Ok((frames, held_frames))
+}
+
+/// Gradient similarity: with Φ the demos' sketched gradients (n × d) and
+/// Δ the mean gradient of the successful training rollouts minus that of
+/// the failed ones, a demo scores φᵢᵀ (ΦᵀΦ/n + λ·s·I)⁻¹ Δ, where s is the
+/// mean of ΦᵀΦ/n's diagonal: higher = a step on this demo lowers the loss
+/// of what succeeded more than of what failed. Returns (per demo, per
+/// held-out rollout on its first `prefix` frames) scores.
+fn gradient_similarity(
+    demos: &Dataset,
+    sets: &[RolloutSet],
+    cfg: &CurateConfig,
+    probe: &dyn PolicyProbe,
+    held: &HeldOut,
+) -> Result<(Vec<f32>, Vec<f32>), DataError> {
+    let all: Vec<usize> = (0..demos.episodes.len()).collect();
+    let phi = probe.gradients(demos, &all, None)?;
+    let d = phi.first().map_or(0, Vec::len);
+    let (mut succ, mut fail) = (vec![0f64; d], vec![0f64; d]);
+    let (mut ns, mut nf) = (0usize, 0usize);
+    for s in sets.iter().filter(|s| !std::ptr::eq(s.data, held.data)) {
+        let eps: Vec<usize> = (0..s.data.episodes.len()).collect();
+        for (e, g) in eps.iter().zip(probe.gradients(s.data, &eps, None)?) {
+            let ok = s.data.episodes[*e].success.is_some_and(|y| y >= 0.5);
+            let (acc, count) = if ok {
+                (&mut succ, &mut ns)
+            } else {
+                (&mut fail, &mut nf)
+            };
+            for (a, x) in acc.iter_mut().zip(&g) {
+                *a += *x as f64;
+            }
+            *count += 1;
+        }
+    }
+    if ns == 0 || nf == 0 || d == 0 {
+        return Err(DataError::bad(
+            demo_score_data::Location::file(demos.source.clone().unwrap_or_default()),
+            format!(
+                "gradient-similarity needs successful and failed training rollouts ({ns} successes, {nf} failures)"
+            ),
+        ));
+    }
+    let delta: Vec<f64> = succ
+        .iter()
+        .zip(&fail)
+        .map(|(s, f)| s / ns as f64 - f / nf as f64)
+        .collect();
+    // H = ΦᵀΦ/n + λ·s·I, solved by Cholesky (d is a few hundred).
+    let n = phi.len() as f64;
+    let mut h = vec![0f64; d * d];
+    for g in &phi {
+        for i in 0..d {
+            let gi = g[i] as f64;
+            if gi == 0.0 {
+                continue;
+            }
+            let row = &mut h[i * d..(i + 1) * d];
+            for (j, r) in row.iter_mut().enumerate().take(i + 1) {
+                *r += gi * g[j] as f64;
+            }
+        }
+    }
+    let scale = (0..d).map(|i| h[i * d + i]).sum::<f64>() / (n * d as f64);
+    let ridge = cfg.gradient_ridge * scale;
+    for i in 0..d {
+        for j in 0..=i {
+            h[i * d + j] /= n;
+        }
+        h[i * d + i] += ridge;
+    }
+    let v = cholesky_solve(&mut h, d, &delta).ok_or_else(|| {
+        DataError::runtime(
+            "gradient-similarity",
+            "the demos' gradient covariance is singular: give --gradient-ridge above 0",
+        )
+    })?;
+    let dot =
+        |g: &[f32]| -> f32 { g.iter().zip(&v).map(|(a, b)| *a as f64 * b).sum::<f64>() as f32 };
+    let scores = phi.iter().map(|g| dot(g)).collect();
+    let held_phi = probe.gradients(held.data, &held.episodes, Some(held.prefix))?;
+    let h_scores = held_phi.iter().map(|g| dot(g)).collect();
+    Ok((scores, h_scores))
+}
+
+/// Solve A x = b for symmetric positive definite A (lower triangle given,
+/// row-major d × d; overwritten by its Cholesky factor). `None` if A is not
+/// positive definite.
+fn cholesky_solve(a: &mut [f64], d: usize, b: &[f64]) -> Option<Vec<f64>> {
+    for j in 0..d {
+        let mut diag = a[j * d + j];
+        for k in 0..j {
+            diag -= a[j * d + k] * a[j * d + k];
+        }
+        if diag <= 0.0 || !diag.is_finite() {
+            return None;
+        }
+        let l = diag.sqrt();
+        a[j * d + j] = l;
+        for i in j + 1..d {
+            let mut s = a[i * d + j];
+            for k in 0..j {
+                s -= a[i * d + k] * a[j * d + k];
+            }
+            a[i * d + j] = s / l;
+        }
+    }
+    let mut y = b.to_vec();
+    for i in 0..d {
+        for k in 0..i {
+            y[i] -= a[i * d + k] * y[k];
+        }
+        y[i] /= a[i * d + i];
+    }
+    for i in (0..d).rev() {
+        for k in i + 1..d {
+            y[i] -= a[k * d + i] * y[k];
+        }
+        y[i] /= a[i * d + i];
+    }
+    Some(y)
 }
 
 /// Half of `data`'s successes and half of its failures (rounded up, so

@@ -35,7 +35,7 @@ fn inputs(demos: Dataset, sets: Vec<Dataset>) -> Inputs {
 }
 
 fn run(i: &Inputs, cfg: &CurateConfig) -> (CurateResult, Comparison) {
-    let r = i.curate(cfg, &|_| {}).expect("curates");
+    let r = i.curate(cfg, None, &|_| {}).expect("curates");
     let c = r.scorers.clone().expect("the scorers were compared");
     (r, c)
 }
@@ -50,6 +50,27 @@ fn separates(demos: &Dataset, scores: &[f32]) -> bool {
         }
     }
     lo > hi
+}
+
+/// AUROC of the scores for the reliable demos against the others.
+fn demo_auroc(demos: &Dataset, scores: &[f32]) -> f64 {
+    let good = |e: &demo_score_data::Episode| e.strategy.as_deref() == Some("reliable");
+    let (mut wins, mut pairs) = (0.0, 0.0);
+    for (a, &x) in demos.episodes.iter().zip(scores) {
+        for (b, &y) in demos.episodes.iter().zip(scores) {
+            if good(a) && !good(b) {
+                pairs += 1.0;
+                wins += if x > y {
+                    1.0
+                } else if x == y {
+                    0.5
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+    wins / pairs
 }
 
 /// A ground truth for mutual information: actions that follow the state
@@ -203,7 +224,7 @@ fn a_weak_or_absent_signal_keeps_every_demo_under_the_recommended_rule() {
         on_no_signal: OnNoSignal::RECOMMENDED,
         ..fast(Scorer::DemoScore)
     };
-    let r = i.curate(&cfg, &|_| {}).expect("curates");
+    let r = i.curate(&cfg, None, &|_| {}).expect("curates");
     assert_ne!(
         r.signal.verdict,
         demo_score_curate::signal::Verdict::Informative
@@ -215,7 +236,7 @@ fn a_weak_or_absent_signal_keeps_every_demo_under_the_recommended_rule() {
         on_no_signal: OnNoSignal::Threshold,
         ..cfg
     };
-    let p = i.curate(&paper, &|_| {}).expect("curates");
+    let p = i.curate(&paper, None, &|_| {}).expect("curates");
     assert!(p.demo_keep.iter().any(|&k| !k));
 }
 
@@ -241,6 +262,198 @@ fn a_named_scorer_decides_and_the_same_seed_gives_the_same_comparison() {
         scorer: Scorer::MutualInfo,
         ..cfg
     };
-    let e = i.curate(&mi, &|_| {}).expect_err("no actions");
+    let e = i.curate(&mi, None, &|_| {}).expect_err("no actions");
     assert!(e.to_string().contains("action"), "{e}");
+}
+
+/// A linear behaviour-cloning policy a = W·[s, 1] fitted by least squares
+/// on every demo frame: the policy scorers' contract with a policy whose
+/// loss and gradient are exact (the real probe is LibTorch's, in
+/// `demo-score-policy`).
+struct LinearProbe {
+    w: Vec<f64>,
+    dims: usize,
+}
+
+impl LinearProbe {
+    fn rows(ds: &Dataset, e: usize) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+        let key = demo_score_data::keys::STATE;
+        let dims = ds.feature_spec(key).expect("state").dims;
+        let ep = &ds.episodes[e];
+        let s = &ep.features[key];
+        let a = &ep.features[demo_score_data::keys::ACTION];
+        (0..ep.len)
+            .map(|t| {
+                let mut x: Vec<f64> = s[t * dims..(t + 1) * dims]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect();
+                x.push(1.0);
+                (
+                    x,
+                    a[t * dims..(t + 1) * dims]
+                        .iter()
+                        .map(|&v| v as f64)
+                        .collect(),
+                )
+            })
+            .unzip()
+    }
+
+    fn fit(demos: &Dataset) -> LinearProbe {
+        let dims = demos
+            .feature_spec(demo_score_data::keys::STATE)
+            .expect("state")
+            .dims;
+        let k = dims + 1;
+        // Normal equations (XᵀX + εI) W_j = Xᵀ a_j, one output at a time.
+        let (mut xtx, mut xta) = (vec![0f64; k * k], vec![0f64; k * dims]);
+        for e in 0..demos.episodes.len() {
+            let (xs, ys) = LinearProbe::rows(demos, e);
+            for (x, y) in xs.iter().zip(&ys) {
+                for i in 0..k {
+                    for j in 0..k {
+                        xtx[i * k + j] += x[i] * x[j];
+                    }
+                    for o in 0..dims {
+                        xta[i * dims + o] += x[i] * y[o];
+                    }
+                }
+            }
+        }
+        let mut w = vec![0f64; dims * k];
+        for o in 0..dims {
+            let mut a = xtx.clone();
+            let mut b: Vec<f64> = (0..k).map(|i| xta[i * dims + o]).collect();
+            for i in 0..k {
+                a[i * k + i] += 1e-6;
+            }
+            // Gaussian elimination (k is 5).
+            for c in 0..k {
+                let p = a[c * k + c];
+                for r in c + 1..k {
+                    let f = a[r * k + c] / p;
+                    for j in c..k {
+                        a[r * k + j] -= f * a[c * k + j];
+                    }
+                    b[r] -= f * b[c];
+                }
+            }
+            for c in (0..k).rev() {
+                let mut v = b[c];
+                for j in c + 1..k {
+                    v -= a[c * k + j] * w[o * k + j];
+                }
+                w[o * k + c] = v / a[c * k + c];
+            }
+        }
+        LinearProbe { w, dims }
+    }
+
+    fn residual(&self, x: &[f64], y: &[f64]) -> Vec<f64> {
+        let k = self.dims + 1;
+        (0..self.dims)
+            .map(|o| y[o] - (0..k).map(|i| self.w[o * k + i] * x[i]).sum::<f64>())
+            .collect()
+    }
+}
+
+impl demo_score_curate::scorers::PolicyProbe for LinearProbe {
+    fn frame_losses(
+        &self,
+        ds: &Dataset,
+        episodes: &[usize],
+    ) -> Result<Vec<Vec<f32>>, demo_score_data::DataError> {
+        Ok(episodes
+            .iter()
+            .map(|&e| {
+                let (xs, ys) = LinearProbe::rows(ds, e);
+                xs.iter()
+                    .zip(&ys)
+                    .map(|(x, y)| self.residual(x, y).iter().map(|r| r * r).sum::<f64>() as f32)
+                    .collect()
+            })
+            .collect())
+    }
+
+    fn gradients(
+        &self,
+        ds: &Dataset,
+        episodes: &[usize],
+        prefix: Option<usize>,
+    ) -> Result<Vec<Vec<f32>>, demo_score_data::DataError> {
+        let k = self.dims + 1;
+        Ok(episodes
+            .iter()
+            .map(|&e| {
+                let (xs, ys) = LinearProbe::rows(ds, e);
+                let n = prefix.map_or(xs.len(), |p| p.min(xs.len())).max(1);
+                let mut g = vec![0f64; self.dims * k];
+                for (x, y) in xs.iter().zip(&ys).take(n) {
+                    for (o, r) in self.residual(x, y).iter().enumerate() {
+                        for i in 0..k {
+                            g[o * k + i] -= 2.0 * r * x[i] / n as f64;
+                        }
+                    }
+                }
+                g.into_iter().map(|v| v as f32).collect()
+            })
+            .collect())
+    }
+}
+
+/// The rollouts act as the strategy they follow: state-following actions
+/// where it is the reliable one, noise where not (as `with_actions`).
+fn rollouts_with_actions(sets: Vec<Dataset>) -> Vec<Dataset> {
+    sets.into_iter().map(with_actions).collect()
+}
+
+#[test]
+fn the_policy_scorers_separate_the_strategies_and_shuffled_labels_leave_gradients_no_signal() {
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
+    let demos = with_actions(demos);
+    let probe = LinearProbe::fit(&demos);
+    let i = inputs(demos, rollouts_with_actions(sets));
+    let cfg = fast(Scorer::Auto);
+    let r = i.curate(&cfg, Some(&probe), &|_| {}).expect("curates");
+    let c = r.scorers.expect("compared");
+    assert!(c.skipped.is_empty(), "{:?}", c.skipped);
+    // The loss separates outright: the noisy demos are the ones a linear
+    // policy cannot fit.
+    let loss = c.get(Scorer::PolicyLoss).expect("computed");
+    assert!(
+        separates(&i.demos, &loss.scores),
+        "policy-loss does not separate"
+    );
+    // Gradient similarity ranks them well but not perfectly: a noisy demo's
+    // gradient is large and points anywhere, so some land on either side.
+    let g = c.get(Scorer::GradientSimilarity).expect("computed");
+    let a = demo_auroc(&i.demos, &g.scores);
+    assert!(
+        a >= 0.75,
+        "gradient similarity ranks the demos at AUROC {a:.3}"
+    );
+    let h = g.held_out.clone().expect("checked");
+    assert!(h.auroc_ci90.0 >= 0.6, "gradient similarity: {h:?}");
+    // Shuffled labels: the successful-minus-failed direction is noise.
+    let (demos, mut sets) = generate(&SyntheticConfig::two_strategies(11));
+    shuffle_labels(&mut sets);
+    let i = inputs(with_actions(demos), rollouts_with_actions(sets));
+    let r = i.curate(&cfg, Some(&probe), &|_| {}).expect("curates");
+    let c = r.scorers.expect("compared");
+    let h = c
+        .get(Scorer::GradientSimilarity)
+        .and_then(|s| s.held_out.clone())
+        .expect("checked");
+    assert!(
+        h.auroc_ci90.0 < 0.6,
+        "gradient similarity on shuffled labels: {h:?}"
+    );
+    // Asked for by name without a policy: an error that says what to give.
+    let named = CurateConfig {
+        compare_scorers: false,
+        ..fast(Scorer::GradientSimilarity)
+    };
+    let e = i.curate(&named, None, &|_| {}).expect_err("no policy");
+    assert!(e.to_string().contains("--policy"), "{e}");
 }

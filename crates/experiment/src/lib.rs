@@ -49,6 +49,7 @@ pub mod error;
 pub mod machine;
 pub mod method;
 pub mod pipeline;
+pub mod policy_probe;
 pub mod render;
 pub mod report;
 pub mod results;

@@ -69,6 +69,11 @@ pub enum Method {
     RolloutSimilarityDemos,
     /// Curation signals: the demos mutual information ranks highest (as many).
     MutualInfoDemos,
+    /// Curation signals: the demos the base policy fits best (as many).
+    PolicyLossDemos,
+    /// Curation signals: the demos whose loss gradient best matches the
+    /// successful-minus-failed rollouts' (as many).
+    GradientSimilarityDemos,
     /// Curation signals: the demos the scorers' rank average ranks highest (as many).
     EnsembleDemos,
     /// Curation signals: the keep set of the scorer `auto` chooses by the
@@ -141,6 +146,8 @@ impl Curation {
                 Scorer::Bagged => "scorer-bagged",
                 Scorer::RolloutSimilarity => "scorer-rollout-similarity",
                 Scorer::MutualInfo => "scorer-mutual-info",
+                Scorer::PolicyLoss => "scorer-policy-loss",
+                Scorer::GradientSimilarity => "scorer-gradient-similarity",
                 Scorer::Ensemble => "scorer-ensemble",
                 Scorer::Length => "scorer-length",
                 Scorer::Random => "scorer-random",
@@ -195,7 +202,7 @@ impl Method {
     }
 
     /// Every method, in report order.
-    pub const ALL: [Method; 21] = [
+    pub const ALL: [Method; 23] = [
         Method::Base,
         Method::AutoIl,
         Method::Rcp,
@@ -215,6 +222,8 @@ impl Method {
         Method::BaggedDemos,
         Method::RolloutSimilarityDemos,
         Method::MutualInfoDemos,
+        Method::PolicyLossDemos,
+        Method::GradientSimilarityDemos,
         Method::EnsembleDemos,
         Method::AutoDemos,
     ];
@@ -241,6 +250,8 @@ impl Method {
                 | Method::BaggedDemos
                 | Method::RolloutSimilarityDemos
                 | Method::MutualInfoDemos
+                | Method::PolicyLossDemos
+                | Method::GradientSimilarityDemos
                 | Method::EnsembleDemos
                 | Method::AutoDemos
         )
@@ -268,6 +279,8 @@ impl Method {
             Method::BaggedDemos => "bagged-demos",
             Method::RolloutSimilarityDemos => "rollout-similarity-demos",
             Method::MutualInfoDemos => "mutual-info-demos",
+            Method::PolicyLossDemos => "policy-loss-demos",
+            Method::GradientSimilarityDemos => "gradient-similarity-demos",
             Method::EnsembleDemos => "ensemble-demos",
             Method::AutoDemos => "auto-demos",
         }
@@ -300,6 +313,8 @@ impl Method {
             Method::BaggedDemos
             | Method::RolloutSimilarityDemos
             | Method::MutualInfoDemos
+            | Method::PolicyLossDemos
+            | Method::GradientSimilarityDemos
             | Method::EnsembleDemos
             | Method::AutoDemos => TrainingData::KeptDemos,
         }
@@ -323,6 +338,8 @@ impl Method {
             Method::BaggedDemos => Some(Curation::Scored(Scorer::Bagged)),
             Method::RolloutSimilarityDemos => Some(Curation::Scored(Scorer::RolloutSimilarity)),
             Method::MutualInfoDemos => Some(Curation::Scored(Scorer::MutualInfo)),
+            Method::PolicyLossDemos => Some(Curation::Scored(Scorer::PolicyLoss)),
+            Method::GradientSimilarityDemos => Some(Curation::Scored(Scorer::GradientSimilarity)),
             Method::EnsembleDemos => Some(Curation::Scored(Scorer::Ensemble)),
             Method::AutoDemos => Some(Curation::Scored(Scorer::Auto)),
             Method::Base | Method::AutoIl | Method::Rcp | Method::LossWeight | Method::Oracle => {

@@ -843,7 +843,17 @@ impl Ctx<'_> {
         let advice = demo_score_curate::readiness::check(&named).advice;
         // The one entry point `curate` and the Python package use: the
         // stability measurement and the other scorers come with it.
-        let r = demo_score_curate::job::curate_sets(&demos, &named, false, &cfg, &|_| {})?;
+        let probe = crate::policy_probe::BaseProbe::if_needed(&self.path("base"), &cfg)?;
+        let r = demo_score_curate::job::curate_sets(
+            &demos,
+            &named,
+            false,
+            &cfg,
+            probe
+                .as_ref()
+                .map(|p| p as &dyn demo_score_curate::scorers::PolicyProbe),
+            &|_| {},
+        )?;
         // Few of a checkpoint's minority outcome moved keep sets between
         // draws of rollouts on ALOHA insertion and did not on gap-reach: where
         // the run measured its own stability, that decides whether the advice

@@ -767,7 +767,14 @@ fn sweep_unit(
     };
     let cfg = sweep_options(s, seed);
     let started = std::time::Instant::now();
-    let r = inputs.curate(&cfg, &|_| {})?;
+    let probe = crate::policy_probe::BaseProbe::if_needed(&p.out.join("base"), &cfg)?;
+    let r = inputs.curate(
+        &cfg,
+        probe
+            .as_ref()
+            .map(|p| p as &dyn demo_score_curate::scorers::PolicyProbe),
+        &|_| {},
+    )?;
     let curate_seconds = started.elapsed().as_secs_f64();
     let dir = sweep_record(p, s);
     inputs.write(

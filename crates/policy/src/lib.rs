@@ -40,6 +40,7 @@ pub mod diffusion;
 pub mod embedding;
 pub mod model;
 pub mod normalize;
+pub mod probe;
 pub mod rng;
 pub mod schedule;
 pub mod train;

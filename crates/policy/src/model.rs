@@ -135,9 +135,9 @@ pub fn parse_device(s: &str) -> Result<Device, DataError> {
 pub struct Loaded {
     /// Its config.json.
     pub meta: CheckpointMeta,
-    _vs: nn::VarStore,
-    model: Model,
-    device: Device,
+    pub(crate) vs: nn::VarStore,
+    pub(crate) model: Model,
+    pub(crate) device: Device,
 }
 
 impl Loaded {
@@ -169,7 +169,7 @@ impl Loaded {
         vs.load(&weights).map_err(|e| at(&weights, &e))?;
         Ok(Loaded {
             meta,
-            _vs: vs,
+            vs,
             model,
             device,
         })

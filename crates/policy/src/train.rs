@@ -73,11 +73,11 @@ pub struct TrainProgress {
 /// frame t sees observations t−To+1..t and predicts actions from t−To+1 on,
 /// clamped at the episode's ends (Diffusion Policy's padding; ACT masks the
 /// actions past the end).
-struct Windows {
+pub(crate) struct Windows {
     obs: Vec<Vec<f32>>,
     act: Vec<Vec<f32>>,
     flag: Vec<f32>,
-    index: Vec<(usize, usize)>,
+    pub(crate) index: Vec<(usize, usize)>,
     weights: Vec<f32>,
 }
 
@@ -88,7 +88,7 @@ fn bad(ds: &Dataset, field: &str, msg: impl Into<String>) -> DataError {
     )
 }
 
-fn windows(
+pub(crate) fn windows(
     ds: &Dataset,
     meta: &CheckpointMeta,
     frame_weights: Option<&[Vec<f32>]>,
@@ -136,7 +136,12 @@ fn windows(
     Ok(w)
 }
 
-fn batch(w: &Windows, picks: &[usize], meta: &CheckpointMeta, device: Device) -> (Batch, Tensor) {
+pub(crate) fn batch(
+    w: &Windows,
+    picks: &[usize],
+    meta: &CheckpointMeta,
+    device: Device,
+) -> (Batch, Tensor) {
     let (od, ad) = (meta.shapes.obs_dims, meta.shapes.action_dims);
     let to = meta.config.obs_horizon();
     let h = meta.config.pred_horizon();
