@@ -186,6 +186,7 @@ def curate(
     report: bool = False,
     require_signal: bool = False,
     progress: Union[bool, ProgressFn] = True,
+    policy_probe: Optional[Any] = None,
     **options: Any,
 ) -> Curation:
     """Score every demo with Demo-SCORE and decide which to keep.
@@ -210,8 +211,17 @@ def curate(
     nothing) when the chosen classifier has no signal; otherwise that case
     warns with :class:`NoSignalWarning`. ``progress``: True prints about ten
     lines per candidate on stderr, False nothing, or a callable
-    ``(candidate, epoch, epochs, held_out_bce)``. Every other keyword is a
-    ``curate`` option (see the module docstring).
+    ``(candidate, epoch, epochs, held_out_bce)``. ``policy_probe``: your base
+    policy, for the scorers that read it (``scorer="policy_loss"`` or
+    ``"gradient_similarity"``, and ``compare_scorers``): an object with
+    ``frame_losses(dataset, episodes)`` returning one 1-D array per episode
+    (its per-frame training loss) and ``gradients(dataset, episodes, prefix)``
+    returning an episodes × d array (each episode's loss gradient over its
+    first ``prefix`` frames, all when None, projected the same way on every
+    call), where ``dataset`` is ``"demos"`` or ``"rollouts[k]"`` (the k-th set
+    as given, ``val`` last). The CLI's ``curate --policy DIR`` does this for
+    demo-score's own checkpoints. Every other keyword is a ``curate`` option
+    (see the module docstring).
     """
     cb: Optional[ProgressFn]
     if progress is True:
@@ -230,6 +240,7 @@ def curate(
         require_signal=require_signal,
         options=options,
         progress=cb,
+        policy_probe=policy_probe,
     )
     if _is_path(demos):
         if success is not None or val_success is not None or demo_strategies is not None:

@@ -13,6 +13,7 @@ use std::time::Instant;
 
 use demo_score_curate::job::{InputPaths, Inputs};
 use demo_score_curate::output::OutputOptions;
+use demo_score_curate::scorers::PolicyProbe;
 use demo_score_curate::signal::Verdict;
 use demo_score_curate::{
     ClassifierKind, CurateConfig, CurateResult, Level, OnNoSignal, Progress, Scorer, ScoresFile,
@@ -156,7 +157,7 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
             "scorer" => {
                 let name: String = v.extract().map_err(|_| get("a string"))?;
                 cfg.scorer = Scorer::parse(&name.replace('_', "-")).ok_or_else(|| {
-                    get("'demo-score', 'bagged', 'rollout-similarity', 'mutual-info', 'ensemble', 'length', 'random' or 'auto'")
+                    get("'demo-score', 'bagged', 'rollout-similarity', 'mutual-info', 'policy-loss', 'gradient-similarity', 'ensemble', 'length', 'random' or 'auto'")
                 })?
             }
             "compare_scorers" => cfg.compare_scorers = v.extract().map_err(|_| get("a bool"))?,
@@ -164,10 +165,14 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
             "bag_keep_frequency" => {
                 cfg.bag_keep_frequency = v.extract().map_err(|_| get("a number"))?
             }
+            "gradient_ridge" => cfg.gradient_ridge = v.extract().map_err(|_| get("a number"))?,
+            "gradient_dims" => cfg.gradient_dims = v.extract().map_err(|_| get("a positive integer"))?,
+            "probe_windows" => cfg.probe_windows = v.extract().map_err(|_| get("a positive integer"))?,
+            "loss_draws" => cfg.loss_draws = v.extract().map_err(|_| get("a positive integer"))?,
             _ => {
                 return Err(bad_option(
                     &key,
-                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads, stability, stability_fraction, on_no_signal, scorer, compare_scorers, bags, bag_keep_frequency",
+                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads, stability, stability_fraction, on_no_signal, scorer, compare_scorers, bags, bag_keep_frequency, gradient_ridge, gradient_dims, probe_windows, loss_draws",
                 ))
             }
         }
@@ -192,6 +197,108 @@ fn progress_fn(cb: &Option<Py<PyAny>>) -> impl Fn(Progress) + Sync + '_ {
     }
 }
 
+/// The user's own policy as curate's policy probe: a Python object with
+/// `frame_losses(dataset, episodes)` (one 1-D array per episode: its
+/// per-frame training loss) and `gradients(dataset, episodes, prefix)` (an
+/// episodes × d array: each episode's loss gradient over its first `prefix`
+/// frames, all when None, projected the same way every call). `dataset`
+/// names what is asked about: "demos", or "rollouts[k]" for the k-th
+/// rollout set in the order given (a `val` set last). Called with the GIL
+/// taken for the call only.
+struct PyProbe<'a> {
+    obj: &'a Py<PyAny>,
+    /// Each dataset's address and name (addresses as integers, so the probe
+    /// can cross into the GIL-free section).
+    names: Vec<(usize, String)>,
+}
+
+impl<'a> PyProbe<'a> {
+    fn new(obj: &'a Py<PyAny>, inputs: &Inputs) -> PyProbe<'a> {
+        let mut names = vec![(
+            &inputs.demos as *const Dataset as usize,
+            "demos".to_string(),
+        )];
+        for (k, (_, d)) in inputs.sets.iter().enumerate() {
+            names.push((d as *const Dataset as usize, format!("rollouts[{k}]")));
+        }
+        PyProbe { obj, names }
+    }
+
+    fn name(&self, ds: &Dataset) -> Result<&str, DataError> {
+        let at = ds as *const Dataset as usize;
+        self.names
+            .iter()
+            .find(|(p, _)| *p == at)
+            .map(|(_, n)| n.as_str())
+            .ok_or_else(|| {
+                DataError::runtime("policy_probe", "asked about a dataset it was not given")
+            })
+    }
+
+    fn failed(method: &str, e: impl std::fmt::Display) -> DataError {
+        DataError::runtime(format!("policy_probe.{method}"), e)
+    }
+}
+
+impl PolicyProbe for PyProbe<'_> {
+    fn frame_losses(&self, ds: &Dataset, episodes: &[usize]) -> Result<Vec<Vec<f32>>, DataError> {
+        let name = self.name(ds)?;
+        let out: Vec<Vec<f32>> = Python::attach(|py| {
+            self.obj
+                .call_method1(py, "frame_losses", (name, episodes.to_vec()))
+                .and_then(|r| r.extract::<Vec<Vec<f32>>>(py))
+        })
+        .map_err(|e| PyProbe::failed("frame_losses", e))?;
+        if out.len() != episodes.len() {
+            return Err(PyProbe::failed(
+                "frame_losses",
+                format!(
+                    "{name}: asked for {} episodes, got {}",
+                    episodes.len(),
+                    out.len()
+                ),
+            ));
+        }
+        for (&e, f) in episodes.iter().zip(&out) {
+            let len = ds.episodes.get(e).map_or(0, |ep| ep.len);
+            if f.len() != len {
+                return Err(PyProbe::failed(
+                    "frame_losses",
+                    format!("{name} episode {e}: {len} frames, got {} losses", f.len()),
+                ));
+            }
+        }
+        Ok(out)
+    }
+
+    fn gradients(
+        &self,
+        ds: &Dataset,
+        episodes: &[usize],
+        prefix: Option<usize>,
+    ) -> Result<Vec<Vec<f32>>, DataError> {
+        let name = self.name(ds)?;
+        let out: Vec<Vec<f32>> = Python::attach(|py| {
+            self.obj
+                .call_method1(py, "gradients", (name, episodes.to_vec(), prefix))
+                .and_then(|r| r.extract::<Vec<Vec<f32>>>(py))
+        })
+        .map_err(|e| PyProbe::failed("gradients", e))?;
+        let d = out.first().map_or(0, Vec::len);
+        if out.len() != episodes.len() || d == 0 || out.iter().any(|g| g.len() != d) {
+            return Err(PyProbe::failed(
+                "gradients",
+                format!(
+                    "{name}: expected {} rows of one width ≥ 1, got {} rows",
+                    episodes.len(),
+                    out.len()
+                ),
+            ));
+        }
+        Ok(out)
+    }
+}
+
 /// What to write, and when to refuse to.
 struct Writing {
     out: Option<PathBuf>,
@@ -207,6 +314,7 @@ fn run(
     cfg: CurateConfig,
     writing: Writing,
     progress: Option<Py<PyAny>>,
+    policy_probe: Option<Py<PyAny>>,
 ) -> PyResult<Py<PyDict>> {
     let Writing {
         out,
@@ -222,7 +330,14 @@ fn run(
     let readiness = inputs.readiness().lines();
     let started = Instant::now();
     let result: CurateResult = py
-        .detach(|| inputs.curate(&cfg, None, &progress_fn(&progress)))
+        .detach(|| {
+            let probe = policy_probe.as_ref().map(|obj| PyProbe::new(obj, &inputs));
+            inputs.curate(
+                &cfg,
+                probe.as_ref().map(|p| p as &dyn PolicyProbe),
+                &progress_fn(&progress),
+            )
+        })
         .map_err(py_err)?;
     let elapsed = started.elapsed().as_secs_f64();
     if require_signal && result.signal.verdict == Verdict::NoSignal {
@@ -262,7 +377,7 @@ fn run(
 
 /// Curate datasets on disk, exactly as `demo-score curate` does.
 #[pyfunction]
-#[pyo3(signature = (demos, rollouts, val=None, labels=Vec::new(), success_reward=None, out=None, dry_run=false, report=false, require_signal=false, options=None, progress=None))]
+#[pyo3(signature = (demos, rollouts, val=None, labels=Vec::new(), success_reward=None, out=None, dry_run=false, report=false, require_signal=false, options=None, progress=None, policy_probe=None))]
 #[allow(clippy::too_many_arguments)]
 fn curate_paths(
     py: Python<'_>,
@@ -277,6 +392,7 @@ fn curate_paths(
     require_signal: bool,
     options: Option<Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
+    policy_probe: Option<Py<PyAny>>,
 ) -> PyResult<Py<PyDict>> {
     let cfg = config_from(options.as_ref())?;
     let paths = InputPaths {
@@ -298,6 +414,7 @@ fn curate_paths(
             require_signal,
         },
         progress,
+        policy_probe,
     )
 }
 
@@ -376,7 +493,7 @@ fn dataset_of(
 /// Curate demos and rollouts given as arrays (frames × dims, float32), for
 /// data in no format demo-score reads. The last rollout set is held out.
 #[pyfunction]
-#[pyo3(signature = (demos, rollouts, success, demo_strategies=None, val_given=false, fps=None, out=None, dry_run=false, report=false, require_signal=false, options=None, progress=None))]
+#[pyo3(signature = (demos, rollouts, success, demo_strategies=None, val_given=false, fps=None, out=None, dry_run=false, report=false, require_signal=false, options=None, progress=None, policy_probe=None))]
 #[allow(clippy::too_many_arguments)]
 fn curate_arrays(
     py: Python<'_>,
@@ -392,6 +509,7 @@ fn curate_arrays(
     require_signal: bool,
     options: Option<Bound<'_, PyDict>>,
     progress: Option<Py<PyAny>>,
+    policy_probe: Option<Py<PyAny>>,
 ) -> PyResult<Py<PyDict>> {
     let cfg = config_from(options.as_ref())?;
     if success.len() != rollouts.len() {
@@ -432,6 +550,7 @@ fn curate_arrays(
             require_signal,
         },
         progress,
+        policy_probe,
     )
 }
 

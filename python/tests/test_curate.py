@@ -309,3 +309,75 @@ def test_scorers_side_by_side_and_a_named_scorer_decides():
     assert (r.keep == r.scorer_scores["rollout_similarity_keep"].to_numpy()).all()
     with pytest.raises(BadInputError, match=r"option 'scorer'"):
         demo_score.curate(demos, sets, success=labels, scorer="best", **FAST)
+
+
+class LinearProbe:
+    """A user's own base policy behind ``policy_probe``: a linear policy
+    predicting each frame's step to the next from [state, 1], fitted by least
+    squares on the demos; its loss and gradient are exact."""
+
+    def __init__(self, demos, sets):
+        self.data = {"demos": demos, **{f"rollouts[{k}]": s for k, s in enumerate(sets)}}
+        self.calls = []
+        x, y = zip(*(self._rows(d) for d in demos))
+        self.w, *_ = np.linalg.lstsq(np.vstack(x), np.vstack(y), rcond=None)
+
+    @staticmethod
+    def _rows(ep):
+        x = np.hstack([ep, np.ones((len(ep), 1))])
+        y = np.vstack([ep[1:] - ep[:-1], np.zeros((1, ep.shape[1]))])
+        return x, y
+
+    def frame_losses(self, dataset, episodes):
+        self.calls.append(("frame_losses", dataset, None))
+        out = []
+        for e in episodes:
+            x, y = self._rows(self.data[dataset][e])
+            out.append(((y - x @ self.w) ** 2).sum(axis=1))
+        return out
+
+    def gradients(self, dataset, episodes, prefix):
+        self.calls.append(("gradients", dataset, prefix))
+        out = []
+        for e in episodes:
+            x, y = self._rows(self.data[dataset][e])
+            n = len(x) if prefix is None else min(prefix, len(x))
+            r = (y - x @ self.w)[:n]
+            out.append((-2.0 * x[:n].T @ r / n).ravel())
+        return np.array(out)
+
+
+def test_the_users_own_policy_probe_feeds_the_policy_scorers():
+    demos, strategies, sets, labels = make_data()
+    probe = LinearProbe(demos, sets)
+    c = demo_score.curate(
+        demos, sets, success=labels, demo_strategies=strategies, scorer="auto",
+        bags=3, policy_probe=probe, **FAST
+    )
+    names = list(c.scorers["scorer"])
+    assert "policy-loss" in names and "gradient-similarity" in names, names
+    # Only mutual-info is skipped: arrays carry no actions.
+    assert [s for s, _ in c.summary["scorers"]["skipped"]] == ["mutual-info"]
+    assert {"policy_loss_score", "gradient_similarity_keep"} <= set(c.scorer_scores.columns)
+    asked = {(m, d) for m, d, _ in probe.calls}
+    assert ("frame_losses", "demos") in asked and ("gradients", "rollouts[0]") in asked
+    # The held-out set (the last) is asked for its first frames only.
+    assert any(m == "gradients" and d == "rollouts[2]" and p == LEN for m, d, p in probe.calls)
+    g = demo_score.curate(
+        demos, sets, success=labels, scorer="gradient_similarity", policy_probe=probe, **FAST
+    )
+    assert (g.keep == g.scorer_scores["gradient_similarity_keep"].to_numpy()).all()
+    # Without a probe the policy scorers are skipped, saying what they need;
+    # asked for by name, that is an error.
+    c = demo_score.curate(demos, sets, success=labels, compare_scorers=True, bags=3, **FAST)
+    assert [s for s, _ in c.summary["scorers"]["skipped"]][-2:] == ["policy-loss", "gradient-similarity"]
+    with pytest.raises(demo_score.DemoScoreError, match="--policy"):
+        demo_score.curate(demos, sets, success=labels, scorer="policy_loss", **FAST)
+
+    class Broken(LinearProbe):
+        def frame_losses(self, dataset, episodes):
+            return [x[:-1] for x in super().frame_losses(dataset, episodes)]
+
+    with pytest.raises(demo_score.DemoScoreError, match=r"policy_probe.frame_losses.*demos episode 0"):
+        demo_score.curate(demos, sets, success=labels, scorer="policy_loss",
+                          policy_probe=Broken(demos, sets), **FAST)
