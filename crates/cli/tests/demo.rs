@@ -535,7 +535,7 @@ fn the_pipeline_curates_as_curate_does_stability_and_scorers_included() {
     let config = dir.path().join("run.toml");
     std::fs::write(
         &config,
-        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"rollout-similarity-demos\", \"gradient-similarity-demos\"]\n[curate]\nepochs = 200\nstability = 2\n",
+        "task = \"gap-reach\"\nmixture = \"wide=12,narrow=6\"\nsteps = 3000\ncheckpoints = 2\nrollouts = 32\neval_episodes = 6\nbatch = 64\nwarmup_steps = 50\nthreads = 1\nmethods = [\"base\", \"demo-score-demos\", \"rollout-similarity-demos\", \"gradient-similarity-demos\", \"policy-loss-chunk\"]\n[curate]\nepochs = 200\nstability = 2\n",
     )
     .unwrap();
     let out = dir.path().join("run");
@@ -564,8 +564,20 @@ fn the_pipeline_curates_as_curate_does_stability_and_scorers_included() {
         "{}",
         g["summary"]["scorers"]
     );
+    // At chunk level the policy's per-frame loss picks the windows.
+    let c = read(&out.join("curate/scorer-policy-loss-chunk/scores.json"));
+    assert_eq!(c["summary"]["scorers"]["chosen"], "policy-loss");
+    assert!(
+        c["kept_windows"].as_array().is_some_and(|w| !w.is_empty()),
+        "{}",
+        c["summary"]
+    );
     let results = read(&out.join("results.json"));
-    for method in ["rollout-similarity-demos", "gradient-similarity-demos"] {
+    for method in [
+        "rollout-similarity-demos",
+        "gradient-similarity-demos",
+        "policy-loss-chunk",
+    ] {
         assert!(
             results["results"]
                 .as_array()

@@ -561,6 +561,60 @@ pub fn window_flags(step: &[f32], len: usize, gamma: f32) -> Vec<bool> {
         .collect()
 }
 
+/// Chunk level for a scorer other than the classifier: the `k` windows (of
+/// length `len`, one starting at each frame) with the highest mean frame
+/// score, ties at the cut kept. Frame scores of different scorers are on
+/// different scales, so the cut is a count (demo-score's, as at the episode
+/// level), not γ. Returns (per-demo keep, per-frame weights, windows, total).
+pub fn top_windows(
+    frame_scores: &[Vec<f32>],
+    len: usize,
+    k: usize,
+) -> (Vec<bool>, Vec<Vec<f32>>, Vec<Window>, usize) {
+    let means: Vec<Vec<f64>> = frame_scores
+        .iter()
+        .map(|s| {
+            let n = s.len();
+            let mut prefix = vec![0f64; n + 1];
+            for i in 0..n {
+                prefix[i + 1] = prefix[i] + s[i] as f64;
+            }
+            (0..n)
+                .map(|t| {
+                    let end = (t + len.max(1)).min(n);
+                    (prefix[end] - prefix[t]) / (end - t) as f64
+                })
+                .collect()
+        })
+        .collect();
+    let mut all: Vec<f64> = means.iter().flatten().copied().collect();
+    let total = all.len();
+    all.sort_by(|a, b| b.total_cmp(a));
+    let cut = match k {
+        0 => f64::INFINITY,
+        k if k >= total => f64::NEG_INFINITY,
+        k => all[k - 1],
+    };
+    let mut windows = Vec::new();
+    let mut keep = Vec::new();
+    let mut weights = Vec::new();
+    for (e, m) in means.iter().enumerate() {
+        let flags: Vec<bool> = m.iter().map(|&x| x >= cut).collect();
+        for (t, &f) in flags.iter().enumerate() {
+            if f {
+                windows.push(Window {
+                    episode: e,
+                    start: t,
+                    end: (t + len.max(1)).min(m.len()),
+                });
+            }
+        }
+        keep.push(flags.iter().any(|&f| f));
+        weights.push(flags.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect());
+    }
+    (keep, weights, windows, total)
+}
+
 /// Score every frame of `m` with `model`, in parallel.
 pub fn score_states(model: &Mlp, m: &StateMatrix) -> Vec<f32> {
     let mut out = vec![0f32; m.frames()];
@@ -1060,6 +1114,31 @@ mod tests {
             vec![false, true, true, true],
             "ceil(0.6·4) = 3"
         );
+    }
+
+    #[test]
+    fn top_windows_keep_the_best_mean_windows_by_count() {
+        // Windows of 2 (exact in binary): e0 [0.25, 0.75] means 0.5, 0.75;
+        // e1 [0.75, 0.25, 0.375]: 0.5, 0.3125, 0.375.
+        let s = vec![vec![0.25, 0.75], vec![0.75, 0.25, 0.375]];
+        let (keep, w, win, total) = top_windows(&s, 2, 1);
+        assert_eq!(total, 5);
+        assert_eq!(keep, vec![true, false]);
+        assert_eq!(w, vec![vec![0.0, 1.0], vec![0.0, 0.0, 0.0]]);
+        assert_eq!(
+            win,
+            vec![Window {
+                episode: 0,
+                start: 1,
+                end: 2
+            }]
+        );
+        // A tie at the cut keeps both 0.5s.
+        let (keep, _, win, _) = top_windows(&s, 2, 2);
+        assert_eq!(keep, vec![true, true]);
+        assert_eq!(win.len(), 3);
+        assert!(top_windows(&s, 2, 0).2.is_empty());
+        assert_eq!(top_windows(&s, 2, 9).2.len(), 5);
     }
 
     #[test]

@@ -269,9 +269,49 @@ pub fn curate_sets(
         },
         probe,
     )?;
+    let mut comparison = comparison;
+    let chunk_scores = comparison
+        .get(comparison.chosen)
+        .and_then(|s| s.frame_scores.clone());
     if comparison.kept_all {
         crate::engine::keep_everything(&mut r, cfg);
+    } else if cfg.level == crate::config::Level::Chunk
+        && comparison.chosen != crate::Scorer::DemoScore
+        && chunk_scores.is_some()
+    {
+        // The chosen scorer's frames decide the windows, as many as
+        // demo-score's γ keeps (every one where its verdict is not informative).
+        let k = if r.signal.verdict == crate::signal::Verdict::Informative {
+            r.kept_windows.len()
+        } else {
+            r.windows_total
+        };
+        let frames = chunk_scores.unwrap_or_default();
+        let (keep, weights, windows, total) = crate::engine::top_windows(&frames, cfg.chunk_len, k);
+        r.demo_keep = keep;
+        r.weights = weights;
+        r.kept_windows = windows;
+        r.windows_total = total;
     } else if let Some(keep) = comparison.final_keep() {
+        if cfg.level == crate::config::Level::Chunk && comparison.chosen != crate::Scorer::DemoScore
+        {
+            comparison.reason.push_str(&format!(
+                "; chunk level: {} scores whole demos, not frames, so its demos are kept whole",
+                comparison.chosen.name()
+            ));
+            r.kept_windows.clear();
+            for (e, (s, &k)) in r.step_scores.iter().zip(&keep).enumerate() {
+                if k {
+                    for t in 0..s.len() {
+                        r.kept_windows.push(crate::engine::Window {
+                            episode: e,
+                            start: t,
+                            end: (t + cfg.chunk_len.max(1)).min(s.len()),
+                        });
+                    }
+                }
+            }
+        }
         r.weights = r
             .step_scores
             .iter()

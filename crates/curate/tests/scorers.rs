@@ -457,3 +457,62 @@ fn the_policy_scorers_separate_the_strategies_and_shuffled_labels_leave_gradient
     let e = i.curate(&named, None, &|_| {}).expect_err("no policy");
     assert!(e.to_string().contains("--policy"), "{e}");
 }
+
+#[test]
+fn at_chunk_level_a_frame_scorer_keeps_its_best_windows_as_many_as_demo_score_does() {
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
+    let i = inputs(demos, sets);
+    let chunk = |scorer| CurateConfig {
+        compare_scorers: false,
+        level: demo_score_curate::Level::Chunk,
+        chunk_len: 8,
+        ..fast(scorer)
+    };
+    let ds = i
+        .curate(&chunk(Scorer::DemoScore), None, &|_| {})
+        .expect("curates");
+    let (r, c) = run(&i, &chunk(Scorer::RolloutSimilarity));
+    assert_eq!(c.chosen, Scorer::RolloutSimilarity);
+    assert!(!ds.kept_windows.is_empty() && ds.kept_windows.len() < ds.windows_total);
+    // As many windows (ties at the cut may add a few), from its own frames.
+    assert!(
+        r.kept_windows.len() >= ds.kept_windows.len()
+            && r.kept_windows.len() <= ds.kept_windows.len() + 5,
+        "{} against {}",
+        r.kept_windows.len(),
+        ds.kept_windows.len()
+    );
+    assert_ne!(r.kept_windows, ds.kept_windows);
+    let in_reliable = r
+        .kept_windows
+        .iter()
+        .filter(|w| i.demos.episodes[w.episode].strategy.as_deref() == Some("reliable"))
+        .count();
+    assert!(
+        in_reliable * 10 >= r.kept_windows.len() * 9,
+        "{in_reliable} of {} windows in reliable demos",
+        r.kept_windows.len()
+    );
+    for (e, w) in r.weights.iter().enumerate() {
+        let kept = r.kept_windows.iter().filter(|k| k.episode == e).count();
+        assert_eq!(w.iter().filter(|&&x| x > 0.0).count(), kept);
+        assert_eq!(r.demo_keep[e], kept > 0);
+    }
+    // A scorer without frame scores keeps whole demos, and says so.
+    let (b, c) = run(
+        &i,
+        &CurateConfig {
+            bags: 3,
+            ..chunk(Scorer::Bagged)
+        },
+    );
+    assert!(c.reason.contains("kept whole"), "{}", c.reason);
+    let whole: usize = b
+        .demo_keep
+        .iter()
+        .zip(&i.demos.episodes)
+        .filter(|(k, _)| **k)
+        .map(|(_, e)| e.len)
+        .sum();
+    assert_eq!(b.kept_windows.len(), whole);
+}

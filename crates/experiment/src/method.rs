@@ -74,6 +74,13 @@ pub enum Method {
     /// Curation signals: the demos whose loss gradient best matches the
     /// successful-minus-failed rollouts' (as many).
     GradientSimilarityDemos,
+    /// Chunk level: the training windows rollout similarity's frames rank
+    /// highest (as many as Demo-SCORE's chunk level keeps).
+    RolloutSimilarityChunk,
+    /// Chunk level: the windows mutual information's frames rank highest.
+    MutualInfoChunk,
+    /// Chunk level: the windows the base policy fits best.
+    PolicyLossChunk,
     /// Curation signals: the demos the scorers' rank average ranks highest (as many).
     EnsembleDemos,
     /// Curation signals: the keep set of the scorer `auto` chooses by the
@@ -130,6 +137,8 @@ pub enum Curation {
     TenRollouts,
     /// Decided by another scorer (`curate --scorer`).
     Scored(Scorer),
+    /// Decided by another scorer's frame scores at chunk level.
+    ScoredChunk(Scorer),
 }
 
 impl Curation {
@@ -153,6 +162,12 @@ impl Curation {
                 Scorer::Random => "scorer-random",
                 Scorer::Auto => "scorer-auto",
             },
+            Curation::ScoredChunk(s) => match s {
+                Scorer::RolloutSimilarity => "scorer-rollout-similarity-chunk",
+                Scorer::MutualInfo => "scorer-mutual-info-chunk",
+                Scorer::PolicyLoss => "scorer-policy-loss-chunk",
+                _ => "scorer-chunk",
+            },
         }
     }
 
@@ -166,6 +181,10 @@ impl Curation {
             Curation::NoCrossVal => c.cross_val = false,
             Curation::TenRollouts => {}
             Curation::Scored(s) => c.scorer = s,
+            Curation::ScoredChunk(s) => {
+                c.scorer = s;
+                c.level = Level::Chunk;
+            }
         }
         c
     }
@@ -202,7 +221,7 @@ impl Method {
     }
 
     /// Every method, in report order.
-    pub const ALL: [Method; 23] = [
+    pub const ALL: [Method; 26] = [
         Method::Base,
         Method::AutoIl,
         Method::Rcp,
@@ -224,6 +243,9 @@ impl Method {
         Method::MutualInfoDemos,
         Method::PolicyLossDemos,
         Method::GradientSimilarityDemos,
+        Method::RolloutSimilarityChunk,
+        Method::MutualInfoChunk,
+        Method::PolicyLossChunk,
         Method::EnsembleDemos,
         Method::AutoDemos,
     ];
@@ -252,6 +274,9 @@ impl Method {
                 | Method::MutualInfoDemos
                 | Method::PolicyLossDemos
                 | Method::GradientSimilarityDemos
+                | Method::RolloutSimilarityChunk
+                | Method::MutualInfoChunk
+                | Method::PolicyLossChunk
                 | Method::EnsembleDemos
                 | Method::AutoDemos
         )
@@ -281,6 +306,9 @@ impl Method {
             Method::MutualInfoDemos => "mutual-info-demos",
             Method::PolicyLossDemos => "policy-loss-demos",
             Method::GradientSimilarityDemos => "gradient-similarity-demos",
+            Method::RolloutSimilarityChunk => "rollout-similarity-chunk",
+            Method::MutualInfoChunk => "mutual-info-chunk",
+            Method::PolicyLossChunk => "policy-loss-chunk",
             Method::EnsembleDemos => "ensemble-demos",
             Method::AutoDemos => "auto-demos",
         }
@@ -302,7 +330,10 @@ impl Method {
                 TrainingData::KeptDemosAndRollouts
             }
             Method::DemoScoreDemos => TrainingData::KeptDemos,
-            Method::DemoScoreChunk => TrainingData::KeptWindows,
+            Method::DemoScoreChunk
+            | Method::RolloutSimilarityChunk
+            | Method::MutualInfoChunk
+            | Method::PolicyLossChunk => TrainingData::KeptWindows,
             Method::Random => TrainingData::RandomDemos,
             Method::Length => TrainingData::ShortestDemos,
             Method::Oracle => TrainingData::ReliableStrategyDemos,
@@ -340,6 +371,11 @@ impl Method {
             Method::MutualInfoDemos => Some(Curation::Scored(Scorer::MutualInfo)),
             Method::PolicyLossDemos => Some(Curation::Scored(Scorer::PolicyLoss)),
             Method::GradientSimilarityDemos => Some(Curation::Scored(Scorer::GradientSimilarity)),
+            Method::RolloutSimilarityChunk => {
+                Some(Curation::ScoredChunk(Scorer::RolloutSimilarity))
+            }
+            Method::MutualInfoChunk => Some(Curation::ScoredChunk(Scorer::MutualInfo)),
+            Method::PolicyLossChunk => Some(Curation::ScoredChunk(Scorer::PolicyLoss)),
             Method::EnsembleDemos => Some(Curation::Scored(Scorer::Ensemble)),
             Method::AutoDemos => Some(Curation::Scored(Scorer::Auto)),
             Method::Base | Method::AutoIl | Method::Rcp | Method::LossWeight | Method::Oracle => {

@@ -173,7 +173,11 @@ fn fixed(x: f64, digits: usize) -> String {
 fn recorded_rollouts(evidence: &Path, own: &Path, u: &Unit) -> Option<BTreeMap<usize, usize>> {
     let mut records: Vec<PathBuf> = Vec::new();
     crate::spec::walk_files(evidence, &mut |p: &Path| {
-        if p.file_name().is_some_and(|n| n == "run.json") && !p.starts_with(own) {
+        // A sweep of the recorded runs themselves (out = the evidence root)
+        // compares with the run.json beside it; a separate experiment's own
+        // run.json files are retrained ones and never its reference.
+        let shared = evidence == own;
+        if p.file_name().is_some_and(|n| n == "run.json") && (shared || !p.starts_with(own)) {
             let dir = p.parent().unwrap_or(p);
             let tail: Vec<String> = dir
                 .components()
@@ -220,7 +224,10 @@ fn reproduced(f: &ScoresFile, steps: &BTreeMap<usize, usize>) -> bool {
 /// The page, rendered from the `sweep` records under `out`; `command` is
 /// named on it.
 pub fn markdown(out: &Path, sweep: &str, command: &str) -> Result<String> {
-    let evidence = out.parent().unwrap_or(Path::new("."));
+    let evidence = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => out,
+    };
     let mut rows: BTreeMap<(String, String, String), BTreeMap<String, Vec<Cell>>> = BTreeMap::new();
     let mut per_unit: Vec<UnitFigures> = Vec::new();
     let found = units(out, sweep)?;

@@ -232,6 +232,16 @@ impl StageGraph {
             inputs.extend(rollout_ids.iter().map(|r| p(r)));
             let mut after = vec!["demos".to_string()];
             after.extend(rollout_ids.iter().cloned());
+            // The scorers that read the base policy read its checkpoint.
+            let cc = c.config(&cfg.curate_config());
+            if cc.scorer.needs_policy()
+                || demo_score_curate::scorers::needed(&cc)
+                    .iter()
+                    .any(|s| s.needs_policy())
+            {
+                after.push("base".into());
+                inputs.push(p("base"));
+            }
             nodes.push(StageNode {
                 id: id.clone(),
                 stage: Stage::Curate,
@@ -381,8 +391,16 @@ mod tests {
             }
             assert!(seen.insert(n.id.clone()), "duplicate id {}", n.id);
         }
-        // 1 demos + 1 base + 4 rollouts + 10 curations + 20 trainings + 21 evaluations + report.
-        assert_eq!(g.nodes.len(), 1 + 1 + 4 + 10 + 20 + 21 + 1);
+        // 1 demos + 1 base + 4 rollouts + 15 curations + 25 trainings + 26 evaluations + report.
+        assert_eq!(g.nodes.len(), 1 + 1 + 4 + 15 + 25 + 26 + 1);
+        // The policy scorers' curations read the base checkpoint.
+        let gs = g.node("curate/scorer-gradient-similarity").unwrap();
+        assert!(gs.after.contains(&"base".to_string()));
+        assert!(!g
+            .node("curate/demo-score")
+            .unwrap()
+            .after
+            .contains(&"base".to_string()));
         assert_eq!(
             g.node("rollouts/step_0000050").unwrap().job,
             Job::RollOut {
