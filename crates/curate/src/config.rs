@@ -103,7 +103,8 @@ pub enum Scorer {
     Length,
     /// A seeded random ranking: a null.
     Random,
-    /// The rank average of every other non-null scorer computed.
+    /// The rank average of demo-score, bagged, rollout-similarity and
+    /// mutual-info ([`Scorer::is_candidate`]).
     Ensemble,
     /// The rule: the scorer whose ranking best predicts the held-out
     /// checkpoint's rollout outcomes, if its check is informative; else
@@ -153,6 +154,18 @@ impl Scorer {
     /// A null: never chosen by [`Scorer::Auto`], there to measure against.
     pub fn is_null(self) -> bool {
         matches!(self, Scorer::Length | Scorer::Random)
+    }
+
+    /// One that `auto` may choose and the ensemble averages: not a null, and
+    /// not a policy scorer. On the 25 gap-reach units the policy scorers'
+    /// held-out checks were informative (mean lower bounds 0.48–0.73) while
+    /// they ranked the demos near chance (gradient similarity 0.49–0.57),
+    /// so as candidates they changed `auto`'s keep set on 5 units, each for
+    /// the worse, and the ensemble's on 4 (docs/experiments.md, 2026-12-25):
+    /// a rollout's loss or gradient predicts its outcome without saying which
+    /// demos a policy can imitate. They are computed and compared, not chosen.
+    pub fn is_candidate(self) -> bool {
+        !self.is_null() && !self.needs_policy()
     }
 
     /// Reads the base policy (its checkpoint), not only demos and rollouts.

@@ -311,7 +311,7 @@ pub fn compare(
             Scorer::Ensemble => {
                 let parts: Vec<&ScorerResult> = out
                     .iter()
-                    .filter(|s| !s.scorer.is_null() && s.scorer != Scorer::Ensemble)
+                    .filter(|s| s.scorer.is_candidate() && s.scorer != Scorer::Ensemble)
                     .collect();
                 let scores = rank_average(parts.iter().map(|s| s.scores.as_slice()));
                 // Checked on the parts that have a held-out check (mutual
@@ -352,7 +352,7 @@ pub fn choose(
 ) -> (Scorer, bool, String) {
     if cfg.scorer == Scorer::Auto {
         let mut best: Option<(&ScorerResult, f64)> = None;
-        for s in scorers.iter().filter(|s| !s.scorer.is_null()) {
+        for s in scorers.iter().filter(|s| s.scorer.is_candidate()) {
             if let Some(h) = &s.held_out {
                 if best.is_none_or(|(_, b)| h.auroc_ci90.0 > b) {
                     best = Some((s, h.auroc_ci90.0));

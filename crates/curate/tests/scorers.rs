@@ -435,6 +435,8 @@ fn the_policy_scorers_separate_the_strategies_and_shuffled_labels_leave_gradient
     );
     let h = g.held_out.clone().expect("checked");
     assert!(h.auroc_ci90.0 >= 0.6, "gradient similarity: {h:?}");
+    // Compared, never chosen: auto and the ensemble read the state scorers.
+    assert!(!c.chosen.needs_policy(), "{}", c.reason);
     // Shuffled labels: the successful-minus-failed direction is noise.
     let (demos, mut sets) = generate(&SyntheticConfig::two_strategies(11));
     shuffle_labels(&mut sets);

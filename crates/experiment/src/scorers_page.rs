@@ -23,13 +23,15 @@ fn reliable(task: &str) -> &'static [&'static str] {
     }
 }
 
-const ORDER: [&str; 10] = [
+const ORDER: [&str; 12] = [
     "demo-score",
     "bagged",
     "bagged π ≥ 0.7",
     "bagged π ≥ 0.9",
     "rollout-similarity",
     "mutual-info",
+    "policy-loss",
+    "gradient-similarity",
     "ensemble",
     "auto",
     "length",
@@ -455,7 +457,9 @@ pub fn markdown(out: &Path, sweep: &str, command: &str) -> Result<String> {
     out_lines.push(String::new());
     out_lines.push("| scorer | precision above demo-score's | recall − demo-score's |".into());
     out_lines.push("|---|---|---|".into());
-    for name in &ORDER[1..] {
+    // Only the scorers the records hold (an older sweep has no policy scorers).
+    let present = |name: &str| per_unit.iter().any(|u| u.quality.contains_key(name));
+    for name in ORDER[1..].iter().filter(|n| present(n)) {
         let mut above = 0;
         let mut diffs = Vec::new();
         for u in &informative {
