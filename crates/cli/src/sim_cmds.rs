@@ -75,11 +75,32 @@ pub struct CollectArgs {
     pub format: String,
     /// Make every episode this long by holding its last frame, as ACT
     /// records its sim episodes (its loader needs one length; ALOHA
-    /// insertion's is 400).
+    /// insertion's is 400). `--format aloha` does this by default, to 400
+    /// frames on ALOHA insertion and to the longest episode elsewhere.
     #[arg(long)]
     pub episode_len: Option<usize>,
+    /// `--format aloha`: keep each episode's own length (ACT's loader
+    /// cannot stack them).
+    #[arg(long, conflicts_with = "episode_len")]
+    pub ragged: bool,
     #[command(flatten)]
     pub cameras: crate::cameras::CameraArgs,
+}
+
+/// The length episodes are held to: the one asked for, or ACT's where the
+/// format is ALOHA's (unless ragged).
+fn held_length(
+    ds: &data::Dataset,
+    task: &str,
+    format: Format,
+    asked: Option<usize>,
+    ragged: bool,
+) -> Option<usize> {
+    match asked {
+        Some(n) => Some(n),
+        None if format == Format::Aloha && !ragged => Some(collect::act_episode_len(ds, task)),
+        None => None,
+    }
 }
 
 pub fn collect(a: CollectArgs) -> Result<(), CliError> {
@@ -106,7 +127,7 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
     );
     let ds = collect::collect(&a.task, &counts, a.seed, &|d, _| bar.set_position(d as u64))?;
     bar.finish_and_clear();
-    let ds = match a.episode_len {
+    let ds = match held_length(&ds, &a.task, format, a.episode_len, a.ragged) {
         Some(n) => collect::pad_to(ds, n)?,
         None => ds,
     };
@@ -137,9 +158,13 @@ pub struct CamerasArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Hold each episode's last frame to this length first (ACT's loader
-    /// needs one length; ALOHA insertion's is 400).
+    /// needs one length; by default 400 frames, ALOHA insertion's, or the
+    /// longest episode's if longer).
     #[arg(long)]
     pub episode_len: Option<usize>,
+    /// Keep each episode's own length (ACT's loader cannot stack them).
+    #[arg(long, conflicts_with = "episode_len")]
+    pub ragged: bool,
     #[command(flatten)]
     pub cameras: crate::cameras::CameraArgs,
 }
@@ -156,7 +181,8 @@ pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
         .cameras
         .renderer(demo_score_sim::aloha::NAME, Format::Aloha)?;
     let ds = data::open(&a.data, &data::ReadOptions::default())?;
-    let ds = match a.episode_len {
+    let task = demo_score_sim::aloha::NAME;
+    let ds = match held_length(&ds, task, Format::Aloha, a.episode_len, a.ragged) {
         Some(n) => collect::pad_to(ds, n)?,
         None => ds,
     };

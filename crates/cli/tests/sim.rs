@@ -108,9 +108,10 @@ fn collect_writes_labelled_demos_in_every_format() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("no strategy \"sideways\""));
 }
 
-/// `collect --format aloha --episode-len N`: episodes ACT's own loader
-/// reads (one length, `observations/qvel`, the `sim` attribute), checked by
-/// replaying utils.py's reads with h5py (tools/check_output.py act).
+/// `collect --format aloha`: episodes ACT's own loader reads (one length,
+/// 400 frames on ALOHA insertion by default, `observations/qvel`, the `sim`
+/// attribute), checked by replaying utils.py's reads with h5py
+/// (tools/check_output.py act); `--ragged` keeps each episode's length.
 #[test]
 fn aloha_episodes_as_act_loads_them() {
     let dir = tempfile::tempdir().unwrap();
@@ -123,8 +124,6 @@ fn aloha_episodes_as_act_loads_them() {
         "peg-center=2,peg-offset-2cm=1",
         "--format",
         "aloha",
-        "--episode-len",
-        "400",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -162,24 +161,33 @@ fn aloha_episodes_as_act_loads_them() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("already has"));
-    // A gap-reach dataset in ALOHA layout keeps its own rate (not ACT's 50 Hz).
-    let gap = dir.path().join("gap");
-    let o = demo_score(&[
-        "collect",
-        "--task",
-        "gap-reach",
-        "--strategy",
-        "wide=1",
-        "--format",
-        "aloha",
-        "--out",
-        gap.to_str().unwrap(),
-    ]);
-    assert!(o.status.success());
-    assert_eq!(
-        data::open(&gap, &ReadOptions::default()).unwrap().fps,
-        Some(20.0)
-    );
+    // A gap-reach dataset in ALOHA layout keeps its own rate (not ACT's 50
+    // Hz), held to its longest episode; --ragged keeps the lengths.
+    let collect_gap = |name: &str, extra: &[&str]| {
+        let path = dir.path().join(name);
+        let mut args = vec![
+            "collect",
+            "--task",
+            "gap-reach",
+            "--strategy",
+            "wide=3,narrow=3",
+            "--format",
+            "aloha",
+            "--out",
+            path.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = demo_score(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        data::open(&path, &ReadOptions::default()).unwrap()
+    };
+    let held = collect_gap("gap", &[]);
+    assert_eq!(held.fps, Some(20.0));
+    let ragged = collect_gap("gap-ragged", &["--ragged"]);
+    let lens: Vec<usize> = ragged.episodes.iter().map(|e| e.len).collect();
+    let longest = *lens.iter().max().unwrap();
+    assert!(lens.iter().any(|&l| l != longest), "{lens:?}");
+    assert!(held.episodes.iter().all(|e| e.len == longest));
 }
 
 /// Whether this machine renders offscreen; without EGL a camera test is

@@ -181,6 +181,15 @@ pub fn pad_to(mut ds: Dataset, len: usize) -> Result<Dataset, SimError> {
     Ok(ds)
 }
 
+/// The one length ACT's loader needs (`utils.get_norm_stats` stacks every
+/// episode): its recorded length for the tasks it records (ALOHA insertion
+/// 400 frames), else the longest episode's, and never shorter than that.
+pub fn act_episode_len(ds: &Dataset, task: &str) -> usize {
+    let longest = ds.episodes.iter().map(|e| e.len).max().unwrap_or(0);
+    let recorded = if task == crate::aloha::NAME { 400 } else { 0 };
+    longest.max(recorded)
+}
+
 /// Rename features to `format`'s conventions (robomimic: `obs/*`, `actions`,
 /// `rewards`; ALOHA: `observations/qpos`, `action`).
 pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
