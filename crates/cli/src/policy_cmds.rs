@@ -68,6 +68,11 @@ pub struct TrainArgs {
     /// LibTorch intra-op threads (0 = LibTorch's default; capped at the core count).
     #[arg(long, default_value_t = 0, value_parser = crate::args::threads)]
     pub threads: usize,
+    /// Also write the loss curve as CSV (`step,loss,steps_per_s`, every 50
+    /// steps; written whole at the end): what tools/gpu_check.sh compares
+    /// between devices.
+    #[arg(long, value_name = "CSV")]
+    pub loss_log: Option<PathBuf>,
 }
 
 fn default_keys(
@@ -144,11 +149,23 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
+    let mut curve: Vec<(usize, f64, f64)> = Vec::new();
     let saved = train(&ds, &req, &a.out, None, device, &mut |p| {
         bar.set_position(p.step as u64);
         bar.set_message(format!("loss {:.4}  {:.0} steps/s", p.loss, p.steps_per_s));
+        curve.push((p.step, p.loss, p.steps_per_s));
     })?;
     bar.finish_and_clear();
+    if let Some(path) = &a.loss_log {
+        let mut text = String::from("step,loss,steps_per_s\n");
+        for (step, loss, rate) in &curve {
+            text.push_str(&format!("{step},{loss},{rate}\n"));
+        }
+        data::atomic::write_file(path, |tmp| {
+            std::fs::write(tmp, &text)
+                .map_err(|e| data::DataError::io(format!("writing {}", tmp.display()), e))
+        })?;
+    }
     println!(
         "trained {} ({}, {}) for {} steps on {} demos on {device:?}; checkpoints at steps {saved:?} in {}",
         config_name,

@@ -223,6 +223,13 @@ fn reproduced(f: &ScoresFile, steps: &BTreeMap<usize, usize>) -> bool {
     })
 }
 
+/// Whether any unit of `sweep` under `out` has its record.
+pub fn has_records(out: &Path, sweep: &str) -> bool {
+    crate::spec::seed_dirs(out)
+        .into_iter()
+        .any(|(.., dir)| dir.join("sweep").join(sweep).join("scores.json").is_file())
+}
+
 /// The page, rendered from the `sweep` records under `out`; `command` is
 /// named on it.
 pub fn markdown(out: &Path, sweep: &str, command: &str) -> Result<String> {
@@ -361,7 +368,8 @@ pub fn markdown(out: &Path, sweep: &str, command: &str) -> Result<String> {
     for (key, by_scorer) in &rows {
         let (task, scale, mixture) = key;
         let n = by_scorer.get("demo-score").map(Vec::len).unwrap_or(0);
-        out_lines.push(format!("## {task} `{scale}` `{mixture}` ({n} seeds)"));
+        let seeds = if n == 1 { "seed" } else { "seeds" };
+        out_lines.push(format!("## {task} `{scale}` `{mixture}` ({n} {seeds})"));
         out_lines.push(String::new());
         out_lines.push("| scorer | demos ranked (AUROC, reliable vs not) | precision | recall | held-out AUROC | lower bound | ρ with length | keep sets agree across rollout draws |".into());
         out_lines.push("|---|---|---|---|---|---|---|---|".into());
@@ -473,10 +481,15 @@ pub fn markdown(out: &Path, sweep: &str, command: &str) -> Result<String> {
             }
             diffs.push(r - r0);
         }
+        let diff = mean(diffs);
+        let diff = if diff.is_nan() {
+            "–".to_string()
+        } else {
+            format!("{:+.1} points", 100.0 * diff)
+        };
         out_lines.push(format!(
-            "| {name} | {above} of {} | {:+.1} points |",
-            informative.len(),
-            100.0 * mean(diffs)
+            "| {name} | {above} of {} | {diff} |",
+            informative.len()
         ));
     }
     Ok(out_lines.join("\n") + "\n")

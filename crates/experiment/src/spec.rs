@@ -813,8 +813,9 @@ pub struct PageOutcome {
     pub files: Vec<PathBuf>,
     /// With `check`: the files whose rendering differs from what is there.
     pub differs: Vec<PathBuf>,
-    /// A bench page whose runs have not run yet (no aggregate) and that is
-    /// not in the tree either: nothing to render, nothing out of sync.
+    /// A bench or scorers page whose runs have not run yet (no aggregate, no
+    /// sweep record) and that is not in the tree either: nothing to render,
+    /// nothing out of sync.
     pub pending: bool,
 }
 
@@ -847,6 +848,15 @@ pub fn render(spec: &ExperimentSpec, check: bool) -> Result<Vec<PageOutcome>> {
             }
             PageTable::Scorers => {
                 let sweep = page.sweep.as_deref().unwrap_or_default();
+                if !crate::scorers_page::has_records(&spec.out, sweep) && !page.out.exists() {
+                    let _ = std::fs::remove_dir_all(&tmp);
+                    outcomes.push(PageOutcome {
+                        files: vec![page.out.clone()],
+                        differs: vec![],
+                        pending: true,
+                    });
+                    continue;
+                }
                 let md = crate::scorers_page::markdown(&spec.out, sweep, &command)?;
                 crate::results::write_text(&md_tmp, &md)?;
             }
@@ -1139,6 +1149,23 @@ mod tests {
         let out = render(&s, true).unwrap();
         assert!(out[0].pending && out[0].differs.is_empty(), "{out:?}");
         // A committed page without its records is out of sync, not pending.
+        std::fs::write(dir.path().join("p.md"), "# old\n").unwrap();
+        assert!(render(&s, true).is_err());
+    }
+
+    #[test]
+    fn a_scorers_page_whose_sweep_has_not_run_is_pending_not_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().display().to_string();
+        let text = format!(
+            "question = \"q\"\nregistered = \"r\"\nout = \"{d}/evidence\"\n\
+             [[sweep]]\nname = \"s\"\ntask = \"gap-reach\"\nscale = \"quick\"\n\
+             mixtures = [\"even\"]\nseeds = [0]\n[sweep.curate]\ncompare_scorers = true\n\
+             [[page]]\nout = \"{d}/p.md\"\ntable = \"scorers\"\nsweep = \"s\"\n"
+        );
+        let s = parse(&text).unwrap();
+        let out = render(&s, true).unwrap();
+        assert!(out[0].pending && out[0].differs.is_empty(), "{out:?}");
         std::fs::write(dir.path().join("p.md"), "# old\n").unwrap();
         assert!(render(&s, true).is_err());
     }
