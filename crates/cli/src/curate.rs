@@ -8,7 +8,7 @@ use demo_score_curate::job::InputPaths;
 use demo_score_curate::output::OutputOptions;
 use demo_score_curate::scorers::PolicyProbe;
 use demo_score_curate::{
-    ClassifierKind, CurateConfig, Level, OnNoSignal, Scorer, Selection, Threshold,
+    BagPool, ClassifierKind, CurateConfig, Level, OnNoSignal, Scorer, Selection, Threshold,
 };
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
@@ -163,6 +163,10 @@ pub struct CurateOptions {
     /// bagged: keep a demo when at least this share of the bags keep it.
     #[arg(long, default_value_t = 0.5)]
     pub bag_keep_frequency: f32,
+    /// bagged: count every bag, or only the bags whose own held-out signal
+    /// is informative (every demo is then kept where fewer than half are).
+    #[arg(long, value_enum, default_value_t = BagPoolArg::All)]
+    pub bag_pool: BagPoolArg,
     /// gradient-similarity: the ridge term λ, in units of the demos' mean
     /// gradient variance per sketch dimension (0: the plain inverse; the
     /// default 100 is close to plain inner products).
@@ -187,6 +191,14 @@ pub struct CurateOptions {
     /// Share of every rollout set each --stability subsample keeps.
     #[arg(long, default_value_t = 0.8)]
     pub stability_fraction: f32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BagPoolArg {
+    /// Every bag.
+    All,
+    /// The bags whose own held-out signal is informative.
+    Informative,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -335,6 +347,10 @@ impl CurateOptions {
             compare_scorers: self.compare_scorers,
             bags: self.bags,
             bag_keep_frequency: self.bag_keep_frequency,
+            bag_pool: match self.bag_pool {
+                BagPoolArg::All => BagPool::All,
+                BagPoolArg::Informative => BagPool::Informative,
+            },
             gradient_ridge: self.gradient_ridge,
             gradient_dims: self.gradient_dims,
             probe_windows: self.probe_windows,

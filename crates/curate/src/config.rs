@@ -304,6 +304,9 @@ pub struct CurateConfig {
     /// `bagged`: a demo is kept when at least this share of the bags keep it.
     #[serde(default = "default_bag_keep_frequency")]
     pub bag_keep_frequency: f32,
+    /// `bagged`: which bags the keep frequency counts.
+    #[serde(default)]
+    pub bag_pool: BagPool,
     /// `gradient-similarity`: the ridge term λ, in units of the demos'
     /// mean gradient variance per sketch dimension (0 = the plain inverse,
     /// reported close to random on diffusion policies; large, the default
@@ -342,6 +345,30 @@ fn default_probe_windows() -> usize {
 
 fn default_loss_draws() -> usize {
     4
+}
+
+/// Which bags a bagged keep frequency counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BagPool {
+    /// Every bag.
+    #[default]
+    All,
+    /// The bags whose own held-out verdict is informative; every demo is
+    /// kept where fewer than half of the bags are (a bag without signal
+    /// keeps a draw around its γ: at π ≥ 0.9 over all 8 bags, two such
+    /// bags kept gap-reach `even` seed 2 from keeping any demo).
+    Informative,
+}
+
+impl BagPool {
+    /// Its name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            BagPool::All => "all",
+            BagPool::Informative => "informative",
+        }
+    }
 }
 
 fn default_bags() -> usize {
@@ -439,6 +466,7 @@ impl Default for CurateConfig {
             compare_scorers: false,
             bags: default_bags(),
             bag_keep_frequency: default_bag_keep_frequency(),
+            bag_pool: BagPool::All,
             gradient_ridge: default_gradient_ridge(),
             gradient_dims: default_gradient_dims(),
             probe_windows: default_probe_windows(),

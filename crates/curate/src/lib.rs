@@ -63,8 +63,8 @@ pub mod synthetic;
 mod traj;
 
 pub use config::{
-    ClassifierKind, ConfigError, CurateConfig, Kernel, Level, OnNoSignal, Scorer, Selection,
-    Threshold,
+    BagPool, ClassifierKind, ConfigError, CurateConfig, Kernel, Level, OnNoSignal, Scorer,
+    Selection, Threshold,
 };
 pub use engine::{
     curate, CandidateReport, CurateResult, HeldOutScores, Progress, RolloutScore, RolloutSet,

@@ -29,7 +29,7 @@ use demo_score_data::{DataError, Dataset, Location};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{CurateConfig, Scorer};
+use crate::config::{BagPool, CurateConfig, Scorer};
 use crate::engine::{keep_rule, top_k, CurateResult, RolloutSet};
 use crate::features::{Normalizer, StateMatrix};
 use crate::lanes;
@@ -97,6 +97,9 @@ pub struct ScorerResult {
     /// `bagged`: per demo, the share of bags that kept it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_frequency: Option<Vec<f64>>,
+    /// `bagged`: how many bags' own held-out verdict is informative.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub informative_bags: Option<usize>,
     /// `bagged`: the share of demos on which the keep set of the even bags
     /// equals that of the odd bags (two bagged curations on independent
     /// draws of the rollouts): how much the keep set depends on the draw.
@@ -230,6 +233,7 @@ pub fn compare(
         held_out: held_scores.as_ref().map(|s| held.check(s, cfg.seed ^ salt)),
         scores,
         keep_frequency: None,
+        informative_bags: None,
         halves_agreement: None,
         frame_scores: frames,
         held_scores,
@@ -248,6 +252,7 @@ pub fn compare(
                     held_out: Some(held.check(&h, cfg.seed)),
                     length_spearman: spearman_f32(&ds.demo_scores, &lengths),
                     keep_frequency: None,
+                    informative_bags: None,
                     halves_agreement: None,
                     frame_scores: Some(ds.step_scores.clone()),
                     held_scores: Some(h),
@@ -495,6 +500,9 @@ fn bagged(
     // Keep counts of the even and the odd bags, for the halves' agreement.
     let mut kept_half = [vec![0usize; n], vec![0usize; n]];
     let mut held_ranks = vec![0f64; held.labels.len()];
+    // Keep counts of the informative bags alone (`bag_pool = informative`).
+    let mut kept_informative = vec![0usize; n];
+    let mut informative = 0usize;
     for b in 0..cfg.bags {
         let mut rng = Rng::derive(cfg.seed ^ 0xba66_ed00, b as u64);
         let halves: Vec<Dataset> = sets[..last]
@@ -517,12 +525,15 @@ fn bagged(
         for (acc, r) in ranks.iter_mut().zip(normalized_ranks(&r.demo_scores)) {
             *acc += r;
         }
+        let bag_informative = r.signal.verdict == Verdict::Informative;
+        informative += bag_informative as usize;
         for (i, keep) in keep_rule(&r.demo_scores, r.gamma, cfg.keep_fraction)
             .into_iter()
             .enumerate()
         {
             kept[i] += keep as usize;
             kept_half[b % 2][i] += keep as usize;
+            kept_informative[i] += (keep && bag_informative) as usize;
         }
         let h = held.prefix_means(&r.held_out.probs);
         for (acc, r) in held_ranks.iter_mut().zip(normalized_ranks(&h)) {
@@ -531,7 +542,16 @@ fn bagged(
     }
     let bags = cfg.bags.max(1) as f64;
     let scores: Vec<f32> = ranks.iter().map(|&r| (r / bags) as f32).collect();
-    let frequency: Vec<f64> = kept.iter().map(|&k| k as f64 / bags).collect();
+    let stable = 2 * informative >= cfg.bags;
+    let frequency: Vec<f64> = match cfg.bag_pool {
+        BagPool::All => kept.iter().map(|&k| k as f64 / bags).collect(),
+        BagPool::Informative if stable => kept_informative
+            .iter()
+            .map(|&k| k as f64 / informative as f64)
+            .collect(),
+        // Fewer than half of the bags know anything: nothing is known to drop.
+        BagPool::Informative => vec![1.0; n],
+    };
     let h: Vec<f32> = held_ranks.iter().map(|&r| (r / bags) as f32).collect();
     let half_keep = |half: usize| -> Vec<bool> {
         let size = (cfg.bags + 1 - half) / 2;
@@ -549,11 +569,23 @@ fn bagged(
             .iter()
             .map(|&f| f >= cfg.bag_keep_frequency as f64 - 1e-9)
             .collect(),
-        keep_rule: format!(
-            "kept by at least {:.0}% of {} bags (each: score above its own γ)",
-            100.0 * cfg.bag_keep_frequency,
-            cfg.bags
-        ),
+        keep_rule: match cfg.bag_pool {
+            BagPool::All => format!(
+                "kept by at least {:.0}% of {} bags (each: score above its own γ)",
+                100.0 * cfg.bag_keep_frequency,
+                cfg.bags
+            ),
+            BagPool::Informative if stable => format!(
+                "kept by at least {:.0}% of the {informative} of {} bags whose own signal is informative (each: score above its own γ)",
+                100.0 * cfg.bag_keep_frequency,
+                cfg.bags
+            ),
+            BagPool::Informative => format!(
+                "every demo: only {informative} of {} bags have an informative signal (fewer than half)",
+                cfg.bags
+            ),
+        },
+        informative_bags: Some(informative),
         length_spearman: spearman_f32(&scores, lengths),
         held_out: Some(held.check(&h, cfg.seed ^ 0xba66)),
         scores,

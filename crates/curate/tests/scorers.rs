@@ -518,3 +518,46 @@ fn at_chunk_level_a_frame_scorer_keeps_its_best_windows_as_many_as_demo_score_do
         .sum();
     assert_eq!(b.kept_windows.len(), whole);
 }
+
+#[test]
+fn bagging_over_the_informative_bags_counts_them_alone_and_keeps_all_without_them() {
+    let (demos, sets) = generate(&SyntheticConfig::two_strategies(11));
+    let i = inputs(demos, sets);
+    let cfg = CurateConfig {
+        compare_scorers: false,
+        bag_pool: demo_score_curate::BagPool::Informative,
+        bag_keep_frequency: 0.9,
+        ..fast(Scorer::Bagged)
+    };
+    let (_, c) = run(&i, &cfg);
+    let b = c.get(Scorer::Bagged).expect("bagged");
+    let informative = b.informative_bags.expect("counted");
+    assert!(2 * informative >= cfg.bags, "{}", b.keep_rule);
+    assert!(b.keep_rule.contains("informative"), "{}", b.keep_rule);
+    // Frequencies are shares of the informative bags: multiples of 1/informative.
+    for f in b.keep_frequency.as_ref().expect("frequencies") {
+        let k = f * informative as f64;
+        assert!((k - k.round()).abs() < 1e-9, "{f} of {informative}");
+    }
+    assert!(separates(&i.demos, &b.scores));
+    let kept_reliable = i
+        .demos
+        .episodes
+        .iter()
+        .zip(&b.keep)
+        .filter(|(e, &k)| k && e.strategy.as_deref() == Some("reliable"))
+        .count();
+    let kept = b.keep.iter().filter(|&&k| k).count();
+    assert!(
+        kept > 0 && kept_reliable == kept,
+        "{kept_reliable} of {kept} kept are reliable"
+    );
+    // Shuffled labels: no bag knows anything, so every demo is kept.
+    let (demos, mut sets) = generate(&SyntheticConfig::two_strategies(11));
+    shuffle_labels(&mut sets);
+    let i = inputs(demos, sets);
+    let (_, c) = run(&i, &cfg);
+    let b = c.get(Scorer::Bagged).expect("bagged");
+    assert!(2 * b.informative_bags.expect("counted") < cfg.bags);
+    assert!(b.keep.iter().all(|&k| k), "{}", b.keep_rule);
+}
