@@ -172,6 +172,7 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
                     _ => return Err(get("'all' or 'informative'")),
                 }
             }
+            "bag_fraction" => cfg.bag_fraction = v.extract().map_err(|_| get("a number"))?,
             "gradient_ridge" => cfg.gradient_ridge = v.extract().map_err(|_| get("a number"))?,
             "gradient_dims" => cfg.gradient_dims = v.extract().map_err(|_| get("a positive integer"))?,
             "probe_windows" => cfg.probe_windows = v.extract().map_err(|_| get("a positive integer"))?,
@@ -179,7 +180,7 @@ fn config_from(options: Option<&Bound<'_, PyDict>>) -> PyResult<CurateConfig> {
             _ => {
                 return Err(bad_option(
                     &key,
-                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads, stability, stability_fraction, on_no_signal, scorer, compare_scorers, bags, bag_keep_frequency, bag_pool, gradient_ridge, gradient_dims, probe_windows, loss_draws",
+                    "unknown; the options are curate's flags with '_' for '-': features, rollout_features, normalize, classifier, hidden, dropout, lr, weight_decay, epochs, batch, success_weight, level, chunk_len, threshold, keep_fraction, traj_steps, no_cross_val, select, seed, threads, stability, stability_fraction, on_no_signal, scorer, compare_scorers, bags, bag_keep_frequency, bag_pool, bag_fraction, gradient_ridge, gradient_dims, probe_windows, loss_draws",
                 ))
             }
         }

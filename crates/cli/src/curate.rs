@@ -167,6 +167,10 @@ pub struct CurateOptions {
     /// is informative (every demo is then kept where fewer than half are).
     #[arg(long, value_enum, default_value_t = BagPoolArg::All)]
     pub bag_pool: BagPoolArg,
+    /// bagged: the share of each rollout set's successes and failures each
+    /// bag trains on.
+    #[arg(long, default_value_t = 0.5)]
+    pub bag_fraction: f32,
     /// gradient-similarity: the ridge term λ, in units of the demos' mean
     /// gradient variance per sketch dimension (0: the plain inverse; the
     /// default 100 is close to plain inner products).
@@ -351,6 +355,7 @@ impl CurateOptions {
                 BagPoolArg::All => BagPool::All,
                 BagPoolArg::Informative => BagPool::Informative,
             },
+            bag_fraction: self.bag_fraction,
             gradient_ridge: self.gradient_ridge,
             gradient_dims: self.gradient_dims,
             probe_windows: self.probe_windows,

@@ -307,6 +307,10 @@ pub struct CurateConfig {
     /// `bagged`: which bags the keep frequency counts.
     #[serde(default)]
     pub bag_pool: BagPool,
+    /// `bagged`: the share of each training rollout set's successes and of
+    /// its failures each bag trains on (0.5: half, the default).
+    #[serde(default = "default_bag_fraction")]
+    pub bag_fraction: f32,
     /// `gradient-similarity`: the ridge term λ, in units of the demos'
     /// mean gradient variance per sketch dimension (0 = the plain inverse,
     /// reported close to random on diffusion policies; large, the default
@@ -369,6 +373,10 @@ impl BagPool {
             BagPool::Informative => "informative",
         }
     }
+}
+
+fn default_bag_fraction() -> f32 {
+    0.5
 }
 
 fn default_bags() -> usize {
@@ -467,6 +475,7 @@ impl Default for CurateConfig {
             bags: default_bags(),
             bag_keep_frequency: default_bag_keep_frequency(),
             bag_pool: BagPool::All,
+            bag_fraction: default_bag_fraction(),
             gradient_ridge: default_gradient_ridge(),
             gradient_dims: default_gradient_dims(),
             probe_windows: default_probe_windows(),
@@ -527,6 +536,11 @@ impl CurateConfig {
         check(self.loss_draws >= 1, "--loss-draws", || {
             "must be at least 1".into()
         })?;
+        check(
+            self.bag_fraction > 0.0 && self.bag_fraction < 1.0,
+            "--bag-fraction",
+            || format!("must lie in (0, 1), got {}", self.bag_fraction),
+        )?;
         check(self.bags >= 2, "--bags", || {
             format!("bagging needs at least 2 bags, got {}", self.bags)
         })?;

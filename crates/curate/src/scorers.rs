@@ -507,7 +507,7 @@ fn bagged(
         let mut rng = Rng::derive(cfg.seed ^ 0xba66_ed00, b as u64);
         let halves: Vec<Dataset> = sets[..last]
             .iter()
-            .map(|s| stratified_half(s.data, &mut rng))
+            .map(|s| stratified_share(s.data, cfg.bag_fraction, &mut rng))
             .collect();
         let bag_sets: Vec<RolloutSet> = sets[..last]
             .iter()
@@ -736,16 +736,17 @@ fn cholesky_solve(a: &mut [f64], d: usize, b: &[f64]) -> Option<Vec<f64>> {
     Some(y)
 }
 
-/// Half of `data`'s successes and half of its failures (rounded up, so
-/// both outcomes stay), seeded, in their original order.
-fn stratified_half(data: &Dataset, rng: &mut Rng) -> Dataset {
+/// `fraction` of `data`'s successes and of its failures (rounded up, so
+/// both outcomes stay; 0.5 = half), seeded, in their original order.
+fn stratified_share(data: &Dataset, fraction: f32, rng: &mut Rng) -> Dataset {
     let mut pick = Vec::new();
     for outcome in [true, false] {
         let mut group: Vec<usize> = (0..data.episodes.len())
             .filter(|&e| data.episodes[e].success.is_some_and(|s| s >= 0.5) == outcome)
             .collect();
         rng.shuffle(&mut group);
-        pick.extend_from_slice(&group[..group.len().div_ceil(2)]);
+        let take = ((group.len() as f64 * fraction as f64).ceil() as usize).min(group.len());
+        pick.extend_from_slice(&group[..take]);
     }
     pick.sort_unstable();
     let mut out = data.clone();
