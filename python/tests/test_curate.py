@@ -309,6 +309,15 @@ def test_scorers_side_by_side_and_a_named_scorer_decides():
     assert (r.keep == r.scorer_scores["rollout_similarity_keep"].to_numpy()).all()
     with pytest.raises(BadInputError, match=r"option 'scorer'"):
         demo_score.curate(demos, sets, success=labels, scorer="best", **FAST)
+    # Bagging over the informative bags, each on 80% of the rollouts.
+    b = demo_score.curate(
+        demos, sets, success=labels, scorer="bagged", bags=3, bag_pool="informative",
+        bag_fraction=0.8, bag_keep_frequency=0.9, **FAST
+    )
+    assert b.summary["options"]["bag_pool"] == "informative"
+    assert b.summary["options"]["bag_fraction"] == pytest.approx(0.8)
+    with pytest.raises(BadInputError, match=r"option 'bag_pool'"):
+        demo_score.curate(demos, sets, success=labels, bag_pool="some", **FAST)
 
 
 class LinearProbe:
