@@ -544,9 +544,9 @@ pub(crate) fn top_k(scores: &[f32], k: usize) -> Vec<bool> {
     keep
 }
 
-/// Chunk level: the window starting at each frame (length `len`, clipped at the
-/// end) is kept when its mean step score ≥ γ. Returns per-frame flags.
-pub fn window_flags(step: &[f32], len: usize, gamma: f32) -> Vec<bool> {
+/// The mean step score of the window starting at each frame (length `len`,
+/// clipped at the end).
+fn window_means(step: &[f32], len: usize) -> Vec<f64> {
     let n = step.len();
     let mut prefix = vec![0f64; n + 1];
     for i in 0..n {
@@ -555,10 +555,41 @@ pub fn window_flags(step: &[f32], len: usize, gamma: f32) -> Vec<bool> {
     (0..n)
         .map(|t| {
             let end = (t + len.max(1)).min(n);
-            let mean = (prefix[end] - prefix[t]) / (end - t) as f64;
-            mean >= gamma as f64
+            (prefix[end] - prefix[t]) / (end - t) as f64
         })
         .collect()
+}
+
+/// Chunk level: the window starting at each frame (length `len`, clipped at the
+/// end) is kept when its mean step score ≥ γ. Returns per-frame flags.
+pub fn window_flags(step: &[f32], len: usize, gamma: f32) -> Vec<bool> {
+    window_means(step, len)
+        .into_iter()
+        .map(|mean| mean >= gamma as f64)
+        .collect()
+}
+
+/// Per demo, the window flags as (keep, per-frame weights, kept windows).
+pub(crate) fn kept_windows(
+    flags: &[Vec<bool>],
+    len: usize,
+) -> (Vec<bool>, Vec<Vec<f32>>, Vec<Window>) {
+    let mut windows = Vec::new();
+    for (e, f) in flags.iter().enumerate() {
+        for (t, _) in f.iter().enumerate().filter(|(_, &k)| k) {
+            windows.push(Window {
+                episode: e,
+                start: t,
+                end: (t + len.max(1)).min(f.len()),
+            });
+        }
+    }
+    let keep = flags.iter().map(|f| f.iter().any(|&k| k)).collect();
+    let weights = flags
+        .iter()
+        .map(|f| f.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect())
+        .collect();
+    (keep, weights, windows)
 }
 
 /// Chunk level for a scorer other than the classifier: the `k` windows (of
@@ -571,22 +602,7 @@ pub fn top_windows(
     len: usize,
     k: usize,
 ) -> (Vec<bool>, Vec<Vec<f32>>, Vec<Window>, usize) {
-    let means: Vec<Vec<f64>> = frame_scores
-        .iter()
-        .map(|s| {
-            let n = s.len();
-            let mut prefix = vec![0f64; n + 1];
-            for i in 0..n {
-                prefix[i + 1] = prefix[i] + s[i] as f64;
-            }
-            (0..n)
-                .map(|t| {
-                    let end = (t + len.max(1)).min(n);
-                    (prefix[end] - prefix[t]) / (end - t) as f64
-                })
-                .collect()
-        })
-        .collect();
+    let means: Vec<Vec<f64>> = frame_scores.iter().map(|s| window_means(s, len)).collect();
     let mut all: Vec<f64> = means.iter().flatten().copied().collect();
     let total = all.len();
     all.sort_by(|a, b| b.total_cmp(a));
@@ -595,23 +611,11 @@ pub fn top_windows(
         k if k >= total => f64::NEG_INFINITY,
         k => all[k - 1],
     };
-    let mut windows = Vec::new();
-    let mut keep = Vec::new();
-    let mut weights = Vec::new();
-    for (e, m) in means.iter().enumerate() {
-        let flags: Vec<bool> = m.iter().map(|&x| x >= cut).collect();
-        for (t, &f) in flags.iter().enumerate() {
-            if f {
-                windows.push(Window {
-                    episode: e,
-                    start: t,
-                    end: (t + len.max(1)).min(m.len()),
-                });
-            }
-        }
-        keep.push(flags.iter().any(|&f| f));
-        weights.push(flags.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect());
-    }
+    let flags: Vec<Vec<bool>> = means
+        .iter()
+        .map(|m| m.iter().map(|&x| x >= cut).collect())
+        .collect();
+    let (keep, weights, windows) = kept_windows(&flags, len);
     (keep, weights, windows, total)
 }
 
@@ -1052,25 +1056,12 @@ pub(crate) fn decide(
             (keep, weights, Vec::new(), 0)
         }
         Level::Chunk => {
-            let mut windows = Vec::new();
-            let mut weights = Vec::new();
-            let mut keep = Vec::new();
-            let mut total = 0;
-            for (e, s) in step_scores.iter().enumerate() {
-                let flags = window_flags(s, cfg.chunk_len, gamma);
-                total += flags.len();
-                for (t, &f) in flags.iter().enumerate() {
-                    if f {
-                        windows.push(Window {
-                            episode: e,
-                            start: t,
-                            end: (t + cfg.chunk_len.max(1)).min(s.len()),
-                        });
-                    }
-                }
-                keep.push(flags.iter().any(|&f| f));
-                weights.push(flags.iter().map(|&f| if f { 1.0 } else { 0.0 }).collect());
-            }
+            let flags: Vec<Vec<bool>> = step_scores
+                .iter()
+                .map(|s| window_flags(s, cfg.chunk_len, gamma))
+                .collect();
+            let total = flags.iter().map(Vec::len).sum();
+            let (keep, weights, windows) = kept_windows(&flags, cfg.chunk_len);
             (keep, weights, windows, total)
         }
     }

@@ -299,18 +299,14 @@ pub fn curate_sets(
                 "; chunk level: {} scores whole demos, not frames, so its demos are kept whole",
                 comparison.chosen.name()
             ));
-            r.kept_windows.clear();
-            for (e, (s, &k)) in r.step_scores.iter().zip(&keep).enumerate() {
-                if k {
-                    for t in 0..s.len() {
-                        r.kept_windows.push(crate::engine::Window {
-                            episode: e,
-                            start: t,
-                            end: (t + cfg.chunk_len.max(1)).min(s.len()),
-                        });
-                    }
-                }
-            }
+            // Every window of each kept demo.
+            let flags: Vec<Vec<bool>> = r
+                .step_scores
+                .iter()
+                .zip(&keep)
+                .map(|(s, &k)| vec![k; s.len()])
+                .collect();
+            r.kept_windows = crate::engine::kept_windows(&flags, cfg.chunk_len).2;
         }
         r.weights = r
             .step_scores
