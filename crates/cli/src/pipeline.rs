@@ -284,9 +284,13 @@ pub struct MixtureBenchArgs {
     /// How retrained policies start: scratch (the paper) or finetune (from the base's last checkpoint).
     #[arg(long, value_enum, default_value_t = Retrain::Scratch)]
     pub retrain: Retrain,
-    /// Training steps of every retrained policy (default: the scale's steps).
+    /// Training steps of every retrained policy (default: --steps).
     #[arg(long, value_name = "K")]
     pub retrain_steps: Option<usize>,
+    /// Training steps of the base policy, and of every retrained one unless
+    /// --retrain-steps (default: the scale's): to measure a shorter schedule.
+    #[arg(long, value_name = "K")]
+    pub steps: Option<usize>,
     /// Your own demo datasets, comma-separated, instead of --mixture: each is
     /// benchmarked like a mixture, its runs named by its folder.
     #[arg(long, value_delimiter = ',', conflicts_with = "mixture")]
@@ -376,6 +380,7 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         curate_note: a.curate.join(" "),
         retrain: a.retrain,
         retrain_steps: a.retrain_steps,
+        steps: a.steps,
         config_files,
         demos: a.demos.clone(),
         env,

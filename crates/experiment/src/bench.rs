@@ -57,8 +57,12 @@ pub struct BenchConfig {
     /// How retrained policies start (`scratch`, the paper's, or `finetune`
     /// from the base's last checkpoint).
     pub retrain: crate::method::Retrain,
-    /// Training steps of every retrained policy (default: the scale's).
+    /// Training steps of every retrained policy (default: `steps`).
     pub retrain_steps: Option<usize>,
+    /// Training steps of the base policy, and of the retrained ones unless
+    /// `retrain_steps` says otherwise (default: the scale's): a schedule
+    /// measured against the scale's own.
+    pub steps: Option<usize>,
     /// Files the config was read from, which `out` must not overlap.
     pub config_files: Vec<(String, PathBuf)>,
     /// Your own demo datasets, each benchmarked as a "mixture" named by its
@@ -359,7 +363,7 @@ pub fn runs(b: &BenchConfig) -> Result<Vec<BenchRun>> {
                 policy: policy.clone(),
                 preset: preset.into(),
                 policy_config: b.policy_config.clone(),
-                steps: sc.steps,
+                steps: b.steps.unwrap_or(sc.steps),
                 checkpoints: sc.checkpoints,
                 rollouts: sc.rollouts,
                 eval_episodes: sc.eval_episodes,
@@ -905,6 +909,7 @@ mod tests {
             curate_note: String::new(),
             retrain: Default::default(),
             retrain_steps: None,
+            steps: None,
             config_files: vec![],
             demos: vec![],
             env: None,
@@ -1047,5 +1052,37 @@ mod tests {
         assert_eq!(scale("gap-reach", ScaleName::Quick).policy, "diffusion");
         let square = scale("square", ScaleName::Cpu);
         assert_eq!((square.preset, square.rollouts), ("resmlp", 50));
+    }
+
+    #[test]
+    fn a_steps_override_sets_base_and_retrained_steps() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut b = BenchConfig {
+            task: "aloha-insertion".into(),
+            mixtures: vec!["paper".into()],
+            methods: Some(vec![Method::Base, Method::Oracle]),
+            scale: ScaleName::Cpu,
+            seeds: 1,
+            out: dir.path().to_path_buf(),
+            policy: None,
+            policy_config: None,
+            curate: CurateConfig::default(),
+            curate_note: String::new(),
+            retrain: Default::default(),
+            retrain_steps: None,
+            steps: None,
+            config_files: vec![],
+            demos: vec![],
+            env: None,
+            obs: vec![],
+        };
+        let cfg = |b: &BenchConfig| runs(b).unwrap().remove(0).pipeline.config;
+        assert_eq!(cfg(&b).steps, 20_000);
+        b.steps = Some(6000);
+        let c = cfg(&b);
+        assert_eq!((c.steps, c.retrain_steps()), (6000, 6000));
+        b.retrain_steps = Some(3000);
+        let c = cfg(&b);
+        assert_eq!((c.steps, c.retrain_steps()), (6000, 3000));
     }
 }

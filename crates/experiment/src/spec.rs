@@ -95,9 +95,14 @@ pub struct BenchSpec {
     /// How retrained policies start: `scratch` (the paper's) or `finetune`.
     #[serde(default)]
     pub retrain: crate::method::Retrain,
-    /// Training steps of every retrained policy (default: the scale's).
+    /// Training steps of every retrained policy (default: `steps`).
     #[serde(default)]
     pub retrain_steps: Option<usize>,
+    /// Training steps of the base policy, and of the retrained ones unless
+    /// `retrain_steps` says otherwise (default: the scale's). Give the
+    /// bench its own `out`: its runs are not the scale's.
+    #[serde(default)]
+    pub steps: Option<usize>,
 }
 
 /// A curation of each run's demos against its rollouts, nothing retrained.
@@ -326,6 +331,7 @@ impl ExperimentSpec {
             curate_note: b.curate_note.clone(),
             retrain: b.retrain,
             retrain_steps: b.retrain_steps,
+            steps: b.steps,
             config_files: vec![("experiment spec".into(), self.path.clone())],
             demos: Vec::new(),
             env: None,
@@ -365,6 +371,7 @@ impl ExperimentSpec {
                 curate_note: String::new(),
                 retrain: Default::default(),
                 retrain_steps: None,
+                steps: None,
                 config_files: vec![("experiment spec".into(), self.path.clone())],
                 demos: Vec::new(),
                 env: None,
