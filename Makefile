@@ -1,19 +1,22 @@
 # The two commands a newcomer needs:  `make demo`  and  `make test`.
-# Both first install the project-local tools (Python venv with CMake, pyarrow,
-# h5py) into .venv; cargo finds them through .cargo/config.toml.
+# Both first install the project-local tools into .venv (the demo: LibTorch and
+# MuJoCo; the tests also CMake, pyarrow, h5py, ...); cargo finds them through
+# .cargo/config.toml.
 
 PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed
+BUILD_STAMP := $(VENV)/.installed-build
 
-.PHONY: setup demo test python test-python bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint square-setup lerobot-setup lerobot-fixtures
+.PHONY: setup setup-build demo test python test-python bench-io bench-setup bench-curate bench-aloha bench-policy cuda cpu fixtures lint square-setup lerobot-setup lerobot-fixtures
 
 setup: $(STAMP)
 
-$(STAMP): tools/requirements.txt tools/requirements-libtorch.txt tools/requirements-mujoco.txt python/requirements-test.txt
+setup-build: $(BUILD_STAMP)
+
+# What a build links and the demo runs: LibTorch (tch) and MuJoCo, nothing else.
+$(BUILD_STAMP): tools/requirements-libtorch.txt tools/requirements-mujoco.txt
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -r tools/requirements.txt -r python/requirements-test.txt
 	# LibTorch for tch: the torch wheel's CPU libraries plus the two CUDA runtime
 	# stubs libtorch_cpu.so links against (not the 3 GB CUDA stack; see the file).
 	$(VENV)/bin/python -m pip install --quiet --no-deps -r tools/requirements-libtorch.txt
@@ -27,12 +30,19 @@ $(STAMP): tools/requirements.txt tools/requirements-libtorch.txt tools/requireme
 	ln -sfn ../../mujoco-py/mujoco/libmujoco.so.3.3.7 .deps/mujoco/lib/libmujoco.so.3.3.7
 	touch $@
 
-# The dev profile (dependencies optimized, see Cargo.toml): a fresh build in
-# 6 min on 2 cores against 10 for --release, shared with `make test`, and the
-# demo's figures are the same (66 s against 56 s to run; docs/benchmarks.md).
-# `--workspace --bins`: the features `cargo test --workspace` resolves.
-demo: setup
-	cargo build --workspace --bins
+# Everything the tests need besides: CMake (HDF5's build), pyarrow and h5py
+# (the formats' reference readers), the Python package's test tools, Ray.
+$(STAMP): $(BUILD_STAMP) tools/requirements.txt python/requirements-test.txt
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -r tools/requirements.txt -r python/requirements-test.txt
+	touch $@
+
+# The dev profile (dependencies optimized, see Cargo.toml), without the
+# `hdf5` feature: HDF5's C library, built by CMake, is about a quarter of a
+# fresh build and the demo reads and writes LeRobot only (docs/benchmarks.md,
+# "A newcomer's first build"). `make test` builds everything.
+demo: setup-build
+	cargo build -p demo-score --no-default-features
 	target/debug/demo-score demo
 
 test: setup

@@ -34,7 +34,7 @@ fn unreadable(path: &Path) -> Option<DataError> {
 }
 
 /// The signature every HDF5 file starts with.
-const HDF5_SIGNATURE: &[u8; 8] = b"\x89HDF\r\n\x1a\n";
+pub(crate) const HDF5_SIGNATURE: &[u8; 8] = b"\x89HDF\r\n\x1a\n";
 
 /// Which format `path` holds.
 pub fn detect(path: &Path) -> Result<Format> {
@@ -70,18 +70,21 @@ pub fn detect(path: &Path) -> Result<Format> {
         return Ok(Format::Robomimic);
     }
     // An HDF5 file the library cannot open is truncated or corrupt, not "unrecognised".
-    let mut head = [0u8; 8];
-    let is_hdf5 = std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
-        .is_ok()
-        && &head == HDF5_SIGNATURE;
-    if is_hdf5 {
-        if let Err(e) = crate::h5::open_ro(path) {
-            let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-            return bad_file(
+    #[cfg(feature = "hdf5")]
+    {
+        let mut head = [0u8; 8];
+        let is_hdf5 = std::fs::File::open(path)
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+            .is_ok()
+            && &head == HDF5_SIGNATURE;
+        if is_hdf5 {
+            if let Err(e) = crate::h5::open_ro(path) {
+                let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+                return bad_file(
                 path,
                 format!("an HDF5 file that cannot be opened ({size} bytes): truncated or corrupt? ({e})"),
             );
+            }
         }
     }
     bad_file(path, "not a recognised dataset: expected a LeRobot folder, an ALOHA folder of episode_{i}.hdf5, or a robomimic .hdf5 with a 'data' group")

@@ -43,10 +43,18 @@ pub mod rng;
 pub use error::{panic_is_quiet, DataError, Location, Result};
 pub use frames::FrameSource;
 pub use model::{Dataset, Episode, FeatureSpec, Format};
+#[cfg(feature = "hdf5")]
 pub mod aloha;
+#[cfg(feature = "hdf5")]
 mod h5;
+#[cfg(feature = "hdf5")]
 mod h5_watchdog;
 mod io;
+#[cfg(not(feature = "hdf5"))]
+mod no_hdf5;
+#[cfg(not(feature = "hdf5"))]
+pub use no_hdf5::{aloha, robomimic};
+#[cfg(feature = "hdf5")]
 pub mod robomimic;
 
 pub use io::{
