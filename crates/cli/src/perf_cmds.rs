@@ -43,11 +43,11 @@ enum PerfCommand {
 
 #[derive(Args)]
 pub(crate) struct PolicyBenchArgs {
-    /// Networks to measure (diffusion-mlp-cpu, diffusion-unet-paper, act-cpu, act-paper).
+    /// Networks to measure (diffusion-mlp-cpu, diffusion-resmlp-cpu: what the ALOHA and Square benches train, diffusion-unet-paper, act-cpu, act-paper).
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "diffusion-mlp-cpu,diffusion-unet-paper,act-cpu,act-paper"
+        default_value = "diffusion-mlp-cpu,diffusion-resmlp-cpu,diffusion-unet-paper,act-cpu,act-paper"
     )]
     networks: Vec<String>,
     /// Timed training steps per network (default 200; 8 for the paper presets).

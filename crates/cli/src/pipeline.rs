@@ -381,6 +381,7 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         retrain: a.retrain,
         retrain_steps: a.retrain_steps,
         steps: a.steps,
+        stages_from: None,
         config_files,
         demos: a.demos.clone(),
         env,

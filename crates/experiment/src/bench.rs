@@ -63,6 +63,13 @@ pub struct BenchConfig {
     /// `retrain_steps` says otherwise (default: the scale's): a schedule
     /// measured against the scale's own.
     pub steps: Option<usize>,
+    /// Another benchmark root whose runs of the same units share this one's
+    /// demos, base policy, rollouts and curations: where its `run.json`
+    /// records the same config in everything that shapes those stages (all
+    /// but the methods, the retraining and the evaluation count), they are
+    /// copied in before the run instead of made again (a retraining study
+    /// paired with the recorded runs, at the cost of its retrainings alone).
+    pub stages_from: Option<PathBuf>,
     /// Files the config was read from, which `out` must not overlap.
     pub config_files: Vec<(String, PathBuf)>,
     /// Your own demo datasets, each benchmarked as a "mixture" named by its
@@ -389,6 +396,82 @@ pub fn runs(b: &BenchConfig) -> Result<Vec<BenchRun>> {
     Ok(out)
 }
 
+/// The stage folders a retraining study shares with the run it pairs with.
+const SHARED_STAGES: [&str; 4] = ["demos", "base", "rollouts", "curate"];
+
+/// [`BenchConfig::stages_from`]: copy `from`'s demos, base, rollouts and
+/// curations of `r`'s unit into `r`'s folder where its config shapes them the
+/// same way and `r` has none of its own (copies, not links: the source is an
+/// input and stays untouched).
+fn copy_shared_stages(
+    b: &BenchConfig,
+    from: &Path,
+    r: &BenchRun,
+    log: &dyn Fn(&str),
+) -> Result<()> {
+    let src = root(&BenchConfig {
+        out: from.to_path_buf(),
+        ..b.clone()
+    })
+    .join(&r.mixture)
+    .join(format!("seed{}", r.seed));
+    let Ok(record) = crate::results::read_json::<crate::pipeline::RunRecord>(&src.join("run.json"))
+    else {
+        log(&format!(
+            "[bench] {}: no run.json, nothing to share",
+            src.display()
+        ));
+        return Ok(());
+    };
+    let ours = &r.pipeline.config;
+    let mut theirs = record.config.clone();
+    theirs.methods = ours.methods.clone();
+    theirs.retrain = ours.retrain;
+    theirs.retrain_steps = ours.retrain_steps;
+    theirs.eval_episodes = ours.eval_episodes;
+    if theirs != *ours {
+        log(&format!(
+            "[bench] {}: its config shapes the shared stages differently; they are made here",
+            src.display()
+        ));
+        return Ok(());
+    }
+    for stage in SHARED_STAGES {
+        let (s, d) = (src.join(stage), r.pipeline.out.join(stage));
+        if s.exists() && !d.exists() {
+            copy_tree(&s, &d).map_err(|e| {
+                Error::runtime(format!("copying {} to {}: {e}", s.display(), d.display()))
+            })?;
+            log(&format!("[bench] {stage}: copied from {}", s.display()));
+        }
+    }
+    Ok(())
+}
+
+/// Copy a file or folder tree, through a temporary sibling renamed into place.
+fn copy_tree(src: &Path, dst: &Path) -> std::io::Result<()> {
+    fn copy(src: &Path, dst: &Path) -> std::io::Result<()> {
+        if src.is_dir() {
+            std::fs::create_dir_all(dst)?;
+            for e in std::fs::read_dir(src)? {
+                let e = e?;
+                copy(&e.path(), &dst.join(e.file_name()))?;
+            }
+            Ok(())
+        } else {
+            std::fs::copy(src, dst).map(|_| ())
+        }
+    }
+    let name = dst.file_name().unwrap_or_default().to_string_lossy();
+    let tmp = dst.with_file_name(format!(".{name}.copying-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    if let Some(parent) = dst.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    copy(src, &tmp)?;
+    std::fs::rename(&tmp, dst)
+}
+
 fn check_out(b: &BenchConfig) -> Result<()> {
     let mut inputs: Vec<(&str, &Path)> = b
         .config_files
@@ -524,7 +607,12 @@ pub fn run_selected(
                 ));
                 rest.run(log)?
             }
-            Resume::Whole => r.pipeline.run(log)?,
+            Resume::Whole => {
+                if let Some(from) = &b.stages_from {
+                    copy_shared_stages(b, from, &r, log)?;
+                }
+                r.pipeline.run(log)?
+            }
         };
         for result in results {
             rows.push(BenchRow {
@@ -910,6 +998,7 @@ mod tests {
             retrain: Default::default(),
             retrain_steps: None,
             steps: None,
+            stages_from: None,
             config_files: vec![],
             demos: vec![],
             env: None,
@@ -1071,6 +1160,7 @@ mod tests {
             retrain: Default::default(),
             retrain_steps: None,
             steps: None,
+            stages_from: None,
             config_files: vec![],
             demos: vec![],
             env: None,

@@ -103,6 +103,12 @@ pub struct BenchSpec {
     /// bench its own `out`: its runs are not the scale's.
     #[serde(default)]
     pub steps: Option<usize>,
+    /// A root of recorded runs (e.g. `evidence`) whose demos, base policy,
+    /// rollouts and curations of the same units this bench starts from where
+    /// their config matches ([`BenchConfig::stages_from`]): a retraining
+    /// study paired with the recorded runs.
+    #[serde(default)]
+    pub stages_from: Option<PathBuf>,
 }
 
 /// A curation of each run's demos against its rollouts, nothing retrained.
@@ -332,6 +338,7 @@ impl ExperimentSpec {
             retrain: b.retrain,
             retrain_steps: b.retrain_steps,
             steps: b.steps,
+            stages_from: b.stages_from.clone(),
             config_files: vec![("experiment spec".into(), self.path.clone())],
             demos: Vec::new(),
             env: None,
@@ -372,6 +379,7 @@ impl ExperimentSpec {
                 retrain: Default::default(),
                 retrain_steps: None,
                 steps: None,
+                stages_from: None,
                 config_files: vec![("experiment spec".into(), self.path.clone())],
                 demos: Vec::new(),
                 env: None,
