@@ -1,5 +1,6 @@
 //! `--cameras` / `--image-size` of `collect` and `rollout`: camera images
-//! rendered offscreen into ALOHA folders while they are written.
+//! rendered offscreen into ALOHA folders or LeRobot videos while they are
+//! written.
 
 use std::path::Path;
 
@@ -12,10 +13,12 @@ use crate::exit::CliError;
 
 #[derive(Args, Debug, Clone)]
 pub struct CameraArgs {
-    /// Render these cameras offscreen into every frame (ALOHA insertion,
-    /// `--format aloha`): `top`, `angle`, `front_close`, `left_pillar`,
-    /// `right_pillar`, `left_wrist`, `right_wrist`; stored as
-    /// `observations/images/<camera>`, as ACT records them. Needs EGL.
+    /// Render these cameras offscreen into every frame (ALOHA insertion):
+    /// `top`, `angle`, `front_close`, `left_pillar`, `right_pillar`,
+    /// `left_wrist`, `right_wrist`; stored as ACT records them
+    /// (`--format aloha`: `observations/images/<camera>`) or as LeRobot does
+    /// (`--format lerobot`: the video feature `observation.images.<camera>`,
+    /// AV1 mp4s encoded by ffmpeg as LeRobot encodes them). Needs EGL.
     #[arg(long)]
     pub cameras: Option<String>,
     /// Camera image size, HEIGHTxWIDTH (ACT's sim data: 480x640).
@@ -40,10 +43,10 @@ impl CameraArgs {
                 demo_score_sim::aloha::NAME
             )));
         }
-        if format != Format::Aloha {
-            return Err(CliError::bad_input(format!(
-                "--cameras: images are written to ALOHA folders; add --format aloha (got {format})"
-            )));
+        if format == Format::Robomimic {
+            return Err(CliError::bad_input(
+                "--cameras: images are written to ALOHA folders and LeRobot videos; use --format aloha or lerobot (robomimic's obs/<camera>_image is not written yet)",
+            ));
         }
         let mut spec = CameraSpec::parse(cameras, &self.image_size)?;
         spec.shadows = !self.no_shadows;

@@ -153,10 +153,15 @@ pub struct CamerasArgs {
     /// socket poses decide what the cameras see.
     #[arg(long)]
     pub data: PathBuf,
-    /// The ALOHA folder to write: the same episodes, labels and features,
-    /// plus `observations/images/<camera>`.
+    /// The dataset to write: the same episodes, labels and features, plus
+    /// the camera images (`--format aloha`: an ALOHA folder with
+    /// `observations/images/<camera>`; `lerobot`: LeRobot v3.0 with the
+    /// video feature `observation.images.<camera>`).
     #[arg(long)]
     pub out: PathBuf,
+    /// aloha (ACT's layout) or lerobot (AV1 videos, as LeRobot records them).
+    #[arg(long, default_value = "aloha")]
+    pub format: String,
     /// Hold each episode's last frame to this length first (ACT's loader
     /// needs one length; by default 400 frames, ALOHA insertion's, or the
     /// longest episode's if longer).
@@ -176,18 +181,25 @@ pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
             "--cameras: name the cameras to render, e.g. --cameras top",
         ));
     }
+    let format = match Format::parse(&a.format) {
+        Some(f @ (Format::Aloha | Format::LeRobot)) => f,
+        _ => {
+            return Err(CliError::bad_input(format!(
+                "--format: expected aloha or lerobot, got {:?}",
+                a.format
+            )))
+        }
+    };
     // Checked first: a bad camera or a missing EGL costs no reading.
-    let mut renderer = a
-        .cameras
-        .renderer(demo_score_sim::aloha::NAME, Format::Aloha)?;
+    let mut renderer = a.cameras.renderer(demo_score_sim::aloha::NAME, format)?;
     let ds = data::open(&a.data, &data::ReadOptions::default())?;
     let task = demo_score_sim::aloha::NAME;
-    let ds = match held_length(&ds, task, Format::Aloha, a.episode_len, a.ragged) {
+    let ds = match held_length(&ds, task, format, a.episode_len, a.ragged) {
         Some(n) => collect::pad_to(ds, n)?,
         None => ds,
     };
-    let ds = collect::for_format(ds, Format::Aloha);
-    crate::cameras::write(&ds, Format::Aloha, &a.out, renderer.as_mut())?;
+    let ds = collect::for_format(ds, format);
+    crate::cameras::write(&ds, format, &a.out, renderer.as_mut())?;
     println!(
         "wrote {} episodes of {} with camera images to {}",
         ds.episodes.len(),

@@ -406,3 +406,105 @@ fn inspect_and_curate_read_what_lerobot_itself_recorded() {
         .iter()
         .all(|e| e.task.as_deref() == Some("reach the goal")));
 }
+
+/// `collect --cameras top --format lerobot`: LeRobot 0.4.4 decodes our AV1
+/// videos to the frames we rendered (the same episode collected raw as an
+/// ALOHA folder is the reference) within codec tolerance, reads the camera's
+/// per-channel statistics, and `lerobot-train` trains ACT and Diffusion
+/// Policy on them with the camera as a visual input
+/// (`tools/lerobot_camera_check.py`). Needs EGL and ffmpeg as well.
+#[test]
+fn lerobot_decodes_and_trains_on_our_camera_videos() {
+    let Some(python) = lerobot_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (lerobot, aloha, work) = (
+        dir.path().join("cams-lerobot"),
+        dir.path().join("cams-aloha"),
+        dir.path().join("work"),
+    );
+    std::fs::create_dir_all(&work).unwrap();
+    // Diffusion Policy's default random crop is 84×84.
+    let common = [
+        "collect",
+        "--task",
+        "aloha-insertion",
+        "--strategy",
+        "peg-center=1",
+        "--cameras",
+        "top",
+        "--image-size",
+        "96x128",
+        "--no-shadows",
+    ];
+    for (format, out, extra) in [
+        ("lerobot", &lerobot, None),
+        ("aloha", &aloha, Some("--ragged")),
+    ] {
+        let mut args: Vec<String> = common.iter().map(|s| s.to_string()).collect();
+        args.extend([
+            "--format".into(),
+            format.into(),
+            "--out".into(),
+            path_str(out),
+        ]);
+        args.extend(extra.map(String::from));
+        let o = Command::new(env!("CARGO_BIN_EXE_demo-score"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        for (missing, required) in [
+            ("offscreen rendering needs EGL", "DEMO_SCORE_REQUIRE_EGL"),
+            (
+                "camera videos are encoded by ffmpeg",
+                "DEMO_SCORE_REQUIRE_FFMPEG",
+            ),
+        ] {
+            if stderr.contains(missing) {
+                assert!(
+                    std::env::var_os(required).is_none(),
+                    "{required} is set but collect failed: {stderr}"
+                );
+                eprintln!("skipped: {stderr}");
+                return;
+            }
+        }
+        assert!(o.status.success(), "collect {format}: {stderr}");
+    }
+    let o = tool(&python, "lerobot_camera_check.py")
+        .args([&lerobot, &aloha])
+        .arg("top")
+        .arg(&work)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let d = &r["decode"];
+    assert_eq!(d["frames_checked"], 3, "{r}");
+    let mean = d["mean_abs_error_levels"].as_f64().unwrap();
+    assert!(
+        mean < 3.0,
+        "LeRobot's decoded frames are {mean} levels from ours: {r}"
+    );
+    assert_eq!(d["stats_shape"], serde_json::json!([3, 1, 1]), "{r}");
+    for policy in ["act", "diffusion"] {
+        assert_eq!(
+            r[policy]["visual_inputs"],
+            serde_json::json!(["observation.images.top"]),
+            "{policy}: {r}"
+        );
+        let losses = r[policy]["losses"].as_array().unwrap();
+        assert_eq!(losses.len(), 2, "{policy}: {r}");
+        assert!(
+            losses.iter().all(|l| l.as_f64().unwrap().is_finite()),
+            "{r}"
+        );
+    }
+}

@@ -264,19 +264,21 @@ pub fn write_new(ds: &Dataset, format: Format, out: &Path) -> Result<()> {
 
 /// [`write_new`] with camera images: each episode's frames are rendered by
 /// `frames` as it is written (one episode's images in memory at a time) and
-/// stored as `observations/images/<camera>`, uint8 (T, H, W, 3), the layout
-/// ACT records. ALOHA folders only, for now: LeRobot keeps images as videos
-/// and robomimic as `obs/<camera>_image`, which are not written yet.
+/// stored as each trainer keeps them: ALOHA `observations/images/<camera>`,
+/// uint8 (T, H, W, 3), the layout ACT records; LeRobot a `video` feature
+/// `observation.images.<camera>` in AV1 mp4s, encoded as LeRobot encodes
+/// them, with its image statistics. robomimic's `obs/<camera>_image` is not
+/// written yet.
 pub fn write_new_with_frames(
     ds: &Dataset,
     format: Format,
     out: &Path,
     frames: &mut dyn crate::FrameSource,
 ) -> Result<()> {
-    if format != Format::Aloha {
+    if format == Format::Robomimic {
         return bad_file(
             out,
-            format!("camera images are written to ALOHA folders (--format aloha), not {format}"),
+            "camera images are written to LeRobot and ALOHA datasets (--format lerobot or aloha), not robomimic yet",
         );
     }
     if ds.episodes.is_empty() {
@@ -285,10 +287,21 @@ pub fn write_new_with_frames(
     ds.validate()?;
     let (h, w) = frames.frame_shape();
     let image_bytes = (ds.num_frames() * h * w * 3 * frames.cameras().len()) as u64;
-    atomic::ensure_space(out, hdf5_estimate(&[ds]) + image_bytes)?;
-    atomic::write_dir(out, |tmp| {
-        aloha::write_new_with_frames(tmp, ds, Some(frames))
-    })
+    match format {
+        Format::LeRobot => {
+            // Encoded video is a few percent of the raw frames.
+            atomic::ensure_space(out, hdf5_estimate(&[ds]) + image_bytes / 10)?;
+            atomic::write_dir(out, |tmp| {
+                lerobot::write_new_with_frames(tmp, ds, Some(frames))
+            })
+        }
+        _ => {
+            atomic::ensure_space(out, hdf5_estimate(&[ds]) + image_bytes)?;
+            atomic::write_dir(out, |tmp| {
+                aloha::write_new_with_frames(tmp, ds, Some(frames))
+            })
+        }
+    }
 }
 
 /// Write the selected episodes of one or more datasets read from disk, in the

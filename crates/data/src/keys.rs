@@ -13,6 +13,8 @@ pub const ACTION: &str = "action";
 pub const NEXT_SUCCESS: &str = "next.success";
 /// The per-frame reward.
 pub const NEXT_REWARD: &str = "next.reward";
+/// Camera images: `observation.images.<camera>` (LeRobot's convention).
+pub const IMAGES: &str = "observation.images";
 
 use crate::model::Format;
 

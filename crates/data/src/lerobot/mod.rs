@@ -8,10 +8,11 @@ mod columns;
 pub mod info;
 pub mod read;
 pub mod video;
+pub mod video_write;
 pub mod write;
 
 pub use read::read;
-pub use write::{write_new, write_subset};
+pub use write::{write_new, write_new_with_frames, write_subset};
 
 /// Extra `meta/episodes` columns demo-score writes (LeRobot ignores them):
 /// the scripted strategy, the checkpoint a rollout came from, and its label.

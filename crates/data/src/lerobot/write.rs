@@ -871,7 +871,51 @@ fn values_array(values: &[f32], dtype: &DataType) -> ArrayRef {
 /// Write an in-memory dataset as a new LeRobot v3.0 tree. Vector features become
 /// `FixedSizeList` columns, 1-dim features scalar columns (LeRobot's `shape [1]`).
 pub fn write_new(root: &Path, ds: &Dataset) -> Result<()> {
+    write_new_with_frames(root, ds, None)
+}
+
+/// [`write_new`], and with `frames`, each camera's images as LeRobot keeps
+/// them: a `video` feature `observation.images.<camera>`, its frames in AV1
+/// mp4 files encoded as LeRobot encodes them ([`super::video_write`]), the
+/// episodes' clips in `meta/episodes`, and per-channel statistics in
+/// `meta/stats.json`. Needs `ffmpeg` with libsvtav1 (`DEMO_SCORE_FFMPEG`, or
+/// on `PATH`).
+pub fn write_new_with_frames(
+    root: &Path,
+    ds: &Dataset,
+    mut frames: Option<&mut dyn crate::FrameSource>,
+) -> Result<()> {
     let fps = ds.fps.unwrap_or(50.0);
+    let mut cameras: Vec<super::video_write::CameraVideos> = Vec::new();
+    if let Some(src) = frames.as_deref() {
+        let ffmpeg = super::video_write::find_ffmpeg().ok_or_else(|| {
+            DataError::bad(
+                Location::file(root),
+                "camera videos are encoded by ffmpeg (with libsvtav1, as LeRobot encodes them), and none was found on PATH or in DEMO_SCORE_FFMPEG (apt install ffmpeg)",
+            )
+        })?;
+        let (h, w) = src.frame_shape();
+        if h < super::video_write::MIN_SIDE || w < super::video_write::MIN_SIDE {
+            return Err(DataError::bad(
+                Location::file(root),
+                format!(
+                    "camera images of {h}×{w}: LeRobot's encoder (SVT-AV1) takes frames of at least {0}×{0}",
+                    super::video_write::MIN_SIDE
+                ),
+            ));
+        }
+        for cam in src.cameras() {
+            cameras.push(super::video_write::CameraVideos::new(
+                &ffmpeg,
+                root,
+                &format!("{}.{cam}", crate::keys::IMAGES),
+                src.frame_shape(),
+                fps,
+                200.0,
+                1000,
+            ));
+        }
+    }
     let mut fields = Vec::new();
     let mut features = Map::new();
     for spec in &ds.features {
@@ -888,6 +932,9 @@ pub fn write_new(root: &Path, ds: &Dataset) -> Result<()> {
         let mut decl = json!({"dtype": spec.dtype, "shape": [spec.dims], "names": spec.names.clone().unwrap_or(Value::Null)});
         decl["fps"] = json!(fps);
         features.insert(spec.key.clone(), decl);
+    }
+    for cam in &cameras {
+        features.insert(cam.key.clone(), cam.feature_json());
     }
     for (name, dt, dtype) in [
         ("timestamp", DataType::Float32, "float32"),
@@ -959,8 +1006,46 @@ pub fn write_new(root: &Path, ds: &Dataset) -> Result<()> {
             success: ep.success,
         };
         w.push(batch, &|_| Ok(task.clone()), extra)?;
+        if let Some(src) = frames.as_deref_mut() {
+            let mut rendered: Vec<Vec<u8>> = vec![Vec::new(); cameras.len()];
+            src.render(ep, &mut rendered).map_err(|e| {
+                DataError::bad(
+                    Location::file(root).episode(ep.source_index),
+                    format!("rendering camera images: {e}"),
+                )
+            })?;
+            for (cam, img) in cameras.iter_mut().zip(&rendered) {
+                cam.push_episode(img, n).map_err(|e| match e {
+                    DataError::BadInput { message, .. } => DataError::bad(
+                        Location::file(root)
+                            .episode(ep.source_index)
+                            .field(cam.key.clone()),
+                        message,
+                    ),
+                    other => other,
+                })?;
+            }
+        }
     }
     w.close()?;
+    for cam in &mut cameras {
+        cam.finish()?;
+    }
+    let video_batch = video_columns(&cameras)?;
+    let carried = video_batch.as_ref().map(|b| Carried {
+        batch: b,
+        rows: (0..ds.episodes.len() as u32).collect(),
+        columns: b
+            .schema()
+            .fields()
+            .iter()
+            .map(|f| f.name().clone())
+            .collect(),
+    });
+    let mut carried_stats = Map::new();
+    for cam in &cameras {
+        carried_stats.insert(cam.key.clone(), cam.total_stats().to_json());
+    }
     let mut info = Map::new();
     info.insert("codebase_version".into(), json!("v3.0"));
     info.insert(
@@ -973,5 +1058,87 @@ pub fn write_new(root: &Path, ds: &Dataset) -> Result<()> {
     info.insert("fps".into(), json!(fps));
     info.insert("features".into(), Value::Object(features));
     let _ = DEFAULT_COLUMNS;
-    write_metadata(root, &w, info, None, Map::new())
+    write_metadata(root, &w, info, carried, carried_stats)
+}
+
+/// `meta/episodes`' columns for the cameras: each episode's clip
+/// (`videos/<key>/{chunk_index, file_index, from_timestamp, to_timestamp}`)
+/// and its image statistics (`stats/<key>/<stat>`, (3, 1, 1) lists), in the
+/// order LeRobot writes them; `None` without cameras.
+fn video_columns(cameras: &[super::video_write::CameraVideos]) -> Result<Option<RecordBatch>> {
+    if cameras.is_empty() {
+        return Ok(None);
+    }
+    let mut fields: Vec<Field> = Vec::new();
+    let mut cols: Vec<ArrayRef> = Vec::new();
+    for cam in cameras {
+        let k = &cam.key;
+        let ints = |f: &dyn Fn(&super::video_write::ClipRow) -> i64| -> ArrayRef {
+            Arc::new(Int64Array::from_iter_values(cam.rows.iter().map(f)))
+        };
+        let floats = |f: &dyn Fn(&super::video_write::ClipRow) -> f64| -> ArrayRef {
+            Arc::new(Float64Array::from_iter_values(cam.rows.iter().map(f)))
+        };
+        for (name, col) in [
+            (format!("videos/{k}/chunk_index"), ints(&|r| r.chunk)),
+            (format!("videos/{k}/file_index"), ints(&|r| r.file)),
+            (
+                format!("videos/{k}/from_timestamp"),
+                floats(&|r| r.from_timestamp),
+            ),
+            (
+                format!("videos/{k}/to_timestamp"),
+                floats(&|r| r.to_timestamp),
+            ),
+        ] {
+            fields.push(Field::new(name, col.data_type().clone(), false));
+            cols.push(col);
+        }
+    }
+    for cam in cameras {
+        let per_episode: Vec<Value> = cam.stats.iter().map(|s| s.to_json()).collect();
+        for stat in [
+            "min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99",
+        ] {
+            let mut b = ListBuilder::new(ListBuilder::new(ListBuilder::new(Float64Builder::new())));
+            for ep in &per_episode {
+                for channel in ep[stat].as_array().into_iter().flatten() {
+                    for row in channel.as_array().into_iter().flatten() {
+                        for v in row.as_array().into_iter().flatten() {
+                            b.values()
+                                .values()
+                                .values()
+                                .append_value(v.as_f64().unwrap_or(0.0));
+                        }
+                        b.values().values().append(true);
+                    }
+                    b.values().append(true);
+                }
+                b.append(true);
+            }
+            let a = b.finish();
+            fields.push(Field::new(
+                format!("stats/{}/{stat}", cam.key),
+                a.data_type().clone(),
+                true,
+            ));
+            cols.push(Arc::new(a));
+        }
+        let mut b = ListBuilder::new(Int64Builder::new());
+        for s in &cam.stats {
+            b.values()
+                .append_value(s.to_json()["count"][0].as_i64().unwrap_or(0));
+            b.append(true);
+        }
+        let a = b.finish();
+        fields.push(Field::new(
+            format!("stats/{}/count", cam.key),
+            a.data_type().clone(),
+            true,
+        ));
+        cols.push(Arc::new(a));
+    }
+    RecordBatch::try_new(Arc::new(Schema::new(fields)), cols)
+        .map(Some)
+        .map_err(art("building the video columns"))
 }
