@@ -1,6 +1,6 @@
 //! `--cameras` / `--image-size` of `collect` and `rollout`: camera images
-//! rendered offscreen into ALOHA folders or LeRobot videos while they are
-//! written.
+//! rendered offscreen into ALOHA folders, LeRobot videos or robomimic
+//! image observations while they are written.
 
 use std::path::Path;
 
@@ -18,7 +18,8 @@ pub struct CameraArgs {
     /// `left_wrist`, `right_wrist`; stored as ACT records them
     /// (`--format aloha`: `observations/images/<camera>`) or as LeRobot does
     /// (`--format lerobot`: the video feature `observation.images.<camera>`,
-    /// AV1 mp4s encoded by ffmpeg as LeRobot encodes them). Needs EGL.
+    /// AV1 mp4s encoded by ffmpeg as LeRobot encodes them) or as robomimic
+    /// does (`--format robomimic`: `obs/<camera>_image`). Needs EGL.
     #[arg(long)]
     pub cameras: Option<String>,
     /// Camera image size, HEIGHTxWIDTH (ACT's sim data: 480x640).
@@ -33,7 +34,7 @@ pub struct CameraArgs {
 impl CameraArgs {
     /// The renderer, checked before any episode is played, so a bad camera
     /// name or a missing EGL costs no collection time.
-    pub fn renderer(&self, task: &str, format: Format) -> Result<Option<AlohaFrames>, CliError> {
+    pub fn renderer(&self, task: &str) -> Result<Option<AlohaFrames>, CliError> {
         let Some(cameras) = &self.cameras else {
             return Ok(None);
         };
@@ -42,11 +43,6 @@ impl CameraArgs {
                 "--cameras: only {} renders camera images; {task} has none",
                 demo_score_sim::aloha::NAME
             )));
-        }
-        if format == Format::Robomimic {
-            return Err(CliError::bad_input(
-                "--cameras: images are written to ALOHA folders and LeRobot videos; use --format aloha or lerobot (robomimic's obs/<camera>_image is not written yet)",
-            ));
         }
         let mut spec = CameraSpec::parse(cameras, &self.image_size)?;
         spec.shadows = !self.no_shadows;

@@ -110,7 +110,7 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
             a.format
         ))
     })?;
-    let mut renderer = a.cameras.renderer(&a.task, format)?;
+    let mut renderer = a.cameras.renderer(&a.task)?;
     let items = collect::parse_strategies(&a.strategy)?;
     let counts = collect::resolve_counts(&items, a.episodes)?;
     let total: usize = counts.iter().map(|c| c.1).sum();
@@ -156,10 +156,12 @@ pub struct CamerasArgs {
     /// The dataset to write: the same episodes, labels and features, plus
     /// the camera images (`--format aloha`: an ALOHA folder with
     /// `observations/images/<camera>`; `lerobot`: LeRobot v3.0 with the
-    /// video feature `observation.images.<camera>`).
+    /// video feature `observation.images.<camera>`; `robomimic`: a .hdf5 file
+    /// with `obs/<camera>_image`).
     #[arg(long)]
     pub out: PathBuf,
-    /// aloha (ACT's layout) or lerobot (AV1 videos, as LeRobot records them).
+    /// aloha (ACT's layout), lerobot (AV1 videos, as LeRobot records them)
+    /// or robomimic (a .hdf5 file with `obs/<camera>_image`).
     #[arg(long, default_value = "aloha")]
     pub format: String,
     /// Hold each episode's last frame to this length first (ACT's loader
@@ -182,16 +184,16 @@ pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
         ));
     }
     let format = match Format::parse(&a.format) {
-        Some(f @ (Format::Aloha | Format::LeRobot)) => f,
-        _ => {
+        Some(f) => f,
+        None => {
             return Err(CliError::bad_input(format!(
-                "--format: expected aloha or lerobot, got {:?}",
+                "--format: expected aloha, lerobot or robomimic, got {:?}",
                 a.format
             )))
         }
     };
     // Checked first: a bad camera or a missing EGL costs no reading.
-    let mut renderer = a.cameras.renderer(demo_score_sim::aloha::NAME, format)?;
+    let mut renderer = a.cameras.renderer(demo_score_sim::aloha::NAME)?;
     let ds = data::open(&a.data, &data::ReadOptions::default())?;
     let task = demo_score_sim::aloha::NAME;
     let ds = match held_length(&ds, task, format, a.episode_len, a.ragged) {

@@ -412,16 +412,19 @@ fn inspect_and_curate_read_what_lerobot_itself_recorded() {
 /// ALOHA folder is the reference) within codec tolerance, reads the camera's
 /// per-channel statistics, and `lerobot-train` trains ACT and Diffusion
 /// Policy on them with the camera as a visual input
-/// (`tools/lerobot_camera_check.py`). Needs EGL and ffmpeg as well.
+/// (`tools/lerobot_camera_check.py`). `--format robomimic`: robomimic 0.3.0's
+/// image path (`rgb` modality, `next_obs`) reads the rendered frames exactly
+/// (`tools/robomimic_image_check.py`). Needs EGL and ffmpeg as well.
 #[test]
-fn lerobot_decodes_and_trains_on_our_camera_videos() {
+fn lerobot_and_robomimic_read_our_camera_datasets() {
     let Some(python) = lerobot_python() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let (lerobot, aloha, work) = (
+    let (lerobot, aloha, robomimic, work) = (
         dir.path().join("cams-lerobot"),
         dir.path().join("cams-aloha"),
+        dir.path().join("cams.hdf5"),
         dir.path().join("work"),
     );
     std::fs::create_dir_all(&work).unwrap();
@@ -441,6 +444,7 @@ fn lerobot_decodes_and_trains_on_our_camera_videos() {
     for (format, out, extra) in [
         ("lerobot", &lerobot, None),
         ("aloha", &aloha, Some("--ragged")),
+        ("robomimic", &robomimic, None),
     ] {
         let mut args: Vec<String> = common.iter().map(|s| s.to_string()).collect();
         args.extend([
@@ -507,4 +511,18 @@ fn lerobot_decodes_and_trains_on_our_camera_videos() {
             "{r}"
         );
     }
+
+    let o = tool(&python, "robomimic_image_check.py")
+        .args([&robomimic, &aloha])
+        .arg("top")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["samples_checked"], 3, "{r}");
+    assert_eq!(r["processed_shape"], serde_json::json!([3, 96, 128]), "{r}");
+    assert_eq!(
+        r["max_abs_error_levels"], 0.0,
+        "robomimic reads the bytes we rendered: {r}"
+    );
 }

@@ -267,20 +267,14 @@ pub fn write_new(ds: &Dataset, format: Format, out: &Path) -> Result<()> {
 /// stored as each trainer keeps them: ALOHA `observations/images/<camera>`,
 /// uint8 (T, H, W, 3), the layout ACT records; LeRobot a `video` feature
 /// `observation.images.<camera>` in AV1 mp4s, encoded as LeRobot encodes
-/// them, with its image statistics. robomimic's `obs/<camera>_image` is not
-/// written yet.
+/// them, with its image statistics; robomimic `obs/<camera>_image` and
+/// `next_obs/<camera>_image`, uint8 (T, H, W, 3).
 pub fn write_new_with_frames(
     ds: &Dataset,
     format: Format,
     out: &Path,
     frames: &mut dyn crate::FrameSource,
 ) -> Result<()> {
-    if format == Format::Robomimic {
-        return bad_file(
-            out,
-            "camera images are written to LeRobot and ALOHA datasets (--format lerobot or aloha), not robomimic yet",
-        );
-    }
     if ds.episodes.is_empty() {
         return bad_file(out, "refusing to write a dataset with no episodes");
     }
@@ -295,7 +289,14 @@ pub fn write_new_with_frames(
                 lerobot::write_new_with_frames(tmp, ds, Some(frames))
             })
         }
-        _ => {
+        Format::Robomimic => {
+            // Each frame twice: obs/ and next_obs/.
+            atomic::ensure_space(out, hdf5_estimate(&[ds]) + 2 * image_bytes)?;
+            atomic::write_file(out, |tmp| {
+                robomimic::write_new_with_frames(tmp, ds, Some(frames))
+            })
+        }
+        Format::Aloha => {
             atomic::ensure_space(out, hdf5_estimate(&[ds]) + image_bytes)?;
             atomic::write_dir(out, |tmp| {
                 aloha::write_new_with_frames(tmp, ds, Some(frames))

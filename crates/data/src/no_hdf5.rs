@@ -91,6 +91,15 @@ pub mod robomimic {
     }
 
     /// Fails: this build has no HDF5.
+    pub fn write_new_with_frames(
+        out: &Path,
+        _ds: &crate::Dataset,
+        _frames: Option<&mut dyn crate::FrameSource>,
+    ) -> Result<()> {
+        unavailable(out, "robomimic HDF5")
+    }
+
+    /// Fails: this build has no HDF5.
     pub fn write_subset(out: &Path, _parts: &[(&crate::Dataset, &[usize])]) -> Result<()> {
         unavailable(out, "robomimic HDF5")
     }

@@ -172,6 +172,22 @@ const SCALARS: [&str; 2] = ["rewards", "dones"];
 /// 1-D `rewards` and `dones` (made when the episodes carry none), and
 /// `next_obs/*`.
 pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
+    write_new_with_frames(out, ds, None)
+}
+
+/// [`write_new`], and with `frames`, each camera's images as robomimic's
+/// image datasets keep them: `obs/<camera>_image`, uint8 (T, H, W, 3), and
+/// `next_obs/<camera>_image` (the next frame's, the last repeated), rendered
+/// one episode at a time. The file is built in memory like every HDF5 file
+/// here (a full disk is an error, not a crash): its images are held until
+/// the one write (robomimic's own image datasets are 84×84).
+pub fn write_new_with_frames(
+    out: &Path,
+    ds: &Dataset,
+    mut frames: Option<&mut dyn crate::FrameSource>,
+) -> Result<()> {
+    let cameras = frames.as_ref().map(|f| f.cameras()).unwrap_or_default();
+    let mut rendered: Vec<Vec<u8>> = vec![Vec::new(); cameras.len()];
     let image = h5::MemoryFile::create(out)?;
     let file = image.file();
     let data = file
@@ -229,6 +245,26 @@ pub fn write_new(out: &Path, ds: &Dataset) -> Result<()> {
                 *last = if s >= 0.5 { 1.0 } else { 0.0 };
             }
             h5::write_numeric(&demo, "rewards", &rewards, ep.len, 1, "float64", true)?;
+        }
+        if let Some(src) = frames.as_deref_mut() {
+            let at = Location::file(ds.source.clone().unwrap_or_else(|| out.to_path_buf()))
+                .episode(ep.source_index);
+            src.render(ep, &mut rendered)
+                .map_err(|e| DataError::bad(at.clone(), e))?;
+            let (h, w) = src.frame_shape();
+            let frame = h * w * 3;
+            for (camera, bytes) in cameras.iter().zip(&rendered) {
+                let name = format!("{camera}_image");
+                let field = |g: &str| at.clone().field(format!("{g}/{name}"));
+                let obs = ensure_group(&demo, "obs")?;
+                h5::write_images(&obs, &name, bytes, ep.len, h, w)
+                    .map_err(|e| DataError::bad(field("obs"), e.to_string()))?;
+                let mut next = bytes[frame.min(bytes.len())..].to_vec();
+                next.extend_from_slice(&bytes[bytes.len().saturating_sub(frame)..]);
+                let next_obs = ensure_group(&demo, "next_obs")?;
+                h5::write_images(&next_obs, &name, &next, ep.len, h, w)
+                    .map_err(|e| DataError::bad(field("next_obs"), e.to_string()))?;
+            }
         }
         h5::write_number_attr(&demo, "num_samples", ep.len as i64)?;
         h5::write_episode_labels(&demo, ep)?;

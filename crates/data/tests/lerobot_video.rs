@@ -202,3 +202,47 @@ fn frames_too_small_for_the_encoder_are_refused_naming_the_limit() {
     assert!(e.contains("at least 64×64"), "{e}");
     assert!(!out.exists(), "nothing is left behind");
 }
+
+/// robomimic keeps images raw: `obs/<camera>_image` is every rendered frame
+/// exactly, `next_obs/<camera>_image` the next one (the last repeated).
+#[test]
+fn camera_frames_become_robomimic_image_observations() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cams.hdf5");
+    let lens = [4, 6];
+    let mut ds = dataset(&lens);
+    // robomimic's own names (what `collect::for_format` gives the writer).
+    ds.format = Format::Robomimic;
+    for spec in &mut ds.features {
+        spec.key = data::keys::from_lerobot(&spec.key, Format::Robomimic);
+    }
+    for ep in &mut ds.episodes {
+        ep.features = std::mem::take(&mut ep.features)
+            .into_iter()
+            .map(|(k, v)| (data::keys::from_lerobot(&k, Format::Robomimic), v))
+            .collect();
+    }
+    data::write_new_with_frames(&ds, Format::Robomimic, &out, &mut Gradients).unwrap();
+    let back = data::open(&out, &Default::default()).unwrap();
+    assert_eq!(back.episodes.len(), 2, "the numeric data reads back");
+    let f = hdf5::File::open(&out).unwrap();
+    for (e, &len) in lens.iter().enumerate() {
+        for (cam, name) in ["top_image", "angle_image"].iter().enumerate() {
+            let obs = f.dataset(&format!("data/demo_{e}/obs/{name}")).unwrap();
+            assert_eq!(obs.shape(), vec![len, H, W, 3]);
+            let px: Vec<u8> = obs.read_raw().unwrap();
+            let next: Vec<u8> = f
+                .dataset(&format!("data/demo_{e}/next_obs/{name}"))
+                .unwrap()
+                .read_raw()
+                .unwrap();
+            for t in 0..len {
+                let (y, x) = (H / 2, W / 3);
+                let at = ((t * H + y) * W + x) * 3;
+                assert_eq!(px[at..at + 3], pixel(cam, e, t, y, x), "{name} frame {t}");
+                let n = (t + 1).min(len - 1);
+                assert_eq!(next[at..at + 3], pixel(cam, e, n, y, x), "next {name} {t}");
+            }
+        }
+    }
+}

@@ -203,11 +203,12 @@ impl FrameSource for AlohaFrames {
     }
 
     fn render(&mut self, ep: &Episode, out: &mut [Vec<u8>]) -> Result<(), String> {
-        // The data model's key, or its name in an ALOHA folder.
+        // The data model's key, or its name in an ALOHA folder or a robomimic file.
         let need = |key: &str, dims: usize| -> Result<&[f32], String> {
             let found = ep
                 .feature(key)
-                .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Aloha)));
+                .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Aloha)))
+                .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Robomimic)));
             match found {
                 Some(v) if v.len() == ep.len * dims => Ok(v),
                 Some(v) => Err(format!(
