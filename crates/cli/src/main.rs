@@ -40,8 +40,10 @@ enum Command {
     Tasks(sim_cmds::TasksArgs),
     /// Collect scripted demonstrations with strategy labels.
     Collect(sim_cmds::CollectArgs),
-    /// Write an ALOHA-insertion dataset (any format) as an ALOHA folder with camera images.
+    /// Write an ALOHA-insertion dataset (any format) with camera images (ALOHA, LeRobot or robomimic layout).
     Cameras(sim_cmds::CamerasArgs),
+    /// How much of the peg and socket a camera sees in an ALOHA-insertion dataset, per strategy and phase.
+    Occlusion(sim_cmds::OcclusionArgs),
     /// Train a behaviour-cloning policy with checkpoints.
     Train(policy_cmds::TrainArgs),
     /// Roll out a checkpoint and write a labelled rollout dataset (LeRobot, or ALOHA with camera images).
@@ -81,7 +83,8 @@ impl Command {
             | Command::Curate(_)
             | Command::Tasks(_)
             | Command::Collect(_)
-            | Command::Cameras(_) => false,
+            | Command::Cameras(_)
+            | Command::Occlusion(_) => false,
         }
     }
 }
@@ -198,6 +201,7 @@ fn main() -> ExitCode {
         Command::Pipeline(a) => pipeline::run(&a),
         Command::Collect(a) => sim_cmds::collect(a),
         Command::Cameras(a) => sim_cmds::cameras(a),
+        Command::Occlusion(a) => sim_cmds::occlusion(a),
         Command::Experiment(a) => experiment_cmds::run(a),
         Command::Bench(b) => bench_cmds::run(b),
         Command::Perf(p) => perf_cmds::run(p),

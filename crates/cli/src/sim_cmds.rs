@@ -210,3 +210,110 @@ pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
     );
     Ok(())
 }
+
+#[derive(Args)]
+pub struct OcclusionArgs {
+    /// An ALOHA-insertion dataset in any format demo-score reads (its joint
+    /// state and peg and socket poses decide what the camera sees).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The scene's camera (`top`: the paper's overhead view).
+    #[arg(long, default_value = "top")]
+    pub camera: String,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The scripted insertion's phases, by its waypoint steps (frame t follows
+/// action t): reach and grasp, lift and carry to the meeting point, insert.
+const PHASES: [(&str, usize, usize); 3] = [
+    ("grasp", 0, 220),
+    ("carry", 220, 285),
+    ("insert", 285, usize::MAX),
+];
+
+/// Mean share of the peg's and socket's points the camera sees.
+#[derive(serde::Serialize)]
+struct OcclusionRow {
+    strategy: String,
+    phase: &'static str,
+    episodes: usize,
+    frames: usize,
+    peg_visible: f64,
+    socket_visible: f64,
+    /// Frames in which less than half of the peg or of the socket is seen.
+    frames_mostly_hidden: f64,
+}
+
+pub fn occlusion(a: OcclusionArgs) -> Result<(), CliError> {
+    let mut rays = demo_score_sim::occlusion::Occlusion::new(&a.camera)?;
+    let ds = data::open(&a.data, &data::ReadOptions::default())?;
+    // (strategy, phase) → (episodes, frames, peg, socket, mostly hidden)
+    let mut acc: std::collections::BTreeMap<(String, usize), (usize, usize, f64, f64, usize)> =
+        Default::default();
+    for ep in &ds.episodes {
+        let seen = rays.episode(ep).map_err(|e| {
+            CliError::bad_input(format!(
+                "{}, episode {}: {e}",
+                a.data.display(),
+                ep.source_index
+            ))
+        })?;
+        let strategy = ep.strategy.clone().unwrap_or_else(|| "(unlabelled)".into());
+        for (p, &(_, from, to)) in PHASES.iter().enumerate() {
+            let frames = &seen[from.min(seen.len())..to.min(seen.len())];
+            if frames.is_empty() {
+                continue;
+            }
+            let e = acc.entry((strategy.clone(), p)).or_default();
+            e.0 += 1;
+            e.1 += frames.len();
+            for v in frames {
+                e.2 += v.peg as f64;
+                e.3 += v.socket as f64;
+                e.4 += (v.peg < 0.5 || v.socket < 0.5) as usize;
+            }
+        }
+    }
+    let rows: Vec<OcclusionRow> = acc
+        .into_iter()
+        .map(
+            |((strategy, p), (episodes, frames, peg, socket, hidden))| OcclusionRow {
+                strategy,
+                phase: PHASES[p].0,
+                episodes,
+                frames,
+                peg_visible: peg / frames as f64,
+                socket_visible: socket / frames as f64,
+                frames_mostly_hidden: hidden as f64 / frames as f64,
+            },
+        )
+        .collect();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).map_err(|e| CliError::runtime(e.to_string()))?
+        );
+        return Ok(());
+    }
+    println!(
+        "what camera `{}` sees of the peg and the socket ({}): mean share of each object's points seen, and of frames with less than half of either seen",
+        a.camera,
+        a.data.display()
+    );
+    println!("| strategy | phase | episodes | peg seen | socket seen | frames mostly hidden |");
+    println!("|---|---|---|---|---|---|");
+    for r in &rows {
+        println!(
+            "| {} | {} | {} | {:.1}% | {:.1}% | {:.1}% |",
+            r.strategy,
+            r.phase,
+            r.episodes,
+            100.0 * r.peg_visible,
+            100.0 * r.socket_visible,
+            100.0 * r.frames_mostly_hidden
+        );
+    }
+    Ok(())
+}

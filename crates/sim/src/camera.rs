@@ -173,24 +173,49 @@ impl AlohaFrames {
             data: MjData::new(model),
         })
     }
+}
 
-    /// Place the scene as observation frame `t` of `ep` records it.
-    fn pose(&mut self, state: &[f32], env_state: &[f32]) {
-        let span = aloha::GRIPPER_OPEN - aloha::GRIPPER_CLOSE;
-        let qpos = self.data.qpos_mut();
-        for (side, q) in [(0usize, 0usize), (7, 8)] {
-            for j in 0..6 {
-                qpos[q + j] = state[side + j] as f64;
-            }
-            let finger = aloha::GRIPPER_CLOSE + state[side + 6] as f64 * span;
-            qpos[q + 6] = finger;
-            qpos[q + 7] = -finger;
+/// Place ALOHA insertion's scene as one observation frame records it: the
+/// 14 joints (grippers normalised, the second finger mirroring the first)
+/// and the peg's and socket's poses, then run MuJoCo's kinematics.
+pub(crate) fn pose(data: &mut MjData<Arc<MjModel>>, state: &[f32], env_state: &[f32]) {
+    let span = aloha::GRIPPER_OPEN - aloha::GRIPPER_CLOSE;
+    let qpos = data.qpos_mut();
+    for (side, q) in [(0usize, 0usize), (7, 8)] {
+        for j in 0..6 {
+            qpos[q + j] = state[side + j] as f64;
         }
-        for (dst, &v) in qpos[16..30].iter_mut().zip(env_state) {
-            *dst = v as f64;
-        }
-        self.data.forward();
+        let finger = aloha::GRIPPER_CLOSE + state[side + 6] as f64 * span;
+        qpos[q + 6] = finger;
+        qpos[q + 7] = -finger;
     }
+    for (dst, &v) in qpos[16..30].iter_mut().zip(env_state) {
+        *dst = v as f64;
+    }
+    data.forward();
+}
+
+/// An episode's joint state and peg and socket poses (14 values a frame
+/// each), under the data model's keys or their ALOHA or robomimic names.
+pub(crate) fn observation_arrays(ep: &Episode) -> Result<(&[f32], &[f32]), String> {
+    let need = |key: &str, dims: usize| -> Result<&[f32], String> {
+        let found = ep
+            .feature(key)
+            .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Aloha)))
+            .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Robomimic)));
+        match found {
+            Some(v) if v.len() == ep.len * dims => Ok(v),
+            Some(v) => Err(format!(
+                "field '{key}': {} values, expected {} frames × {dims}",
+                v.len(),
+                ep.len
+            )),
+            None => Err(format!(
+                "field '{key}': missing; posing ALOHA insertion needs the joint state and the peg and socket poses"
+            )),
+        }
+    };
+    Ok((need(keys::STATE, 14)?, need(keys::ENVIRONMENT_STATE, 14)?))
 }
 
 impl FrameSource for AlohaFrames {
@@ -203,32 +228,14 @@ impl FrameSource for AlohaFrames {
     }
 
     fn render(&mut self, ep: &Episode, out: &mut [Vec<u8>]) -> Result<(), String> {
-        // The data model's key, or its name in an ALOHA folder or a robomimic file.
-        let need = |key: &str, dims: usize| -> Result<&[f32], String> {
-            let found = ep
-                .feature(key)
-                .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Aloha)))
-                .or_else(|| ep.feature(&keys::from_lerobot(key, Format::Robomimic)));
-            match found {
-                Some(v) if v.len() == ep.len * dims => Ok(v),
-                Some(v) => Err(format!(
-                    "field '{key}': {} values, expected {} frames × {dims}",
-                    v.len(),
-                    ep.len
-                )),
-                None => Err(format!(
-                    "field '{key}': missing; rendering ALOHA insertion needs the joint state and the peg and socket poses"
-                )),
-            }
-        };
-        let state = need(keys::STATE, 14)?;
-        let env_state = need(keys::ENVIRONMENT_STATE, 14)?;
+        let (state, env_state) = observation_arrays(ep)?;
         for o in out.iter_mut() {
             o.clear();
             o.reserve(ep.len * self.cameras.spec.height * self.cameras.spec.width * 3);
         }
         for t in 0..ep.len {
-            self.pose(
+            pose(
+                &mut self.data,
                 &state[t * 14..(t + 1) * 14],
                 &env_state[t * 14..(t + 1) * 14],
             );

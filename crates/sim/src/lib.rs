@@ -46,6 +46,7 @@ pub mod camera;
 pub mod collect;
 pub mod error;
 pub mod gap_reach;
+pub mod occlusion;
 pub mod python_env;
 pub mod rng;
 pub mod runner;
