@@ -233,6 +233,16 @@ const PHASES: [(&str, usize, usize); 3] = [
     ("insert", 285, usize::MAX),
 ];
 
+/// One (strategy, phase)'s sums over its frames.
+#[derive(Default)]
+struct PhaseSums {
+    episodes: usize,
+    frames: usize,
+    peg: f64,
+    socket: f64,
+    mostly_hidden: usize,
+}
+
 /// Mean share of the peg's and socket's points the camera sees.
 #[derive(serde::Serialize)]
 struct OcclusionRow {
@@ -249,9 +259,7 @@ struct OcclusionRow {
 pub fn occlusion(a: OcclusionArgs) -> Result<(), CliError> {
     let mut rays = demo_score_sim::occlusion::Occlusion::new(&a.camera)?;
     let ds = data::open(&a.data, &data::ReadOptions::default())?;
-    // (strategy, phase) → (episodes, frames, peg, socket, mostly hidden)
-    let mut acc: std::collections::BTreeMap<(String, usize), (usize, usize, f64, f64, usize)> =
-        Default::default();
+    let mut acc: std::collections::BTreeMap<(String, usize), PhaseSums> = Default::default();
     for ep in &ds.episodes {
         let seen = rays.episode(ep).map_err(|e| {
             CliError::bad_input(format!(
@@ -267,28 +275,26 @@ pub fn occlusion(a: OcclusionArgs) -> Result<(), CliError> {
                 continue;
             }
             let e = acc.entry((strategy.clone(), p)).or_default();
-            e.0 += 1;
-            e.1 += frames.len();
+            e.episodes += 1;
+            e.frames += frames.len();
             for v in frames {
-                e.2 += v.peg as f64;
-                e.3 += v.socket as f64;
-                e.4 += (v.peg < 0.5 || v.socket < 0.5) as usize;
+                e.peg += v.peg as f64;
+                e.socket += v.socket as f64;
+                e.mostly_hidden += (v.peg < 0.5 || v.socket < 0.5) as usize;
             }
         }
     }
     let rows: Vec<OcclusionRow> = acc
         .into_iter()
-        .map(
-            |((strategy, p), (episodes, frames, peg, socket, hidden))| OcclusionRow {
-                strategy,
-                phase: PHASES[p].0,
-                episodes,
-                frames,
-                peg_visible: peg / frames as f64,
-                socket_visible: socket / frames as f64,
-                frames_mostly_hidden: hidden as f64 / frames as f64,
-            },
-        )
+        .map(|((strategy, p), e)| OcclusionRow {
+            strategy,
+            phase: PHASES[p].0,
+            episodes: e.episodes,
+            frames: e.frames,
+            peg_visible: e.peg / e.frames as f64,
+            socket_visible: e.socket / e.frames as f64,
+            frames_mostly_hidden: e.mostly_hidden as f64 / e.frames as f64,
+        })
         .collect();
     if a.json {
         println!(
