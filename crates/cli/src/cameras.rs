@@ -76,7 +76,7 @@ pub fn write(
     ds: &Dataset,
     format: Format,
     out: &Path,
-    renderer: Option<&mut AlohaFrames>,
+    renderer: Option<&mut dyn FrameSource>,
 ) -> Result<(), CliError> {
     let Some(r) = renderer else {
         return Ok(data::write_new(ds, format, out)?);
@@ -100,7 +100,7 @@ pub fn write(
     let (h, w) = source.frame_shape();
     let images = ds.num_frames() * source.cameras().len();
     println!(
-        "rendered {images} images ({} at {h}x{w}) in {secs:.1} s: {:.1} images/s",
+        "{images} camera images ({} at {h}x{w}) in {secs:.1} s: {:.1} images/s",
         source.cameras().join(", "),
         images as f64 / secs.max(1e-9)
     );

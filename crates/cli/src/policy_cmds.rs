@@ -377,7 +377,12 @@ pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
         "rollout",
     )?;
     let ds = demo_score_sim::collect::for_format(ds, format);
-    crate::cameras::write(&ds, format, &a.out, renderer.as_mut())?;
+    crate::cameras::write(
+        &ds,
+        format,
+        &a.out,
+        renderer.as_mut().map(|r| r as &mut dyn data::FrameSource),
+    )?;
     let ok = ds
         .episodes
         .iter()

@@ -132,7 +132,12 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
         None => ds,
     };
     let ds = collect::for_format(ds, format);
-    crate::cameras::write(&ds, format, &a.out, renderer.as_mut())?;
+    crate::cameras::write(
+        &ds,
+        format,
+        &a.out,
+        renderer.as_mut().map(|r| r as &mut dyn data::FrameSource),
+    )?;
     let parts: Vec<String> = counts.iter().map(|(n, c)| format!("{n} {c}")).collect();
     println!(
         "wrote {} demos ({}) of {} as {} to {}",
@@ -164,6 +169,11 @@ pub struct CamerasArgs {
     /// or robomimic (a .hdf5 file with `obs/<camera>_image`).
     #[arg(long, default_value = "aloha")]
     pub format: String,
+    /// Take the images the dataset already stores (its cameras, any task:
+    /// ALOHA folders, robomimic `obs/<camera>_image`, LeRobot videos)
+    /// instead of rendering them: converts a camera dataset between formats.
+    #[arg(long)]
+    pub stored: bool,
     /// Hold each episode's last frame to this length first (ACT's loader
     /// needs one length; by default 400 frames, ALOHA insertion's, or the
     /// longest episode's if longer).
@@ -192,16 +202,35 @@ pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
             )))
         }
     };
-    // Checked first: a bad camera or a missing EGL costs no reading.
-    let mut renderer = a.cameras.renderer(demo_score_sim::aloha::NAME)?;
+    // Checked first: a bad camera, a missing EGL or a camera the dataset
+    // does not store costs no reading.
+    let mut source: Box<dyn data::FrameSource> = if a.stored {
+        let names: Vec<String> = a
+            .cameras
+            .cameras
+            .iter()
+            .flat_map(|c| c.split(','))
+            .map(|c| c.trim().to_string())
+            .filter(|c| !c.is_empty())
+            .collect();
+        Box::new(data::stored_frames::StoredFrames::open(&a.data, &names)?)
+    } else {
+        let r = a.cameras.renderer(demo_score_sim::aloha::NAME)?;
+        Box::new(r.ok_or_else(|| CliError::bad_input("--cameras: name the cameras to render"))?)
+    };
     let ds = data::open(&a.data, &data::ReadOptions::default())?;
-    let task = demo_score_sim::aloha::NAME;
+    // Stored images may be any task's: held to the longest episode.
+    let task = if a.stored {
+        ""
+    } else {
+        demo_score_sim::aloha::NAME
+    };
     let ds = match held_length(&ds, task, format, a.episode_len, a.ragged) {
         Some(n) => collect::pad_to(ds, n)?,
         None => ds,
     };
     let ds = collect::for_format(ds, format);
-    crate::cameras::write(&ds, format, &a.out, renderer.as_mut())?;
+    crate::cameras::write(&ds, format, &a.out, Some(source.as_mut()))?;
     println!(
         "wrote {} episodes of {} with camera images to {}",
         ds.episodes.len(),

@@ -199,7 +199,10 @@ fn pipeline_runs_every_method_and_resumes_after_a_kill() {
     );
     // (A bound loose enough for a machine shared with another training: it
     // measured 0.30 beside one, above 0.9 alone.)
-    assert!(busy > 0.15 * wall, "train/auto-il: {busy} CPU s in {wall} s");
+    assert!(
+        busy > 0.15 * wall,
+        "train/auto-il: {busy} CPU s in {wall} s"
+    );
     // Base's training time counts the killed invocation's first half too.
     let base_seconds = read(&out.join("base/pipeline_train.json"))["seconds"]
         .as_f64()

@@ -439,3 +439,86 @@ fn rollouts_as_aloha_folders() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("lerobot or aloha"));
 }
+
+/// `cameras --stored`: a camera dataset is rewritten in another format with
+/// the images it stores, no renderer involved: robomimic → ALOHA exactly,
+/// held to one length for ACT by repeating each episode's last frame, and a
+/// camera the dataset lacks is refused naming it.
+#[test]
+fn cameras_stored_converts_a_camera_dataset_between_formats() {
+    struct Ramp;
+    impl data::FrameSource for Ramp {
+        fn cameras(&self) -> Vec<String> {
+            vec!["top".into()]
+        }
+        fn frame_shape(&self) -> (usize, usize) {
+            (64, 64)
+        }
+        fn render(&mut self, ep: &data::Episode, out: &mut [Vec<u8>]) -> Result<(), String> {
+            out[0] = (0..ep.len * 64 * 64 * 3)
+                .map(|i| ((i / (64 * 64 * 3)) * 20 + ep.source_index as usize * 7) as u8)
+                .collect();
+            Ok(())
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("cams.hdf5");
+    let mut ds = data::Dataset::new(
+        data::Format::Robomimic,
+        vec![
+            data::FeatureSpec::new("obs/state", 2),
+            data::FeatureSpec::new("actions", 2),
+        ],
+    );
+    for (i, len) in [3usize, 5].into_iter().enumerate() {
+        let mut ep = data::Episode {
+            source_index: i as i64,
+            len,
+            ..Default::default()
+        };
+        ep.features.insert("obs/state".into(), vec![0.1; len * 2]);
+        ep.features.insert("actions".into(), vec![0.2; len * 2]);
+        ds.episodes.push(ep);
+    }
+    data::write_new_with_frames(&ds, data::Format::Robomimic, &src, &mut Ramp).unwrap();
+    let out = dir.path().join("aloha");
+    let o = demo_score(&[
+        "cameras",
+        "--data",
+        src.to_str().unwrap(),
+        "--stored",
+        "--cameras",
+        "top",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let back = data::open(&out, &ReadOptions::default()).unwrap();
+    assert!(
+        back.episodes.iter().all(|e| e.len == 5),
+        "held to the longest"
+    );
+    let mut stored = data::stored_frames::StoredFrames::open(&out, &["top".to_string()]).unwrap();
+    let frame = 64 * 64 * 3;
+    for (i, ep) in back.episodes.iter().enumerate() {
+        let mut px = vec![Vec::new()];
+        data::FrameSource::render(&mut stored, ep, &mut px).unwrap();
+        let stored_len = [3usize, 5][i];
+        for t in 0..5 {
+            let want = (t.min(stored_len - 1) * 20 + i * 7) as u8;
+            assert_eq!(px[0][t * frame], want, "episode {i} frame {t}");
+        }
+    }
+    let o = demo_score(&[
+        "cameras",
+        "--data",
+        src.to_str().unwrap(),
+        "--stored",
+        "--cameras",
+        "wrist",
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("wrist_image"));
+}

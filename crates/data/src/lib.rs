@@ -39,6 +39,7 @@ pub mod keys;
 pub mod lerobot;
 mod model;
 pub mod rng;
+pub mod stored_frames;
 
 pub use error::{panic_is_quiet, DataError, Location, Result};
 pub use frames::FrameSource;

@@ -246,3 +246,78 @@ fn camera_frames_become_robomimic_image_observations() {
         }
     }
 }
+
+/// `dataset` renamed as `format` names its features.
+fn dataset_as(lens: &[usize], format: Format) -> Dataset {
+    let mut ds = dataset(lens);
+    ds.format = format;
+    for spec in &mut ds.features {
+        spec.key = data::keys::from_lerobot(&spec.key, format);
+    }
+    for ep in &mut ds.episodes {
+        ep.features = std::mem::take(&mut ep.features)
+            .into_iter()
+            .map(|(k, v)| (data::keys::from_lerobot(&k, format), v))
+            .collect();
+    }
+    ds
+}
+
+/// Every camera's frames of `ds`'s episodes, as `Gradients` renders them.
+fn rendered(ds: &Dataset) -> Vec<Vec<Vec<u8>>> {
+    ds.episodes
+        .iter()
+        .map(|ep| {
+            let mut out = vec![Vec::new(); 2];
+            Gradients.render(ep, &mut out).unwrap();
+            out
+        })
+        .collect()
+}
+
+/// What a dataset stores reads back as a frame source: exactly from HDF5,
+/// within codec tolerance from LeRobot's videos (each episode's clip found by
+/// its timestamp in the shared file), episode by episode.
+#[test]
+fn stored_frames_read_back_what_each_format_wrote() {
+    let dir = tempfile::tempdir().unwrap();
+    let lens = [7, 5, 9];
+    let cams = vec!["top".to_string(), "angle".to_string()];
+    let mut formats = vec![
+        (Format::Aloha, dir.path().join("aloha")),
+        (Format::Robomimic, dir.path().join("cams.hdf5")),
+    ];
+    if ffmpeg().is_some() {
+        formats.push((Format::LeRobot, dir.path().join("lerobot")));
+    }
+    for (format, out) in formats {
+        let ds = dataset_as(&lens, format);
+        data::write_new_with_frames(&ds, format, &out, &mut Gradients).unwrap();
+        let back = data::open(&out, &Default::default()).unwrap();
+        let mut stored = data::stored_frames::StoredFrames::open(&out, &cams).unwrap();
+        assert_eq!(stored.frame_shape(), (H, W), "{format}");
+        let want = rendered(&ds);
+        for (e, ep) in back.episodes.iter().enumerate() {
+            let mut got = vec![Vec::new(); 2];
+            stored.render(ep, &mut got).unwrap();
+            for c in 0..2 {
+                assert_eq!(got[c].len(), want[e][c].len(), "{format} episode {e}");
+                let err: f64 = got[c]
+                    .iter()
+                    .zip(&want[e][c])
+                    .map(|(a, b)| (*a as f64 - *b as f64).abs())
+                    .sum::<f64>()
+                    / got[c].len() as f64;
+                match format {
+                    Format::LeRobot => assert!(err < 3.0, "episode {e} camera {c}: {err}"),
+                    _ => assert_eq!(err, 0.0, "{format} episode {e} camera {c}"),
+                }
+            }
+        }
+        let e = data::stored_frames::StoredFrames::open(&out, &["wrist".to_string()])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("wrist"), "{format}: {e}");
+    }
+}

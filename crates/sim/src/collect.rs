@@ -190,10 +190,15 @@ pub fn act_episode_len(ds: &Dataset, task: &str) -> usize {
     longest.max(recorded)
 }
 
-/// Rename features to `format`'s conventions (robomimic: `obs/*`, `actions`,
-/// `rewards`; ALOHA: `observations/qpos`, `action`).
+/// Rename features from the dataset's own format's conventions to `format`'s
+/// (robomimic: `obs/*`, `actions`, `rewards`; ALOHA: `observations/qpos`,
+/// `action`; LeRobot's are the data model's).
 pub fn for_format(mut ds: Dataset, format: Format) -> Dataset {
-    let rename = |k: &str| demo_score_data::keys::from_lerobot(k, format);
+    // From the dataset's own format's names (LeRobot's for what we collect).
+    let from = ds.format;
+    let rename = |k: &str| {
+        demo_score_data::keys::from_lerobot(&demo_score_data::keys::to_lerobot(k, from), format)
+    };
     for f in &mut ds.features {
         f.key = rename(&f.key);
     }
