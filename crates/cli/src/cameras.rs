@@ -33,8 +33,9 @@ pub struct CameraArgs {
 
 impl CameraArgs {
     /// The renderer, checked before any episode is played, so a bad camera
-    /// name or a missing EGL costs no collection time.
-    pub fn renderer(&self, task: &str) -> Result<Option<AlohaFrames>, CliError> {
+    /// name, a size the format's encoder refuses or a missing EGL costs no
+    /// collection time.
+    pub fn renderer(&self, task: &str, format: Format) -> Result<Option<AlohaFrames>, CliError> {
         let Some(cameras) = &self.cameras else {
             return Ok(None);
         };
@@ -45,6 +46,13 @@ impl CameraArgs {
             )));
         }
         let mut spec = CameraSpec::parse(cameras, &self.image_size)?;
+        let min = data::lerobot::video_write::MIN_SIDE;
+        if format == Format::LeRobot && (spec.height < min || spec.width < min) {
+            return Err(CliError::bad_input(format!(
+                "--image-size {}x{}: LeRobot's video encoder (SVT-AV1) takes frames of at least {min}x{min}; use a larger size or --format aloha",
+                spec.height, spec.width
+            )));
+        }
         spec.shadows = !self.no_shadows;
         Ok(Some(AlohaFrames::new(&spec)?))
     }

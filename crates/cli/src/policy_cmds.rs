@@ -367,7 +367,7 @@ pub fn rollout_cmd(a: RolloutArgs) -> Result<(), CliError> {
             )))
         }
     };
-    let mut renderer = a.cameras.renderer(&a.task)?;
+    let mut renderer = a.cameras.renderer(&a.task, format)?;
     let (label, ds) = roll_out_checkpoint(
         &a.run,
         &a.checkpoint,

@@ -110,7 +110,7 @@ pub fn collect(a: CollectArgs) -> Result<(), CliError> {
             a.format
         ))
     })?;
-    let mut renderer = a.cameras.renderer(&a.task)?;
+    let mut renderer = a.cameras.renderer(&a.task, format)?;
     let items = collect::parse_strategies(&a.strategy)?;
     let counts = collect::resolve_counts(&items, a.episodes)?;
     let total: usize = counts.iter().map(|c| c.1).sum();
@@ -215,7 +215,7 @@ pub fn cameras(a: CamerasArgs) -> Result<(), CliError> {
             .collect();
         Box::new(data::stored_frames::StoredFrames::open(&a.data, &names)?)
     } else {
-        let r = a.cameras.renderer(demo_score_sim::aloha::NAME)?;
+        let r = a.cameras.renderer(demo_score_sim::aloha::NAME, format)?;
         Box::new(r.ok_or_else(|| CliError::bad_input("--cameras: name the cameras to render"))?)
     };
     let ds = data::open(&a.data, &data::ReadOptions::default())?;

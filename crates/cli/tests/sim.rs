@@ -351,12 +351,12 @@ fn aloha_camera_images_as_act_and_mujoco_render_them() {
         "{err}"
     );
     assert!(!dir.path().join("gap-rendered").exists());
-    // Unknown cameras, tasks without cameras and formats without images are
-    // refused before anything is collected, naming what exists.
+    // Unknown cameras, tasks without cameras and sizes LeRobot's encoder
+    // refuses are refused before anything is collected, naming what exists.
     for (args, needle) in [
         (["aloha-insertion", "aloha", "roof"], "it has: "),
         (["gap-reach", "aloha", "top"], "has none"),
-        (["aloha-insertion", "lerobot", "top"], "--format aloha"),
+        (["aloha-insertion", "lerobot", "top"], "at least 64x64"),
     ] {
         let o = demo_score(&[
             "collect",
@@ -372,6 +372,8 @@ fn aloha_camera_images_as_act_and_mujoco_render_them() {
             args[1],
             "--cameras",
             args[2],
+            "--image-size",
+            "48x64",
             "--out",
             dir.path().join("refused").to_str().unwrap(),
         ]);
