@@ -86,6 +86,11 @@ pub enum Method {
     /// Curation signals: the keep set of the scorer `auto` chooses by the
     /// held-out rollouts (every demo when none is informative).
     AutoDemos,
+    /// Control for the retraining itself: every demo, trained as the
+    /// retrained methods are. With `retrain = "finetune"` it is the base
+    /// fine-tuned on all its demos for the same steps (what fine-tuning gains
+    /// whatever the set); from scratch, a second draw of base.
+    AllDemos,
 }
 
 /// What a method's policy is trained on.
@@ -221,7 +226,7 @@ impl Method {
     }
 
     /// Every method, in report order.
-    pub const ALL: [Method; 26] = [
+    pub const ALL: [Method; 27] = [
         Method::Base,
         Method::AutoIl,
         Method::Rcp,
@@ -248,6 +253,7 @@ impl Method {
         Method::PolicyLossChunk,
         Method::EnsembleDemos,
         Method::AutoDemos,
+        Method::AllDemos,
     ];
 
     /// What a pipeline compares by default: the paper's methods and
@@ -279,6 +285,7 @@ impl Method {
                 | Method::PolicyLossChunk
                 | Method::EnsembleDemos
                 | Method::AutoDemos
+                | Method::AllDemos
         )
     }
 
@@ -311,6 +318,7 @@ impl Method {
             Method::PolicyLossChunk => "policy-loss-chunk",
             Method::EnsembleDemos => "ensemble-demos",
             Method::AutoDemos => "auto-demos",
+            Method::AllDemos => "all-demos",
         }
     }
 
@@ -322,7 +330,7 @@ impl Method {
     /// What its policy trains on.
     pub fn training_data(self) -> TrainingData {
         match self {
-            Method::Base => TrainingData::AllDemos,
+            Method::Base | Method::AllDemos => TrainingData::AllDemos,
             Method::AutoIl => TrainingData::DemosAndSuccessfulRollouts,
             Method::Rcp => TrainingData::DemosAndRolloutsConditioned,
             Method::LossWeight => TrainingData::LossWeightedDemos,
@@ -378,9 +386,12 @@ impl Method {
             Method::PolicyLossChunk => Some(Curation::ScoredChunk(Scorer::PolicyLoss)),
             Method::EnsembleDemos => Some(Curation::Scored(Scorer::Ensemble)),
             Method::AutoDemos => Some(Curation::Scored(Scorer::Auto)),
-            Method::Base | Method::AutoIl | Method::Rcp | Method::LossWeight | Method::Oracle => {
-                None
-            }
+            Method::Base
+            | Method::AutoIl
+            | Method::Rcp
+            | Method::LossWeight
+            | Method::Oracle
+            | Method::AllDemos => None,
         }
     }
 

@@ -391,8 +391,8 @@ mod tests {
             }
             assert!(seen.insert(n.id.clone()), "duplicate id {}", n.id);
         }
-        // 1 demos + 1 base + 4 rollouts + 15 curations + 25 trainings + 26 evaluations + report.
-        assert_eq!(g.nodes.len(), 1 + 1 + 4 + 15 + 25 + 26 + 1);
+        // 1 demos + 1 base + 4 rollouts + 15 curations + 26 trainings + 27 evaluations + report.
+        assert_eq!(g.nodes.len(), 1 + 1 + 4 + 15 + 26 + 27 + 1);
         // The policy scorers' curations read the base checkpoint.
         let gs = g.node("curate/scorer-gradient-similarity").unwrap();
         assert!(gs.after.contains(&"base".to_string()));
