@@ -145,6 +145,11 @@ impl ImageStats {
         self.frames += (frames.len() / (3 * pixels.max(1))) as u64;
     }
 
+    /// Frames counted (`count` in LeRobot's stats).
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
     /// Merge another's counts into this one.
     pub fn merge(&mut self, other: &ImageStats) {
         for c in 0..3 {

@@ -1126,8 +1126,7 @@ fn video_columns(cameras: &[super::video_write::CameraVideos]) -> Result<Option<
         }
         let mut b = ListBuilder::new(Int64Builder::new());
         for s in &cam.stats {
-            b.values()
-                .append_value(s.to_json()["count"][0].as_i64().unwrap_or(0));
+            b.values().append_value(s.frames() as i64);
             b.append(true);
         }
         let a = b.finish();
