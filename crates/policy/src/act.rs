@@ -321,15 +321,27 @@ impl ActModel {
     }
 
     /// The action chunk (B, chunk·A) given the observation and latent.
-    fn decode(&self, obs: &Tensor, z: &Tensor, train: bool) -> Tensor {
+    /// `images`: the camera's tokens (B, L, d) and their positions (1, L, d),
+    /// after the latent and state tokens.
+    fn decode(
+        &self,
+        obs: &Tensor,
+        z: &Tensor,
+        images: Option<&(Tensor, Tensor)>,
+        train: bool,
+    ) -> Tensor {
         let b = obs.size()[0];
         let d = self.cfg.dim_model;
         let chunk = self.cfg.chunk_size as i64;
-        let tokens = Tensor::stack(
+        let mut tokens = Tensor::stack(
             &[self.latent_proj.forward(z), self.state_proj.forward(obs)],
             1,
         );
-        let enc_pos = self.encoder_pos.ws.unsqueeze(0);
+        let mut enc_pos = self.encoder_pos.ws.unsqueeze(0);
+        if let Some((img, pos)) = images {
+            tokens = Tensor::cat(&[tokens, img.shallow_clone()], 1);
+            enc_pos = Tensor::cat(&[enc_pos, pos.shallow_clone()], 1);
+        }
         let mem = self.encoder.forward(&tokens, &enc_pos, None, train);
         let dec_pos = self.decoder_pos.ws.unsqueeze(0);
         let mut x = Tensor::zeros([b, chunk, d], (Kind::Float, obs.device()));
@@ -347,6 +359,7 @@ impl ActModel {
         actions: &Tensor,
         obs: &Tensor,
         is_pad: &Tensor,
+        images: Option<&(Tensor, Tensor)>,
         rng: &mut Rng,
         train: bool,
     ) -> Tensor {
@@ -354,7 +367,7 @@ impl ActModel {
         let (mu, log_var) = self.posterior(obs, actions, is_pad, train);
         let eps = rng.normal_tensor(&[b, self.cfg.latent_dim], obs.device());
         let z = &mu + (&log_var / 2.0).exp() * eps;
-        let pred = self.decode(obs, &z, train);
+        let pred = self.decode(obs, &z, images, train);
         let chunk = self.cfg.chunk_size as i64;
         let keep = is_pad.logical_not().to_kind(Kind::Float).unsqueeze(-1);
         let l1 = ((pred - actions).abs().view([b, chunk, self.action_dims]) * keep).mean_dim(
@@ -371,7 +384,12 @@ impl ActModel {
     }
 
     /// Predicted chunks (B, chunk·A) at inference.
-    pub fn sample(&self, obs: &Tensor, noise: &mut dyn crate::rng::Noise) -> Tensor {
+    pub fn sample(
+        &self,
+        obs: &Tensor,
+        images: Option<&(Tensor, Tensor)>,
+        noise: &mut dyn crate::rng::Noise,
+    ) -> Tensor {
         let b = obs.size()[0];
         let l = self.cfg.latent_dim;
         let z = if self.cfg.sample_latent {
@@ -380,7 +398,7 @@ impl ActModel {
             Tensor::zeros([b, l], (Kind::Float, tch::Device::Cpu))
         }
         .to_device(obs.device());
-        tch::no_grad(|| self.decode(obs, &z, false))
+        tch::no_grad(|| self.decode(obs, &z, images, false))
     }
 }
 
@@ -400,10 +418,10 @@ mod tests {
         let mut pad = vec![false; 4 * 16];
         pad[63] = true;
         let is_pad = Tensor::from_slice(&pad).view([b, 16]);
-        let l = m.per_sample_loss(&acts, &obs, &is_pad, &mut crate::rng::seeded(0), true);
+        let l = m.per_sample_loss(&acts, &obs, &is_pad, None, &mut crate::rng::seeded(0), true);
         assert_eq!(l.size(), vec![b]);
         assert_eq!(
-            m.sample(&obs, &mut crate::rng::seeded(0)).size(),
+            m.sample(&obs, None, &mut crate::rng::seeded(0)).size(),
             vec![b, 48]
         );
         let names = vs.variables();

@@ -7,6 +7,18 @@ use std::collections::VecDeque;
 use crate::config::PolicyConfig;
 use crate::model::{CheckpointMeta, Loaded};
 use crate::rng::{PerEpisode, Rng};
+use crate::vision;
+
+/// One camera image as a policy receives it: RGB bytes, rows top to bottom.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// height × width × 3 bytes.
+    pub pixels: &'a [u8],
+    /// Rows.
+    pub height: usize,
+    /// Columns.
+    pub width: usize,
+}
 
 /// One episode's acting state: the observation history, the actions queued
 /// from the last chunk (or, with ACT's temporal ensembling, the chunks that
@@ -17,6 +29,8 @@ use crate::rng::{PerEpisode, Rng};
 /// call per step for every episode that needs a chunk.
 struct Slot {
     history: VecDeque<Vec<f32>>,
+    /// The camera's frames of the history, centre-cropped (a policy that sees one).
+    seen: VecDeque<Vec<u8>>,
     queue: VecDeque<Vec<f32>>,
     /// The chunk being executed (coherent sampling compares the next with it).
     last_chunk: Option<Vec<f32>>,
@@ -38,6 +52,7 @@ impl Slot {
     fn new(seed_salt: u64) -> Slot {
         Slot {
             history: VecDeque::new(),
+            seen: VecDeque::new(),
             queue: VecDeque::new(),
             last_chunk: None,
             chunks: VecDeque::new(),
@@ -49,6 +64,7 @@ impl Slot {
 
     fn reset(&mut self, seed: u64) {
         self.history.clear();
+        self.seen.clear();
         self.queue.clear();
         self.last_chunk = None;
         self.chunks.clear();
@@ -56,8 +72,40 @@ impl Slot {
         self.rng = crate::rng::seeded(seed ^ self.seed_salt.rotate_left(17));
     }
 
-    /// Record this step's observation (the features concatenated, unnormalised).
-    fn observe(&mut self, meta: &CheckpointMeta, obs: &[f32]) {
+    /// Record this step's observation (the features concatenated,
+    /// unnormalised) and, for a policy that sees a camera, its frame.
+    fn observe(&mut self, meta: &CheckpointMeta, obs: &[f32], frame: Option<Frame<'_>>) {
+        if let Some(v) = meta.config.vision() {
+            let [h, w] = v.image_size;
+            let [ch, cw] = v.crop_size;
+            let resized = match frame {
+                Some(f) if f.pixels.len() == f.height * f.width * 3 => {
+                    vision::resize(f.pixels, (f.height, f.width), (h, w))
+                }
+                // A caller that gives no frame gets a black one: rollouts
+                // check before acting that the task renders the camera.
+                _ => vec![0; h * w * 3],
+            };
+            let mut crop = Vec::with_capacity(ch * cw * 3);
+            vision::crop_into(
+                &resized,
+                w,
+                vision::crop_origin(v, None),
+                (ch, cw),
+                &mut crop,
+            );
+            let to = meta.config.obs_horizon();
+            if self.seen.is_empty() {
+                for _ in 0..to {
+                    self.seen.push_back(crop.clone());
+                }
+            } else {
+                self.seen.push_back(crop);
+                while self.seen.len() > to {
+                    self.seen.pop_front();
+                }
+            }
+        }
         let mut o: Vec<f32> = obs.iter().take(meta.shapes.obs_dims).copied().collect();
         meta.obs_norm.normalize(&mut o);
         if meta.success_flag {
@@ -76,18 +124,20 @@ impl Slot {
         }
     }
 
-    /// The chunks this step needs sampled: (observation history, how many).
-    fn request(&self, meta: &CheckpointMeta) -> Option<(Vec<f32>, usize)> {
+    /// The chunks this step needs sampled: (observation history, its
+    /// frames, how many).
+    fn request(&self, meta: &CheckpointMeta) -> Option<(Vec<f32>, Vec<u8>, usize)> {
         let hist = || self.history.iter().flatten().copied().collect::<Vec<f32>>();
+        let seen = || self.seen.iter().flatten().copied().collect::<Vec<u8>>();
         if ensemble_coeff(meta).is_some() {
-            return Some((hist(), 1));
+            return Some((hist(), seen(), 1));
         }
         if !self.queue.is_empty() {
             return None;
         }
         let k = meta.config.coherent_samples();
         let many = self.last_chunk.is_some() && k > 1;
-        Some((hist(), if many { k } else { 1 }))
+        Some((hist(), seen(), if many { k } else { 1 }))
     }
 
     /// Take the sampled chunks for this step's request.
@@ -166,10 +216,19 @@ impl Actor {
 
     /// `obs`: the observation features concatenated (unnormalised).
     pub fn act(&mut self, obs: &[f32], action: &mut [f32]) {
+        self.act_seeing(obs, None, action);
+    }
+
+    /// [`Actor::act`] for a policy that sees a camera: `frame` is this
+    /// step's image of the config's camera, at any size (resized here).
+    pub fn act_seeing(&mut self, obs: &[f32], frame: Option<Frame<'_>>, action: &mut [f32]) {
         let meta = &self.policy.meta;
-        self.slot.observe(meta, obs);
-        if let Some((hist, k)) = self.slot.request(meta) {
-            let sampled = self.policy.sample_many(&hist, k, &mut self.slot.rng);
+        self.slot.observe(meta, obs, frame);
+        if let Some((hist, seen, k)) = self.slot.request(meta) {
+            let sampled = self
+                .policy
+                .sample_rows_seeing(&[(&hist, &seen, k)], &mut self.slot.rng)
+                .swap_remove(0);
             self.slot.receive(meta, sampled);
         }
         self.slot.emit(meta, action);
@@ -210,22 +269,34 @@ impl BatchActor {
     /// One step for the slots in `active`: `obs[j]` is slot `active[j]`'s
     /// observation (features concatenated), `actions[j]` receives its action.
     pub fn act(&mut self, active: &[usize], obs: &[Vec<f32>], actions: &mut [Vec<f32>]) {
+        self.act_seeing(active, obs, &[], actions);
+    }
+
+    /// [`BatchActor::act`] for a policy that sees a camera: `frames[j]` is
+    /// slot `active[j]`'s image this step (empty for a low-dim policy).
+    pub fn act_seeing(
+        &mut self,
+        active: &[usize],
+        obs: &[Vec<f32>],
+        frames: &[Frame<'_>],
+        actions: &mut [Vec<f32>],
+    ) {
         let meta = &self.policy.meta;
-        let mut requests: Vec<(usize, Vec<f32>, usize)> = Vec::new();
-        for (&i, o) in active.iter().zip(obs) {
+        let mut requests: Vec<(usize, Vec<f32>, Vec<u8>, usize)> = Vec::new();
+        for (j, (&i, o)) in active.iter().zip(obs).enumerate() {
             let slot = &mut self.slots[i];
-            slot.observe(meta, o);
-            if let Some((hist, k)) = slot.request(meta) {
-                requests.push((i, hist, k));
+            slot.observe(meta, o, frames.get(j).copied());
+            if let Some((hist, seen, k)) = slot.request(meta) {
+                requests.push((i, hist, seen, k));
             }
         }
         if !requests.is_empty() {
-            let rows: Vec<(&[f32], usize)> = requests
+            let rows: Vec<(&[f32], &[u8], usize)> = requests
                 .iter()
-                .map(|(_, h, k)| (h.as_slice(), *k))
+                .map(|(_, h, s, k)| (h.as_slice(), s.as_slice(), *k))
                 .collect();
             // Each requesting slot's generator, in request order (slots ascend).
-            let mut wanted = requests.iter().map(|r| (r.0, r.2)).peekable();
+            let mut wanted = requests.iter().map(|r| (r.0, r.3)).peekable();
             let mut groups = Vec::new();
             for (i, slot) in self.slots.iter_mut().enumerate() {
                 if wanted.peek().is_some_and(|w| w.0 == i) {
@@ -233,8 +304,10 @@ impl BatchActor {
                     groups.push((&mut slot.rng, k));
                 }
             }
-            let sampled = self.policy.sample_rows(&rows, &mut PerEpisode(groups));
-            for ((i, _, _), chunks) in requests.iter().zip(sampled) {
+            let sampled = self
+                .policy
+                .sample_rows_seeing(&rows, &mut PerEpisode(groups));
+            for ((i, _, _, _), chunks) in requests.iter().zip(sampled) {
                 self.slots[*i].receive(meta, chunks);
             }
         }

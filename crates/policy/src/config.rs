@@ -101,6 +101,102 @@ pub enum Prediction {
     Sample,
 }
 
+/// The convolutional trunk an image encoder starts with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Backbone {
+    /// A few 3×3 convolutions, each halving the image but the last, with
+    /// GroupNorm and ReLU (the `cpu-vision` preset: sized for two cores).
+    SmallCnn {
+        /// Output channels per convolution.
+        channels: Vec<i64>,
+    },
+    /// ResNet-18 (He et al.) without its pooling and classifier, GroupNorm in
+    /// place of BatchNorm as Diffusion Policy trains it from scratch (the
+    /// `paper` scale: for GPUs).
+    Resnet18,
+}
+
+/// What the policy sees of a camera, and how its images are encoded
+/// (Diffusion Policy's `DiffusionRgbEncoder`, ACT's backbone). Images are
+/// trained from scratch: ImageNet weights cannot be downloaded here, which is
+/// what Diffusion Policy does and where ACT (a pretrained, frozen-BatchNorm
+/// ResNet-18) differs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VisionConfig {
+    /// The camera's name in the dataset and the scene (ALOHA insertion: `top`, as in the paper).
+    pub camera: String,
+    /// Frames are resized to (height, width) first.
+    pub image_size: [usize; 2],
+    /// Training crops a random (height, width) window of that, acting the
+    /// centre one (Diffusion Policy's augmentation: 84 of 96, about 0.9).
+    pub crop_size: [usize; 2],
+    /// The convolutional trunk.
+    pub backbone: Backbone,
+    /// GroupNorm groups in the trunk.
+    pub groups: i64,
+    /// Diffusion Policy: spatial-softmax keypoints, each an expected (x, y)
+    /// on the feature map (32 in Diffusion Policy); the image feature is a
+    /// linear map of the 2·keypoints coordinates, of the same width.
+    pub keypoints: i64,
+}
+
+impl VisionConfig {
+    /// Checks that the sizes fit together.
+    pub fn validate(&self) -> Result<(), String> {
+        let [h, w] = self.image_size;
+        let [ch, cw] = self.crop_size;
+        if h == 0 || w == 0 || ch == 0 || cw == 0 || ch > h || cw > w {
+            return Err(format!(
+                "vision: crop_size {:?} must be non-empty and fit in image_size {:?}",
+                self.crop_size, self.image_size
+            ));
+        }
+        if self.groups < 1 || self.keypoints < 1 {
+            return Err("vision: groups and keypoints must be at least 1".into());
+        }
+        let widths: Vec<i64> = match &self.backbone {
+            Backbone::SmallCnn { channels } => channels.clone(),
+            Backbone::Resnet18 => vec![64, 128, 256, 512],
+        };
+        if widths.is_empty() || widths.iter().any(|c| *c < 1 || c % self.groups != 0) {
+            return Err(format!(
+                "vision: backbone widths {widths:?} must be positive multiples of groups {}",
+                self.groups
+            ));
+        }
+        Ok(())
+    }
+
+    /// The `cpu-vision` encoder: 48×64 frames of `camera` (a tenth of ALOHA's
+    /// 480×640), cropped to 44×58, three convolutions of 16, 32, 64 channels.
+    pub fn cpu(camera: &str) -> VisionConfig {
+        VisionConfig {
+            camera: camera.to_string(),
+            image_size: [48, 64],
+            crop_size: [44, 58],
+            backbone: Backbone::SmallCnn {
+                channels: vec![16, 32, 64],
+            },
+            groups: 8,
+            keypoints: 32,
+        }
+    }
+
+    /// The paper scale: ResNet-18 on 240×320 frames (half ACT's 480×640)
+    /// cropped to 216×288.
+    pub fn paper(camera: &str) -> VisionConfig {
+        VisionConfig {
+            camera: camera.to_string(),
+            image_size: [240, 320],
+            crop_size: [216, 288],
+            backbone: Backbone::Resnet18,
+            groups: 16,
+            keypoints: 32,
+        }
+    }
+}
+
 /// Diffusion Policy (Chi et al.), low-dim: its horizons, schedule, denoiser and optimiser.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DiffusionConfig {
@@ -133,6 +229,9 @@ pub struct DiffusionConfig {
     /// Policy samples. Only acting reads it.
     #[serde(default = "one")]
     pub coherent_samples: usize,
+    /// A camera it sees besides the observation features (none: low-dim).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vision: Option<VisionConfig>,
 }
 
 fn one() -> usize {
@@ -167,6 +266,7 @@ impl DiffusionConfig {
             ema_power: 0.75,
             ema_max: 0.9999,
             coherent_samples: 1,
+            vision: None,
         }
     }
 
@@ -186,6 +286,29 @@ impl DiffusionConfig {
                 timestep_embedding: 64,
             },
             ..DiffusionConfig::cpu()
+        }
+    }
+
+    /// `resmlp` seeing the `top` camera through [`VisionConfig::cpu`], with
+    /// batches of 64 (a quarter of the low-dim batch: the encoder's
+    /// convolutions dominate a step on two cores).
+    pub fn cpu_vision() -> Self {
+        let mut c = DiffusionConfig::resmlp();
+        c.vision = Some(VisionConfig::cpu("top"));
+        c.optim.batch = 64;
+        c
+    }
+
+    /// The U-Net seeing the `top` camera through a ResNet-18 (Diffusion
+    /// Policy's image setting; for GPUs).
+    pub fn paper_vision() -> Self {
+        DiffusionConfig {
+            vision: Some(VisionConfig::paper("top")),
+            optim: OptimConfig {
+                batch: 64,
+                ..DiffusionConfig::paper().optim
+            },
+            ..DiffusionConfig::paper()
         }
     }
 
@@ -247,6 +370,10 @@ pub struct ActConfig {
     pub sample_latent: bool,
     /// The optimiser.
     pub optim: OptimConfig,
+    /// A camera it sees besides the observation features: its feature map's
+    /// cells become encoder tokens, as ACT's backbone features do (none: low-dim).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vision: Option<VisionConfig>,
 }
 
 impl ActConfig {
@@ -276,6 +403,24 @@ impl ActConfig {
                 cosine: false,
                 batch: 8,
             },
+            vision: None,
+        }
+    }
+
+    /// LeRobot's ACT seeing the `top` camera through a ResNet-18 (trained
+    /// from scratch with GroupNorm, where ACT loads ImageNet weights).
+    pub fn paper_vision() -> Self {
+        ActConfig {
+            vision: Some(VisionConfig::paper("top")),
+            ..ActConfig::paper()
+        }
+    }
+
+    /// ACT `cpu` seeing the `top` camera through [`VisionConfig::cpu`].
+    pub fn cpu_vision() -> Self {
+        ActConfig {
+            vision: Some(VisionConfig::cpu("top")),
+            ..ActConfig::cpu()
         }
     }
 
@@ -308,6 +453,7 @@ impl ActConfig {
                 cosine: true,
                 batch: 64,
             },
+            vision: None,
         }
     }
 }
@@ -332,13 +478,24 @@ impl PolicyConfig {
             ("diffusion", "cpu") => Ok(PolicyConfig::Diffusion(DiffusionConfig::cpu())),
             ("diffusion", "resmlp") => Ok(PolicyConfig::Diffusion(DiffusionConfig::resmlp())),
             ("diffusion", "paper") => Ok(PolicyConfig::Diffusion(DiffusionConfig::paper())),
+            ("diffusion", "cpu-vision") => {
+                Ok(PolicyConfig::Diffusion(DiffusionConfig::cpu_vision()))
+            }
+            ("diffusion", "paper-vision") => {
+                Ok(PolicyConfig::Diffusion(DiffusionConfig::paper_vision()))
+            }
             ("act", "cpu") => Ok(PolicyConfig::Act(ActConfig::cpu())),
             ("act", "paper") => Ok(PolicyConfig::Act(ActConfig::paper())),
+            ("act", "cpu-vision") => Ok(PolicyConfig::Act(ActConfig::cpu_vision())),
+            ("act", "paper-vision") => Ok(PolicyConfig::Act(ActConfig::paper_vision())),
             ("diffusion", p) => bad(
                 "--preset",
-                format!("unknown preset {p:?} (cpu, resmlp, paper)"),
+                format!("unknown preset {p:?} (cpu, resmlp, paper, cpu-vision, paper-vision)"),
             ),
-            ("act", p) => bad("--preset", format!("unknown preset {p:?} (cpu, paper)")),
+            ("act", p) => bad(
+                "--preset",
+                format!("unknown preset {p:?} (cpu, paper, cpu-vision, paper-vision)"),
+            ),
             (p, _) => bad("--policy", format!("unknown policy {p:?} (diffusion, act)")),
         }
     }
@@ -372,6 +529,14 @@ impl PolicyConfig {
         match self {
             PolicyConfig::Diffusion(c) => c.coherent_samples.max(1),
             PolicyConfig::Act(_) => 1,
+        }
+    }
+
+    /// The camera the policy sees, if it sees one.
+    pub fn vision(&self) -> Option<&VisionConfig> {
+        match self {
+            PolicyConfig::Diffusion(c) => c.vision.as_ref(),
+            PolicyConfig::Act(c) => c.vision.as_ref(),
         }
     }
 
@@ -418,6 +583,10 @@ mod tests {
             ("diffusion", "paper"),
             ("act", "cpu"),
             ("act", "paper"),
+            ("diffusion", "cpu-vision"),
+            ("diffusion", "paper-vision"),
+            ("act", "cpu-vision"),
+            ("act", "paper-vision"),
         ] {
             let c = PolicyConfig::preset(p, s).unwrap();
             let text = serde_json::to_string(&c).unwrap();
@@ -427,6 +596,28 @@ mod tests {
         assert!(PolicyConfig::preset("bc", "cpu").is_err());
         assert!(PolicyConfig::preset("act", "huge").is_err());
         assert!(PolicyConfig::preset("act", "resmlp").is_err());
+    }
+
+    #[test]
+    fn low_dim_configs_serialise_as_before_vision_existed() {
+        // Recorded run.json files compare configs as JSON: a low-dim config
+        // must not grow a `vision` field.
+        let c = PolicyConfig::preset("diffusion", "resmlp").unwrap();
+        assert!(!serde_json::to_string(&c).unwrap().contains("vision"));
+        let v = PolicyConfig::preset("diffusion", "cpu-vision").unwrap();
+        let vision = v.vision().unwrap();
+        assert_eq!(vision.camera, "top");
+        assert!(vision.validate().is_ok());
+        let bad = VisionConfig {
+            crop_size: [50, 10],
+            ..vision.clone()
+        };
+        assert!(bad.validate().unwrap_err().contains("crop_size"));
+        let bad = VisionConfig {
+            groups: 5,
+            ..vision.clone()
+        };
+        assert!(bad.validate().unwrap_err().contains("groups"));
     }
 
     #[test]

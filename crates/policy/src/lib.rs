@@ -45,9 +45,11 @@ pub mod rng;
 pub mod schedule;
 pub mod train;
 pub mod unet;
+pub mod vision;
 
-pub use actor::{Actor, BatchActor};
+pub use actor::{Actor, BatchActor, Frame};
 pub use config::{
-    ActConfig, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, Prediction, UnetConfig,
+    ActConfig, Backbone, Denoiser, DiffusionConfig, OptimConfig, PolicyConfig, Prediction,
+    UnetConfig, VisionConfig,
 };
 pub use model::{parse_device, CheckpointMeta, Loaded};

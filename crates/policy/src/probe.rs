@@ -85,7 +85,7 @@ impl Probe {
         draws: usize,
     ) -> Result<Vec<Vec<f32>>, DataError> {
         let meta = &self.policy.meta;
-        let w = windows(ds, meta, None)?;
+        let w = windows(ds, meta, None, None)?;
         let mut slot = vec![usize::MAX; ds.episodes.len()];
         for (i, &e) in episodes.iter().enumerate() {
             if let Some(s) = slot.get_mut(e) {
@@ -104,7 +104,7 @@ impl Probe {
         tch::no_grad(|| {
             for _ in 0..draws {
                 for chunk in picks.chunks(1024) {
-                    let (b, _) = batch(&w, chunk, meta, self.policy.device);
+                    let (b, _) = batch(&w, chunk, meta, self.policy.device, None);
                     let l = Vec::<f32>::try_from(
                         self.policy
                             .model
@@ -141,7 +141,7 @@ impl Probe {
         draws: usize,
     ) -> Result<Vec<Vec<f32>>, DataError> {
         let meta = &self.policy.meta;
-        let w = windows(ds, meta, None)?;
+        let w = windows(ds, meta, None, None)?;
         // The windows are listed episode by episode, frame by frame.
         let mut first = vec![usize::MAX; ds.episodes.len()];
         let mut count = vec![0usize; ds.episodes.len()];
@@ -167,7 +167,7 @@ impl Probe {
             let picks: Vec<usize> = (0..draws.max(1))
                 .flat_map(|_| (0..take).map(move |i| start + i * n / take))
                 .collect();
-            let (b, _) = batch(&w, &picks, meta, device);
+            let (b, _) = batch(&w, &picks, meta, device, None);
             let mut rng = seeded(self.seed ^ (e as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
             for v in &vars {
                 let mut g = v.grad();

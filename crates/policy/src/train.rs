@@ -14,16 +14,17 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use demo_score_data::{atomic, DataError, Dataset, Location};
+use demo_score_data::{atomic, DataError, Dataset, FrameSource, Location};
 use serde::{Deserialize, Serialize};
 use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use crate::adamw::{AdamW, AdamWConfig};
-use crate::config::PolicyConfig;
+use crate::config::{PolicyConfig, VisionConfig};
 use crate::model::{Batch, CheckpointMeta, Model, Shapes};
 use crate::normalize::MinMax;
 use crate::rng::Rng;
+use crate::vision::ImageNorm;
 
 /// What to train: config, budget, checkpoints, features, seed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -75,6 +76,9 @@ pub struct TrainProgress {
 /// actions past the end).
 pub(crate) struct Windows {
     obs: Vec<Vec<f32>>,
+    /// Per episode, the camera's frames at the config's `image_size` (HWC
+    /// bytes, one per frame; empty for a low-dim policy).
+    images: Vec<Vec<u8>>,
     act: Vec<Vec<f32>>,
     flag: Vec<f32>,
     pub(crate) index: Vec<(usize, usize)>,
@@ -88,12 +92,77 @@ fn bad(ds: &Dataset, field: &str, msg: impl Into<String>) -> DataError {
     )
 }
 
+/// The camera's frames of every episode, at the config's `image_size`.
+fn camera_frames(
+    ds: &Dataset,
+    vision: &VisionConfig,
+    frames: Option<&mut dyn FrameSource>,
+) -> Result<Vec<Vec<u8>>, DataError> {
+    let at = || Location::file(ds.source.clone().unwrap_or_default());
+    let Some(frames) = frames else {
+        return Err(DataError::bad(
+            at().field(format!("observation.images.{}", vision.camera)),
+            format!(
+                "the policy sees camera {:?}: it needs that camera's frames (a dataset that stores them, or a task that renders them, e.g. --task aloha-insertion)",
+                vision.camera
+            ),
+        ));
+    };
+    let cameras = frames.cameras();
+    let Some(c) = cameras.iter().position(|n| n == &vision.camera) else {
+        return Err(DataError::bad(
+            at().field(format!("observation.images.{}", vision.camera)),
+            format!(
+                "the policy sees camera {:?}; the frames have {cameras:?}",
+                vision.camera
+            ),
+        ));
+    };
+    let (sh, sw) = frames.frame_shape();
+    let [h, w] = vision.image_size;
+    let mut out = vec![Vec::new(); cameras.len()];
+    let mut all = Vec::with_capacity(ds.episodes.len());
+    for ep in &ds.episodes {
+        frames.render(ep, &mut out).map_err(|e| {
+            DataError::bad(
+                at().episode(ep.source_index)
+                    .field(format!("observation.images.{}", vision.camera)),
+                e,
+            )
+        })?;
+        let size = sh * sw * 3;
+        if out[c].len() != ep.len * size {
+            return Err(DataError::bad(
+                at().episode(ep.source_index)
+                    .field(format!("observation.images.{}", vision.camera)),
+                format!(
+                    "{} bytes of frames for {} frames of {sh}×{sw}",
+                    out[c].len(),
+                    ep.len
+                ),
+            ));
+        }
+        let mut resized = Vec::with_capacity(ep.len * h * w * 3);
+        for f in out[c].chunks_exact(size) {
+            resized.extend(crate::vision::resize(f, (sh, sw), (h, w)));
+        }
+        all.push(resized);
+    }
+    Ok(all)
+}
+
 pub(crate) fn windows(
     ds: &Dataset,
     meta: &CheckpointMeta,
     frame_weights: Option<&[Vec<f32>]>,
+    frames: Option<&mut dyn FrameSource>,
 ) -> Result<Windows, DataError> {
+    let images = match meta.config.vision() {
+        Some(v) => camera_frames(ds, v, frames)?,
+        None => Vec::new(),
+    };
     let mut w = Windows {
+        images,
         obs: Vec::new(),
         act: Vec::new(),
         flag: Vec::new(),
@@ -136,12 +205,17 @@ pub(crate) fn windows(
     Ok(w)
 }
 
+/// The batch of windows `picks`; `augment` draws each sample's random crop
+/// (training), else frames are centre-cropped.
 pub(crate) fn batch(
     w: &Windows,
     picks: &[usize],
     meta: &CheckpointMeta,
     device: Device,
+    mut augment: Option<&mut Rng>,
 ) -> (Batch, Tensor) {
+    let vision = meta.config.vision();
+    let mut crops = Vec::new();
     let (od, ad) = (meta.shapes.obs_dims, meta.shapes.action_dims);
     let to = meta.config.obs_horizon();
     let h = meta.config.pred_horizon();
@@ -152,11 +226,24 @@ pub(crate) fn batch(
     for &p in picks {
         let (e, t) = w.index[p];
         let len = w.obs[e].len() / od;
+        let origin = vision.map(|v| crate::vision::crop_origin(v, augment.as_deref_mut()));
         for k in 0..to {
             let f = (t + k + 1).saturating_sub(to).min(len - 1);
             obs.extend_from_slice(&w.obs[e][f * od..(f + 1) * od]);
             if meta.success_flag {
                 obs.push(w.flag[e]);
+            }
+            if let (Some(v), Some(origin)) = (vision, origin) {
+                let [h, wd] = v.image_size;
+                let size = h * wd * 3;
+                let frame = &w.images[e][f * size..(f + 1) * size];
+                crate::vision::crop_into(
+                    frame,
+                    wd,
+                    origin,
+                    (v.crop_size[0], v.crop_size[1]),
+                    &mut crops,
+                );
             }
         }
         for k in 0..h {
@@ -168,11 +255,22 @@ pub(crate) fn batch(
         wts.push(w.weights[p]);
     }
     let b = picks.len() as i64;
+    let images = match (vision, &meta.image_norm) {
+        (Some(v), Some(norm)) => Some(crate::vision::to_input(
+            &crops,
+            picks.len() * to,
+            v,
+            norm,
+            device,
+        )),
+        _ => None,
+    };
     (
         Batch {
             obs: Tensor::from_slice(&obs).view([b, -1]).to_device(device),
             actions: Tensor::from_slice(&act).view([b, -1]).to_device(device),
             is_pad: Tensor::from_slice(&pad).view([b, -1]).to_device(device),
+            images,
         },
         Tensor::from_slice(&wts).to_device(device),
     )
@@ -241,6 +339,7 @@ fn fit_meta(ds: &Dataset, req: &TrainRequest) -> Result<CheckpointMeta, DataErro
         action_norm: MinMax::fit(&all(std::slice::from_ref(&req.action_key))?, action_dims),
         success_flag: req.success_flag,
         step: 0,
+        image_norm: None,
     })
 }
 
@@ -308,6 +407,18 @@ impl Trainer {
         frame_weights: Option<&[Vec<f32>]>,
         device: Device,
     ) -> Result<Trainer, DataError> {
+        Trainer::new_seeing(ds, req, frame_weights, None, device)
+    }
+
+    /// [`Trainer::new`] for a policy that sees a camera: `frames` gives each
+    /// episode's images (read once, resized, held in memory).
+    pub fn new_seeing(
+        ds: &Dataset,
+        req: &TrainRequest,
+        frame_weights: Option<&[Vec<f32>]>,
+        frames: Option<&mut dyn FrameSource>,
+        device: Device,
+    ) -> Result<Trainer, DataError> {
         let mut meta = fit_meta(ds, req)?;
         let init_dir = match &req.init_from {
             Some(dir) => {
@@ -327,11 +438,15 @@ impl Trainer {
                 }
                 meta.obs_norm = base.obs_norm;
                 meta.action_norm = base.action_norm;
+                meta.image_norm = base.image_norm;
                 Some(dir.clone())
             }
             None => None,
         };
-        let windows = windows(ds, &meta, frame_weights)?;
+        let windows = windows(ds, &meta, frame_weights, frames)?;
+        if meta.config.vision().is_some() && meta.image_norm.is_none() {
+            meta.image_norm = Some(ImageNorm::fit(windows.images.iter().map(|v| v.as_slice())));
+        }
         let net_err =
             |e: String| DataError::bad(Location::file("the policy config").field("config"), e);
         let init = TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner());
@@ -467,12 +582,18 @@ impl Trainer {
         let optim = self.req.config.optim();
         let n = self.windows.index.len();
         let picks: Vec<usize> = (0..optim.batch).map(|_| self.rng.below(n)).collect();
-        let (b, wts) = batch(&self.windows, &picks, &self.meta, self.device);
+        let (b, wts) = batch(
+            &self.windows,
+            &picks,
+            &self.meta,
+            self.device,
+            Some(&mut self.rng),
+        );
         lap(|p| &mut p.batch, &mut phases);
         // ACT's dropout draws from LibTorch's global generator: seed it from
         // (seed, step), so a resumed run drops what this one would have, and
         // hold it through the forward pass.
-        let dropout_seeded = matches!(self.model, Model::Act(_)).then(|| {
+        let dropout_seeded = self.model.is_act().then(|| {
             let global = TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner());
             let mut mix = crate::rng::seeded(self.req.seed ^ (self.step as u64).rotate_left(32));
             tch::manual_seed((mix.next_u64() >> 1) as i64);
@@ -577,6 +698,19 @@ pub fn train(
     device: Device,
     progress: &mut dyn FnMut(TrainProgress),
 ) -> Result<Vec<usize>, DataError> {
+    train_seeing(ds, req, run, frame_weights, None, device, progress)
+}
+
+/// [`train`] for a policy that may see a camera, whose frames `frames` gives.
+pub fn train_seeing(
+    ds: &Dataset,
+    req: &TrainRequest,
+    run: &Path,
+    frame_weights: Option<&[Vec<f32>]>,
+    frames: Option<&mut dyn FrameSource>,
+    device: Device,
+    progress: &mut dyn FnMut(TrainProgress),
+) -> Result<Vec<usize>, DataError> {
     std::fs::create_dir_all(run)
         .map_err(|e| DataError::io(format!("creating {}", run.display()), e))?;
     // Half-written checkpoints of a killed run: it resumes from the last whole one.
@@ -595,7 +729,7 @@ pub fn train(
                 .map_err(|e| DataError::io(format!("writing {}", run_json.display()), e))
         })?;
     }
-    let mut trainer = Trainer::new(ds, req, frame_weights, device)?;
+    let mut trainer = Trainer::new_seeing(ds, req, frame_weights, frames, device)?;
     if let Some(&last) = saved_checkpoints(run).last() {
         trainer.resume(&checkpoint_dir(run, last), last)?;
     }
@@ -672,7 +806,7 @@ pub fn episode_losses(
     .map_err(|e| DataError::bad(Location::file(&cfg_path), e))?;
     vs.load(dir.join("model.safetensors"))
         .map_err(|e| DataError::runtime(format!("loading {}", dir.display()), e))?;
-    let w = windows(ds, &meta, None)?;
+    let w = windows(ds, &meta, None, None)?;
     let mut rng = crate::rng::seeded(seed);
     let mut sums = vec![0f64; ds.episodes.len()];
     let mut counts = vec![0usize; ds.episodes.len()];
@@ -680,7 +814,7 @@ pub fn episode_losses(
     tch::no_grad(|| {
         for _ in 0..draws.max(1) {
             for picks in all.chunks(1024) {
-                let (b, _) = batch(&w, picks, &meta, device);
+                let (b, _) = batch(&w, picks, &meta, device, None);
                 let l = Vec::<f32>::try_from(
                     model
                         .per_sample_loss(&b, &mut rng, false)
