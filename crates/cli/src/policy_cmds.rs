@@ -4,9 +4,9 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use demo_score_data::{self as data, Format, ReadOptions};
-use demo_score_experiment::rollout::{rollouts, wilson90};
+use demo_score_experiment::rollout::{rollouts, training_frames, wilson90};
 use demo_score_policy::train::{
-    checkpoint_path, episode_losses, even_checkpoints, train, TrainRequest,
+    checkpoint_path, episode_losses, even_checkpoints, train_seeing, TrainRequest,
 };
 use demo_score_policy::{parse_device, PolicyConfig};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -22,7 +22,7 @@ pub struct TrainArgs {
     /// Policy class: diffusion | act.
     #[arg(long, default_value = "diffusion")]
     pub policy: String,
-    /// cpu (MLP denoiser / small ACT) | resmlp (diffusion: residual-MLP x0 denoiser, for harder CPU tasks such as ALOHA) | paper (U-Net [256, 512, 1024] / LeRobot's ACT; for GPUs).
+    /// cpu (MLP denoiser / small ACT) | resmlp (diffusion: residual-MLP x0 denoiser, for harder CPU tasks such as ALOHA) | paper (U-Net [256, 512, 1024] / LeRobot's ACT; for GPUs) | cpu-vision (resmlp / ACT cpu seeing the `top` camera through a small CNN, 48×64) | paper-vision (seeing it through a ResNet-18, 240×320; for GPUs). A vision policy trains on the camera frames the dataset stores, or renders ALOHA insertion's from the observations.
     #[arg(long, default_value = "cpu")]
     pub preset: String,
     /// A policy config as JSON, replacing --policy/--preset: the `config`
@@ -93,6 +93,35 @@ fn default_keys(
     (obs, action)
 }
 
+/// The frames a policy that sees `camera` trains on: the ones the dataset
+/// stores, else rendered from its observations in ALOHA insertion's scene
+/// (at the policy's image size, shadows off, as its rollouts render them).
+fn camera_frames(
+    data: &Path,
+    config: &PolicyConfig,
+    camera: &str,
+) -> Result<Box<dyn data::FrameSource>, CliError> {
+    match data::stored_frames::StoredFrames::open(data, &[camera.to_string()]) {
+        Ok(stored) => {
+            eprintln!("camera {camera}: the frames {} stores", data.display());
+            Ok(Box::new(stored))
+        }
+        Err(stored) => match training_frames(config, demo_score_sim::aloha::NAME) {
+            Ok(Some(rendered)) => {
+                eprintln!(
+                    "camera {camera}: {} stores none ({stored}); rendering ALOHA insertion's scene from each frame's observation",
+                    data.display()
+                );
+                Ok(Box::new(rendered))
+            }
+            Ok(None) => Err(CliError::bad_input(format!("{stored}"))),
+            Err(render) => Err(CliError::bad_input(format!(
+                "{stored}; and the frames cannot be rendered: {render}"
+            ))),
+        },
+    }
+}
+
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     let mut inputs = vec![("--data", a.data.as_path())];
     inputs.extend(
@@ -133,6 +162,10 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         None => a.preset.clone(),
     };
     let (obs_keys, action_key) = default_keys(&ds, &a.obs, &a.action);
+    let mut frames = match config.vision() {
+        Some(v) => Some(camera_frames(&a.data, &config, &v.camera)?),
+        None => None,
+    };
     let req = TrainRequest {
         config,
         steps: a.steps,
@@ -150,11 +183,21 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
             .progress_chars("=> "),
     );
     let mut curve: Vec<(usize, f64, f64)> = Vec::new();
-    let saved = train(&ds, &req, &a.out, None, device, &mut |p| {
-        bar.set_position(p.step as u64);
-        bar.set_message(format!("loss {:.4}  {:.0} steps/s", p.loss, p.steps_per_s));
-        curve.push((p.step, p.loss, p.steps_per_s));
-    })?;
+    let saved = train_seeing(
+        &ds,
+        &req,
+        &a.out,
+        None,
+        frames
+            .as_mut()
+            .map(|f| f.as_mut() as &mut dyn data::FrameSource),
+        device,
+        &mut |p| {
+            bar.set_position(p.step as u64);
+            bar.set_message(format!("loss {:.4}  {:.0} steps/s", p.loss, p.steps_per_s));
+            curve.push((p.step, p.loss, p.steps_per_s));
+        },
+    )?;
     bar.finish_and_clear();
     if let Some(path) = &a.loss_log {
         let mut text = String::from("step,loss,steps_per_s\n");

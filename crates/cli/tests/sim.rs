@@ -524,3 +524,122 @@ fn cameras_stored_converts_a_camera_dataset_between_formats() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("wrist_image"));
 }
+
+/// A tiny Diffusion Policy that sees the `top` camera (24×32 frames).
+fn vision_config() -> serde_json::Value {
+    serde_json::json!({
+        "policy": "diffusion", "obs_horizon": 2, "pred_horizon": 8, "action_horizon": 4,
+        "train_timesteps": 50, "inference_steps": 3, "prediction": "sample",
+        "denoiser": {"kind": "res_mlp", "width": 32, "blocks": 1, "expansion": 2, "timestep_embedding": 16},
+        "optim": {"lr": 1e-3, "weight_decay": 1e-6, "beta1": 0.95, "beta2": 0.999,
+                  "warmup_steps": 5, "cosine": true, "batch": 8},
+        "ema_power": 0.75, "ema_max": 0.9999,
+        "vision": {"camera": "top", "image_size": [24, 32], "crop_size": [22, 30],
+                   "backbone": {"kind": "small_cnn", "channels": [8, 8]}, "groups": 4, "keypoints": 4}
+    })
+}
+
+/// `train` and `eval` of a policy that sees the camera: it trains on the
+/// frames a dataset stores or, storing none, on ALOHA insertion's scene
+/// rendered from each frame's observation; evaluation renders what it sees
+/// each step; a task with no scene is refused by name.
+#[test]
+fn a_policy_that_sees_the_camera_trains_and_evaluates_on_aloha() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    std::fs::write(p("vision.json"), vision_config().to_string()).unwrap();
+    let o = demo_score(&[
+        "collect",
+        "--task",
+        "aloha-insertion",
+        "--strategy",
+        "peg-center=2",
+        "--out",
+        &p("demos"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let train = |data: &str, out: &str| {
+        demo_score(&[
+            "train",
+            "--data",
+            data,
+            "--policy-config",
+            &p("vision.json"),
+            "--steps",
+            "6",
+            "--checkpoints",
+            "1",
+            "--threads",
+            "1",
+            "--out",
+            out,
+        ])
+    };
+    let o = train(&p("demos"), &p("run"));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    if egl_missing(&stderr) {
+        return;
+    }
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("rendering ALOHA insertion's scene"),
+        "{stderr}"
+    );
+    let saved: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("run/checkpoints/step_0000006/config.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(saved["config"]["vision"]["camera"], "top");
+    assert!(saved["image_norm"]["std"][0].as_f64().unwrap() > 0.0);
+    let o = demo_score(&[
+        "eval",
+        "--run",
+        &p("run"),
+        "--task",
+        "aloha-insertion",
+        "--episodes",
+        "2",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["result"]["episodes"], 2, "{report}");
+    let o = demo_score(&[
+        "eval",
+        "--run",
+        &p("run"),
+        "--task",
+        "gap-reach",
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    // A dataset that stores the camera trains on its own frames.
+    let o = demo_score(&[
+        "collect",
+        "--task",
+        "aloha-insertion",
+        "--strategy",
+        "peg-center=1",
+        "--format",
+        "aloha",
+        "--cameras",
+        "top",
+        "--image-size",
+        "48x64",
+        "--out",
+        &p("camera-demos"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = train(&p("camera-demos"), &p("run-stored"));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("stores"), "{stderr}");
+}

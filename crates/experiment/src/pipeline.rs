@@ -15,7 +15,7 @@ use demo_score_curate::output::{write_outputs, OutputOptions};
 use demo_score_curate::{RolloutSet, ScoresFile};
 use demo_score_data::{self as data, atomic, Dataset, Format, ReadOptions};
 use demo_score_policy::train::{
-    checkpoint_path, episode_losses, saved_checkpoints, train, TrainRequest,
+    checkpoint_path, episode_losses, saved_checkpoints, train_seeing, TrainRequest,
 };
 use demo_score_sim::collect;
 use serde::{Deserialize, Serialize};
@@ -684,13 +684,20 @@ impl Ctx<'_> {
                 String::new()
             }
         ));
+        // A policy that sees a camera trains on the task's own rendering of
+        // each frame's observation, as its rollouts render them.
+        let mut frames =
+            crate::rollout::training_frames(&req.config, &self.cfg().task).map_err(Error::bad)?;
         let t = Instant::now();
         let log = self.log;
-        train(
+        train_seeing(
             ds,
             req,
             run,
             weights,
+            frames
+                .as_mut()
+                .map(|f| f as &mut dyn demo_score_data::FrameSource),
             tch::Device::cuda_if_available(),
             &mut |p| {
                 if p.step % 500 == 0 || p.step == p.steps {

@@ -7,7 +7,8 @@ use demo_score_data::Dataset;
 use demo_score_sim::runner::{self, EpisodePlan, Played};
 use serde::{Deserialize, Serialize};
 
-use demo_score_policy::{Actor, BatchActor, Loaded};
+use demo_score_policy::{Actor, BatchActor, Frame, Loaded};
+use demo_score_sim::camera::{CameraSpec, ObservationCamera};
 
 /// A policy checkpoint as a simulator policy: feeds it the env's observation
 /// features named by the checkpoint's `obs_keys`, in that order.
@@ -16,14 +17,125 @@ pub struct SimActor {
     pub actor: Actor,
     /// Index into the env's observation features, per policy input key.
     pub features: Vec<usize>,
+    /// What the policy sees, rendered from each observation (a policy that sees a camera).
+    pub camera: Option<ThreadCamera>,
+}
+
+/// An [`ObservationCamera`] made on the thread that first renders with it:
+/// its EGL context belongs to that thread, and a `Policy` must be `Send`.
+/// Used from another thread it makes a new one there (leaking the old one
+/// rather than destroying a context from a thread that does not own it).
+pub struct ThreadCamera {
+    meta: demo_score_policy::CheckpointMeta,
+    task: String,
+    made: Option<(std::thread::ThreadId, ObservationCamera)>,
+}
+
+// SAFETY: the renderer inside is only touched on the thread that made it
+// (`ThreadCamera::camera` checks the thread first); elsewhere the value is
+// only moved, never used.
+unsafe impl Send for ThreadCamera {}
+
+impl ThreadCamera {
+    /// What `meta`'s policy sees on `task`, made when first used.
+    pub fn new(meta: &demo_score_policy::CheckpointMeta, task: &str) -> ThreadCamera {
+        ThreadCamera {
+            meta: meta.clone(),
+            task: task.to_string(),
+            made: None,
+        }
+    }
+
+    fn camera(&mut self) -> Option<&mut ObservationCamera> {
+        let here = std::thread::current().id();
+        if self.made.as_ref().is_some_and(|(t, _)| *t != here) {
+            std::mem::forget(self.made.take());
+        }
+        if self.made.is_none() {
+            let camera = policy_camera(&self.meta, &self.task).ok().flatten()?;
+            self.made = Some((here, camera));
+        }
+        self.made.as_mut().map(|(_, c)| c)
+    }
+}
+
+impl Drop for ThreadCamera {
+    fn drop(&mut self) {
+        if self
+            .made
+            .as_ref()
+            .is_some_and(|(t, _)| *t != std::thread::current().id())
+        {
+            std::mem::forget(self.made.take());
+        }
+    }
 }
 
 impl SimActor {
-    /// Match the checkpoint's observation keys to the task's features.
+    /// Match the checkpoint's observation keys to the task's features (and,
+    /// for a policy that sees a camera, render it from the task's scene).
     pub fn new(actor: Actor, spec: &demo_score_sim::EnvSpec) -> Result<SimActor, String> {
         let features = feature_indices(&actor.meta().obs_keys, spec)?;
-        Ok(SimActor { actor, features })
+        drop(policy_camera(actor.meta(), spec.name)?);
+        let camera = actor
+            .meta()
+            .config
+            .vision()
+            .map(|_| ThreadCamera::new(actor.meta(), spec.name));
+        Ok(SimActor {
+            actor,
+            features,
+            camera,
+        })
     }
+}
+
+/// The renderer of what a checkpoint sees on `task`, at its config's image
+/// size, shadows off (three times faster on a CPU; training frames are
+/// rendered the same way: `training_frames`), or `None` for a low-dim policy.
+pub fn policy_camera(
+    meta: &demo_score_policy::CheckpointMeta,
+    task: &str,
+) -> Result<Option<ObservationCamera>, String> {
+    let Some(v) = meta.config.vision() else {
+        return Ok(None);
+    };
+    let spec = CameraSpec {
+        names: vec![v.camera.clone()],
+        height: v.image_size[0],
+        width: v.image_size[1],
+        shadows: false,
+    };
+    ObservationCamera::new(task, &spec)
+        .map(Some)
+        .map_err(|e| e.to_string())
+}
+
+/// A task's own renderer of its demos' camera frames, as [`policy_camera`]
+/// renders rollouts (the same size, shadows off): what a policy that sees
+/// a camera trains on when the demos store no images.
+pub fn training_frames(
+    config: &demo_score_policy::PolicyConfig,
+    task: &str,
+) -> Result<Option<demo_score_sim::camera::AlohaFrames>, String> {
+    let Some(v) = config.vision() else {
+        return Ok(None);
+    };
+    if task != demo_score_sim::aloha::NAME {
+        return Err(format!(
+            "the policy sees camera {:?}, and task {task} renders no camera images (ALOHA insertion does)",
+            v.camera
+        ));
+    }
+    let spec = CameraSpec {
+        names: vec![v.camera.clone()],
+        height: v.image_size[0],
+        width: v.image_size[1],
+        shadows: false,
+    };
+    demo_score_sim::camera::AlohaFrames::new(&spec)
+        .map(Some)
+        .map_err(|e| e.to_string())
 }
 
 fn feature_indices(keys: &[String], spec: &demo_score_sim::EnvSpec) -> Result<Vec<usize>, String> {
@@ -53,7 +165,19 @@ impl demo_score_sim::Policy for SimActor {
             .iter()
             .flat_map(|&i| obs.0[i].iter().copied())
             .collect();
-        self.actor.act(&flat, action);
+        match self.camera.as_mut().and_then(|c| c.camera()) {
+            Some(camera) => {
+                let (height, width) = camera.frame_shape();
+                let pixels = camera.render(obs);
+                let frame = Frame {
+                    pixels,
+                    height,
+                    width,
+                };
+                self.actor.act_seeing(&flat, Some(frame), action);
+            }
+            None => self.actor.act(&flat, action),
+        }
     }
 }
 
@@ -64,6 +188,8 @@ pub struct BatchSimActor {
     pub actor: BatchActor,
     /// Index into the env's observation features, per policy input key.
     pub features: Vec<usize>,
+    /// What the policy sees, rendered from each slot's observation in turn.
+    pub camera: Option<ObservationCamera>,
 }
 
 impl runner::BatchPolicy for BatchSimActor {
@@ -85,7 +211,24 @@ impl runner::BatchPolicy for BatchSimActor {
                     .collect()
             })
             .collect();
-        self.actor.act(active, &flat, actions);
+        let Some(camera) = self.camera.as_mut() else {
+            self.actor.act(active, &flat, actions);
+            return;
+        };
+        let (height, width) = camera.frame_shape();
+        let rendered: Vec<Vec<u8>> = observations
+            .iter()
+            .map(|obs| camera.render(obs).to_vec())
+            .collect();
+        let frames: Vec<Frame> = rendered
+            .iter()
+            .map(|pixels| Frame {
+                pixels,
+                height,
+                width,
+            })
+            .collect();
+        self.actor.act_seeing(active, &flat, &frames, actions);
     }
 }
 
@@ -149,6 +292,8 @@ pub fn rollouts_with(
             probe.meta.shapes
         ));
     }
+    // A policy that sees a camera: fail here, once, if the task cannot render it.
+    drop(policy_camera(&probe.meta, task).map_err(|e| format!("{}: {e}", dir.display()))?);
     tch::set_num_threads(1);
     let plans: Vec<EpisodePlan> = (0..episodes)
         .map(|i| EpisodePlan {
@@ -162,6 +307,11 @@ pub fn rollouts_with(
             Box<dyn demo_score_sim::Policy>,
         ) {
             let policy = Loaded::load(dir).expect("loaded once above");
+            let camera = policy
+                .meta
+                .config
+                .vision()
+                .map(|_| ThreadCamera::new(&policy.meta, task));
             (
                 demo_score_sim::try_make_env(task).unwrap_or_else(|e| {
                     Box::new(demo_score_sim::python_env::FailedEnv::new(spec.clone(), e))
@@ -169,6 +319,7 @@ pub fn rollouts_with(
                 Box::new(SimActor {
                     actor: Actor::new(policy, p.seed),
                     features: idx.clone(),
+                    camera,
                 }),
             )
         };
@@ -187,10 +338,13 @@ pub fn rollouts_with(
         // Each worker its own copy (loaded above once already, so a failure
         // here is the checkpoint changing underfoot: every episode says so).
         let policy = Loaded::load(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        // Each worker its own renderer (an EGL context per thread).
+        let camera = policy_camera(&policy.meta, task)?;
         let salts: Vec<u64> = group.iter().map(|p| p.seed).collect();
         Ok(Box::new(BatchSimActor {
             actor: BatchActor::new(policy, &salts),
             features: idx.clone(),
+            camera,
         }))
     };
     let mut played = runner::run_batched(

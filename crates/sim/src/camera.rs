@@ -175,6 +175,67 @@ impl AlohaFrames {
     }
 }
 
+/// What one camera sees of a task's live observations, for the rollouts and
+/// evaluations of a policy that sees it: each step's frame is rendered from
+/// the observation the policy receives (for ALOHA insertion the joint state
+/// and the peg and socket poses, posed as [`AlohaFrames`] poses a recorded
+/// frame), so training on rendered demos and acting see the same images.
+pub struct ObservationCamera {
+    frames: AlohaFrames,
+    state: usize,
+    env_state: usize,
+    out: Vec<Vec<u8>>,
+}
+
+impl ObservationCamera {
+    /// `camera` of `task` at `spec`'s size (its first camera; shadows as it
+    /// says). Only ALOHA insertion has a scene to render.
+    pub fn new(task: &str, spec: &CameraSpec) -> Result<ObservationCamera, SimError> {
+        if task != aloha::NAME {
+            return Err(SimError::bad(format!(
+                "task {task} renders no camera images (ALOHA insertion does); a policy that sees a camera rolls out on it"
+            )));
+        }
+        let task_spec = aloha::spec();
+        let index = |key: &str| {
+            task_spec
+                .observation
+                .iter()
+                .position(|(k, _)| *k == key)
+                .unwrap_or(0)
+        };
+        let one = CameraSpec {
+            names: spec.names.iter().take(1).cloned().collect(),
+            ..spec.clone()
+        };
+        Ok(ObservationCamera {
+            frames: AlohaFrames::new(&one)?,
+            state: index(keys::STATE),
+            env_state: index(keys::ENVIRONMENT_STATE),
+            out: vec![Vec::new()],
+        })
+    }
+
+    /// The frame of `obs` (height × width × 3 RGB bytes, rows top to bottom).
+    pub fn render(&mut self, obs: &crate::Observation) -> &[u8] {
+        self.out[0].clear();
+        if let (Some(state), Some(env_state)) = (obs.0.get(self.state), obs.0.get(self.env_state)) {
+            if state.len() >= 14 && env_state.len() >= 14 {
+                pose(&mut self.frames.data, state, env_state);
+                self.frames
+                    .cameras
+                    .render(&mut self.frames.data, &mut self.out);
+            }
+        }
+        &self.out[0]
+    }
+
+    /// (height, width) of its frames.
+    pub fn frame_shape(&self) -> (usize, usize) {
+        self.frames.frame_shape()
+    }
+}
+
 /// Place ALOHA insertion's scene as one observation frame records it: the
 /// 14 joints (grippers normalised, the second finger mirroring the first)
 /// and the peg's and socket's poses, then run MuJoCo's kinematics.
@@ -320,6 +381,32 @@ mod tests {
         eprintln!("largest mean absolute difference over {rendered} frames: {worst:.4}");
         assert_eq!(rendered, 5);
         assert!(worst < 1.0, "mean absolute difference {worst}");
+    }
+
+    /// Rollouts see what training saw: the camera of a live observation is
+    /// the recorded frame's rendering of that observation, byte for byte.
+    #[test]
+    fn the_observation_camera_renders_what_a_recorded_frame_does() {
+        let spec = CameraSpec {
+            shadows: false,
+            ..CameraSpec::parse("top", "48x64").unwrap()
+        };
+        let Some(mut frames) = frames_or_skip(&spec) else {
+            return;
+        };
+        let mut camera = ObservationCamera::new(aloha::NAME, &spec).unwrap();
+        assert_eq!(camera.frame_shape(), (48, 64));
+        let mut env = aloha::AlohaInsertion::new().unwrap();
+        let obs = env.reset(3);
+        let live = camera.render(&obs).to_vec();
+        assert_eq!(live.len(), 48 * 64 * 3);
+        let mut recorded = vec![Vec::new()];
+        frames.render(&one_frame(&obs), &mut recorded).unwrap();
+        assert_eq!(recorded[0], live);
+        let other = env.reset(4);
+        assert_ne!(camera.render(&other), live.as_slice(), "another pose");
+        let err = ObservationCamera::new("gap-reach", &spec).err().unwrap();
+        assert!(err.to_string().contains("gap-reach"), "{err}");
     }
 
     /// `--no-shadows` renders the same scene without shadow maps: close to
