@@ -43,7 +43,7 @@ enum PerfCommand {
 
 #[derive(Args)]
 pub(crate) struct PolicyBenchArgs {
-    /// Networks to measure (diffusion-mlp-cpu, diffusion-resmlp-cpu: what the ALOHA and Square benches train, diffusion-unet-paper, act-cpu, act-paper).
+    /// Networks to measure (diffusion-mlp-cpu, diffusion-resmlp-cpu: what the ALOHA and Square benches train, diffusion-unet-paper, act-cpu, act-paper; and, when named, the camera-seeing diffusion-resmlp-cpu-vision and act-cpu-vision on random 48×64 frames).
     #[arg(
         long,
         value_delimiter = ',',

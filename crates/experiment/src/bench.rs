@@ -95,6 +95,17 @@ pub enum ScaleName {
     /// The paper's (C = 4, 100 rollouts per checkpoint, 256 evaluation
     /// episodes, the paper presets); for GPUs.
     Paper,
+    /// `cpu`'s budgets with policies that see the `top` camera (the
+    /// `cpu-vision` presets: 48×64 frames, a small CNN), as the paper's ALOHA
+    /// policy does: ALOHA insertion only.
+    #[serde(rename = "cpu-vision")]
+    #[value(name = "cpu-vision")]
+    CpuVision,
+    /// `paper`'s budgets with policies that see the `top` camera through a
+    /// ResNet-18 (the `paper-vision` presets); for GPUs.
+    #[serde(rename = "paper-vision")]
+    #[value(name = "paper-vision")]
+    PaperVision,
 }
 
 impl ScaleName {
@@ -105,6 +116,8 @@ impl ScaleName {
             ScaleName::Quick => "quick",
             ScaleName::Cpu => "cpu",
             ScaleName::Paper => "paper",
+            ScaleName::CpuVision => "cpu-vision",
+            ScaleName::PaperVision => "paper-vision",
         }
     }
 }
@@ -248,6 +261,8 @@ pub fn scale(task: &str, s: ScaleName) -> Scale {
         (ScaleName::Cpu, Kind::Aloha) => ("diffusion", "resmlp", 20_000, 4, 100, 200),
         (ScaleName::Cpu, Kind::Square) => ("diffusion", "resmlp", 20_000, 4, 50, 100),
         (ScaleName::Paper, _) => ("diffusion", "paper", 50_000, 4, 100, 256),
+        (ScaleName::CpuVision, _) => ("diffusion", "cpu-vision", 20_000, 4, 100, 200),
+        (ScaleName::PaperVision, _) => ("diffusion", "paper-vision", 50_000, 4, 100, 256),
     };
     Scale {
         policy,
@@ -330,6 +345,8 @@ pub fn runs(b: &BenchConfig) -> Result<Vec<BenchRun>> {
     let preset = match (policy == sc.policy, b.scale) {
         (true, _) => sc.preset,
         (false, ScaleName::Paper) => "paper",
+        (false, ScaleName::CpuVision) => "cpu-vision",
+        (false, ScaleName::PaperVision) => "paper-vision",
         (false, _) => "cpu",
     };
     let root = root(b);

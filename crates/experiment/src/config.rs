@@ -253,7 +253,11 @@ impl PipelineConfig {
                 .collect();
         }
         let mut keys = vec![demo_score_data::keys::STATE.to_string()];
-        if self.task == demo_score_sim::aloha::NAME {
+        // ALOHA's low-dim policies read the peg's and socket's poses; one
+        // that sees the camera reads the joints alone and finds them in the
+        // image, as the paper's policy does.
+        let sees_camera = self.policy().is_ok_and(|c| c.vision().is_some());
+        if self.task == demo_score_sim::aloha::NAME && !sees_camera {
             keys.push(demo_score_data::keys::ENVIRONMENT_STATE.into());
         }
         keys

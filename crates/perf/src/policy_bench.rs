@@ -31,15 +31,30 @@ pub const NETWORKS: [&str; 5] = [
 
 const DIMS: usize = 14;
 
+/// Networks measured when named (`--networks`): the `cpu-vision` presets,
+/// on random 48×64 frames, at their own batch size.
+pub const VISION_NETWORKS: [&str; 2] = ["diffusion-resmlp-cpu-vision", "act-cpu-vision"];
+
 /// The network's config at the benchmark's batch size.
 pub fn network(name: &str) -> Result<PolicyConfig, String> {
+    match name {
+        "diffusion-resmlp-cpu-vision" => {
+            return Ok(PolicyConfig::Diffusion(DiffusionConfig::cpu_vision()))
+        }
+        "act-cpu-vision" => return Ok(PolicyConfig::Act(ActConfig::cpu_vision())),
+        _ => {}
+    }
     let mut c = match name {
         "diffusion-mlp-cpu" => PolicyConfig::Diffusion(DiffusionConfig::cpu()),
         "diffusion-resmlp-cpu" => PolicyConfig::Diffusion(DiffusionConfig::resmlp()),
         "diffusion-unet-paper" => PolicyConfig::Diffusion(DiffusionConfig::paper()),
         "act-cpu" => PolicyConfig::Act(ActConfig::cpu()),
         "act-paper" => PolicyConfig::Act(ActConfig::paper()),
-        other => return Err(format!("unknown network {other:?} (one of {NETWORKS:?})")),
+        other => {
+            return Err(format!(
+                "unknown network {other:?} (one of {NETWORKS:?}, {VISION_NETWORKS:?})"
+            ))
+        }
     };
     c.optim_mut().batch = match c {
         PolicyConfig::Diffusion(_) => 256,
@@ -151,6 +166,29 @@ fn synthetic(frames_per_episode: usize, episodes: usize) -> Dataset {
     ds
 }
 
+/// Random 48×64 frames of a `top` camera (the vision networks' input).
+struct NoiseFrames;
+
+impl demo_score_data::FrameSource for NoiseFrames {
+    fn cameras(&self) -> Vec<String> {
+        vec!["top".into()]
+    }
+    fn frame_shape(&self) -> (usize, usize) {
+        (48, 64)
+    }
+    fn render(&mut self, ep: &Episode, out: &mut [Vec<u8>]) -> Result<(), String> {
+        let mut x = ep.source_index as u64 ^ 0x9e37_79b9_7f4a_7c15;
+        out[0].clear();
+        for _ in 0..ep.len * 48 * 64 * 3 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            out[0].push((x >> 56) as u8);
+        }
+        Ok(())
+    }
+}
+
 /// This process's peak resident memory (VmHWM), in MB.
 pub fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
@@ -183,7 +221,13 @@ pub fn measure(
         success_flag: false,
         init_from: None,
     };
-    let mut trainer = Trainer::new(&ds, &req, None, tch::Device::Cpu).map_err(|e| e.to_string())?;
+    let mut noise = NoiseFrames;
+    let frames = req
+        .config
+        .vision()
+        .map(|_| &mut noise as &mut dyn demo_score_data::FrameSource);
+    let mut trainer = Trainer::new_seeing(&ds, &req, None, frames, tch::Device::Cpu)
+        .map_err(|e| e.to_string())?;
     for _ in 0..warmup {
         trainer.step();
     }

@@ -139,6 +139,15 @@ pub struct VisionConfig {
     /// on the feature map (32 in Diffusion Policy); the image feature is a
     /// linear map of the 2·keypoints coordinates, of the same width.
     pub keypoints: i64,
+    /// ACT: the feature map is average-pooled by this factor (rounding up)
+    /// before its cells become tokens; 1 keeps every cell (ResNet-18 at
+    /// 480×640: 15×20 = 300 tokens, as ACT has).
+    #[serde(default = "one_i64")]
+    pub token_pool: i64,
+}
+
+fn one_i64() -> i64 {
+    1
 }
 
 impl VisionConfig {
@@ -152,8 +161,8 @@ impl VisionConfig {
                 self.crop_size, self.image_size
             ));
         }
-        if self.groups < 1 || self.keypoints < 1 {
-            return Err("vision: groups and keypoints must be at least 1".into());
+        if self.groups < 1 || self.keypoints < 1 || self.token_pool < 1 {
+            return Err("vision: groups, keypoints and token_pool must be at least 1".into());
         }
         let widths: Vec<i64> = match &self.backbone {
             Backbone::SmallCnn { channels } => channels.clone(),
@@ -180,6 +189,7 @@ impl VisionConfig {
             },
             groups: 8,
             keypoints: 32,
+            token_pool: 1,
         }
     }
 
@@ -193,6 +203,7 @@ impl VisionConfig {
             backbone: Backbone::Resnet18,
             groups: 16,
             keypoints: 32,
+            token_pool: 1,
         }
     }
 }
@@ -416,10 +427,15 @@ impl ActConfig {
         }
     }
 
-    /// ACT `cpu` seeing the `top` camera through [`VisionConfig::cpu`].
+    /// ACT `cpu` seeing the `top` camera through [`VisionConfig::cpu`],
+    /// its 11×15 feature map pooled to 6×8 = 48 tokens (all 165 cost five
+    /// times the step on two cores).
     pub fn cpu_vision() -> Self {
         ActConfig {
-            vision: Some(VisionConfig::cpu("top")),
+            vision: Some(VisionConfig {
+                token_pool: 2,
+                ..VisionConfig::cpu("top")
+            }),
             ..ActConfig::cpu()
         }
     }

@@ -55,7 +55,11 @@ enum ImageHead {
     Keypoints(SpatialSoftmax),
     /// ACT: each cell a token, projected to the transformer's width, with a
     /// fixed 2-D sinusoidal position (1, h·w, d).
-    Tokens { proj: nn::Conv2D, pos: Tensor },
+    Tokens {
+        proj: nn::Conv2D,
+        pos: Tensor,
+        pool: i64,
+    },
 }
 
 #[derive(Debug)]
@@ -119,6 +123,8 @@ impl Model {
                     let q = p / "model";
                     let encoder = ImageEncoder::new(&q, v);
                     let (ch, h, w) = encoder.map_shape;
+                    let pooled = |n: i64| (n + v.token_pool - 1) / v.token_pool;
+                    let (h, w) = (pooled(h), pooled(w));
                     let d = c.dim_model;
                     let proj = nn::conv2d(
                         &q / "encoder_img_feat_input_proj",
@@ -132,7 +138,11 @@ impl Model {
                         .to_device(p.device());
                     Eyes {
                         encoder,
-                        head: ImageHead::Tokens { proj, pos },
+                        head: ImageHead::Tokens {
+                            proj,
+                            pos,
+                            pool: v.token_pool,
+                        },
                     }
                 });
                 Model {
@@ -169,10 +179,14 @@ impl Model {
     /// ACT's image tokens (B, h·w, d) and their positions (1, h·w, d).
     fn image_tokens(&self, images: Option<&Tensor>) -> Option<(Tensor, Tensor)> {
         let (eyes, images) = (self.eyes.as_ref()?, images?);
-        let ImageHead::Tokens { proj, pos } = &eyes.head else {
+        let ImageHead::Tokens { proj, pos, pool } = &eyes.head else {
             return None;
         };
-        let map = proj.forward(&eyes.encoder.forward(images)); // (B, d, h, w)
+        let mut map = eyes.encoder.forward(images);
+        if *pool > 1 {
+            map = map.avg_pool2d([*pool, *pool], [*pool, *pool], [0, 0], true, false, None);
+        }
+        let map = proj.forward(&map); // (B, d, h, w)
         Some((map.flatten(2, 3).transpose(1, 2), pos.shallow_clone()))
     }
 
@@ -363,6 +377,12 @@ impl Loaded {
         let images = match (self.meta.config.vision(), &self.meta.image_norm) {
             (Some(v), Some(norm)) => {
                 let n = rows * self.meta.config.obs_horizon();
+                let want = n * v.crop_size[0] * v.crop_size[1] * 3;
+                if frames.len() != want {
+                    // A caller that gave no frames (or the wrong size) gets
+                    // black ones rather than a crash mid-rollout.
+                    frames = vec![0; want];
+                }
                 Some(to_input(&frames, n, v, norm, self.device))
             }
             _ => None,

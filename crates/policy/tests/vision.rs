@@ -60,6 +60,7 @@ fn vision() -> VisionConfig {
         },
         groups: 4,
         keypoints: 8,
+        token_pool: 1,
     }
 }
 
@@ -206,7 +207,11 @@ fn an_act_policy_that_sees_the_camera_acts_as_the_image_says() {
             lr: 1e-3,
             ..optim(32)
         },
-        vision: Some(vision()),
+        // Pooled tokens: the 9×9 feature map becomes 5×5 = 25 tokens.
+        vision: Some(VisionConfig {
+            token_pool: 2,
+            ..vision()
+        }),
         ..ActConfig::cpu()
     });
     train_seeing(
