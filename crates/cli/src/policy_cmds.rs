@@ -98,6 +98,7 @@ fn default_keys(
 /// (at the policy's image size, shadows off, as its rollouts render them).
 fn camera_frames(
     data: &Path,
+    ds: &data::Dataset,
     config: &PolicyConfig,
     camera: &str,
 ) -> Result<Box<dyn data::FrameSource>, CliError> {
@@ -106,7 +107,7 @@ fn camera_frames(
             eprintln!("camera {camera}: the frames {} stores", data.display());
             Ok(Box::new(stored))
         }
-        Err(stored) => match training_frames(config, demo_score_sim::aloha::NAME) {
+        Err(stored) => match training_frames(config, demo_score_sim::aloha::NAME, ds) {
             Ok(Some(rendered)) => {
                 eprintln!(
                     "camera {camera}: {} stores none ({stored}); rendering ALOHA insertion's scene from each frame's observation",
@@ -163,7 +164,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     };
     let (obs_keys, action_key) = default_keys(&ds, &a.obs, &a.action);
     let mut frames = match config.vision() {
-        Some(v) => Some(camera_frames(&a.data, &config, &v.camera)?),
+        Some(v) => Some(camera_frames(&a.data, &ds, &config, &v.camera)?),
         None => None,
     };
     let req = TrainRequest {

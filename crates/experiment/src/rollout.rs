@@ -111,13 +111,15 @@ pub fn policy_camera(
         .map_err(|e| e.to_string())
 }
 
-/// A task's own renderer of its demos' camera frames, as [`policy_camera`]
-/// renders rollouts (the same size, shadows off): what a policy that sees
-/// a camera trains on when the demos store no images.
+/// A task's own rendering of a training set's camera frames, as
+/// [`policy_camera`] renders rollouts (the same size, shadows off), on every
+/// core up front: what a policy that sees a camera trains on when the demos
+/// store no images. `None` for a low-dim policy.
 pub fn training_frames(
     config: &demo_score_policy::PolicyConfig,
     task: &str,
-) -> Result<Option<demo_score_sim::camera::AlohaFrames>, String> {
+    ds: &Dataset,
+) -> Result<Option<demo_score_sim::camera::PrerenderedFrames>, String> {
     let Some(v) = config.vision() else {
         return Ok(None);
     };
@@ -133,7 +135,7 @@ pub fn training_frames(
         width: v.image_size[1],
         shadows: false,
     };
-    demo_score_sim::camera::AlohaFrames::new(&spec)
+    demo_score_sim::camera::PrerenderedFrames::render(&spec, &ds.episodes)
         .map(Some)
         .map_err(|e| e.to_string())
 }

@@ -175,6 +175,88 @@ impl AlohaFrames {
     }
 }
 
+/// Every frame of a dataset's episodes, rendered up front on all cores (one
+/// [`AlohaFrames`] per worker: a frame costs about 17 ms on llvmpipe at any
+/// size, so 250 demos of 400 frames take 28 min on one core) and served as a
+/// [`FrameSource`]. Episodes are matched by their observations (the joints
+/// and the peg and socket poses, bit for bit) and length, so a training set
+/// that mixes demos and rollouts finds each one's frames.
+pub struct PrerenderedFrames {
+    spec: CameraSpec,
+    frames: std::collections::HashMap<u64, Vec<Vec<u8>>>,
+}
+
+/// An episode's key and its frames per camera.
+type KeyedFrames = (u64, Vec<Vec<u8>>);
+
+fn episode_key(ep: &Episode) -> Result<u64, String> {
+    use std::hash::{Hash, Hasher};
+    let (state, env_state) = observation_arrays(ep)?;
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    ep.len.hash(&mut h);
+    for v in state.iter().chain(env_state) {
+        v.to_bits().hash(&mut h);
+    }
+    Ok(h.finish())
+}
+
+impl PrerenderedFrames {
+    /// Render `episodes` from `spec`'s cameras, in parallel.
+    pub fn render(spec: &CameraSpec, episodes: &[Episode]) -> Result<PrerenderedFrames, SimError> {
+        use rayon::prelude::*;
+        // Fail once, on this thread, if the renderer cannot start.
+        drop(AlohaFrames::new(spec)?);
+        let workers = rayon::current_num_threads().max(1);
+        let per = episodes.len().div_ceil(workers).max(1);
+        let parts: Vec<Result<Vec<KeyedFrames>, SimError>> = episodes
+            .par_chunks(per)
+            .map(|chunk| {
+                let mut frames = AlohaFrames::new(spec)?;
+                chunk
+                    .iter()
+                    .map(|ep| {
+                        let key = episode_key(ep).map_err(SimError::bad)?;
+                        let mut out = vec![Vec::new(); spec.names.len()];
+                        frames.render(ep, &mut out).map_err(SimError::bad)?;
+                        Ok((key, out))
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut map = std::collections::HashMap::new();
+        for part in parts {
+            map.extend(part?);
+        }
+        Ok(PrerenderedFrames {
+            spec: spec.clone(),
+            frames: map,
+        })
+    }
+}
+
+impl FrameSource for PrerenderedFrames {
+    fn cameras(&self) -> Vec<String> {
+        self.spec.names.clone()
+    }
+
+    fn frame_shape(&self) -> (usize, usize) {
+        (self.spec.height, self.spec.width)
+    }
+
+    fn render(&mut self, ep: &Episode, out: &mut [Vec<u8>]) -> Result<(), String> {
+        let key = episode_key(ep)?;
+        let frames = self
+            .frames
+            .get(&key)
+            .ok_or("an episode that was not rendered up front")?;
+        for (o, f) in out.iter_mut().zip(frames) {
+            o.clear();
+            o.extend_from_slice(f);
+        }
+        Ok(())
+    }
+}
+
 /// What one camera sees of a task's live observations, for the rollouts and
 /// evaluations of a policy that sees it: each step's frame is rendered from
 /// the observation the policy receives (for ALOHA insertion the joint state
@@ -407,6 +489,30 @@ mod tests {
         assert_ne!(camera.render(&other), live.as_slice(), "another pose");
         let err = ObservationCamera::new("gap-reach", &spec).err().unwrap();
         assert!(err.to_string().contains("gap-reach"), "{err}");
+    }
+
+    /// Rendered up front in parallel, each episode's frames are the ones
+    /// the one-thread renderer gives, found by the episode's observations.
+    #[test]
+    fn prerendered_frames_equal_the_renderers_own() {
+        let spec = CameraSpec {
+            shadows: false,
+            ..CameraSpec::parse("top", "24x32").unwrap()
+        };
+        let Some(mut frames) = frames_or_skip(&spec) else {
+            return;
+        };
+        let mut env = aloha::AlohaInsertion::new().unwrap();
+        let episodes: Vec<Episode> = (0..3).map(|s| one_frame(&env.reset(s))).collect();
+        let mut pre = PrerenderedFrames::render(&spec, &episodes).unwrap();
+        for ep in episodes.iter().rev() {
+            let (mut want, mut got) = (vec![Vec::new()], vec![Vec::new()]);
+            frames.render(ep, &mut want).unwrap();
+            pre.render(ep, &mut got).unwrap();
+            assert_eq!(want, got);
+        }
+        let stranger = one_frame(&env.reset(9));
+        assert!(pre.render(&stranger, &mut [Vec::new()]).is_err());
     }
 
     /// `--no-shadows` renders the same scene without shadow maps: close to
