@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# The GPU path, ready to check (issue 40). On a machine with an NVIDIA GPU:
-# collect ALOHA insertion demos, train the paper-scale policies (Diffusion
-# Policy's temporal U-Net and ACT) for STEPS steps on CUDA and CPU_STEPS steps
-# on the CPU from the same seed, and compare their loss curves over the steps
-# both ran and their throughput. Prints one JSON object, also written to
+# The GPU path, ready to check (issues 40 and 42). On a machine with an
+# NVIDIA GPU: collect ALOHA insertion demos, train the paper-scale policies
+# (Diffusion Policy's temporal U-Net and ACT; with --presets also the
+# paper-vision ones, which see the `top` camera through a ResNet-18, its
+# frames rendered from the demos' observations) for STEPS steps on CUDA and
+# CPU_STEPS steps on the CPU (VISION_CPU_STEPS for a vision preset, whose
+# step takes seconds there) from the same seed, and compare their loss
+# curves over the steps both ran and their throughput. Prints one JSON object, also written to
 # OUT/gpu-check.json; exits 1 where CUDA is not available or a curve
 # diverges (mean relative gap over the shared steps above --tolerance).
 #
@@ -11,9 +14,11 @@
 # relinks, then `cargo build --release --bins`):
 #   tools/gpu_check.sh [--bin target/release/demo-score] [--out runs/gpu-check]
 #                      [--steps 3000] [--cpu-steps 300] [--demos 50] [--tolerance 0.25]
+#                      [--presets "paper paper-vision"] [--vision-cpu-steps 50]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=target/release/demo-score out=runs/gpu-check steps=3000 cpu_steps=300 demos=50 tolerance=0.25
+presets=paper vision_cpu_steps=50
 while [ $# -gt 0 ]; do
   case "$1" in
     --bin) bin=$2; shift 2 ;;
@@ -22,35 +27,43 @@ while [ $# -gt 0 ]; do
     --cpu-steps) cpu_steps=$2; shift 2 ;;
     --demos) demos=$2; shift 2 ;;
     --tolerance) tolerance=$2; shift 2 ;;
+    --presets) presets=$2; shift 2 ;;
+    --vision-cpu-steps) vision_cpu_steps=$2; shift 2 ;;
     *) echo "gpu_check.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
 [ -x "$bin" ] || { echo "gpu_check.sh: no binary at $bin (cargo build --release --bins)" >&2; exit 2; }
 mkdir -p "$out"
 [ -d "$out/demos" ] || "$bin" collect --task aloha-insertion --strategy "peg-center=$demos" --seed 0 --out "$out/demos"
-for policy in diffusion act; do
-  for device in cuda cpu; do
-    n=$steps; [ "$device" = cpu ] && n=$cpu_steps
-    run="$out/$policy-$device"
-    rm -rf "$run"
-    "$bin" train --data "$out/demos" --policy "$policy" --preset paper --steps "$n" \
-      --checkpoints 1 --seed 0 --device "$device" --out "$run" --loss-log "$run.csv"
+for preset in $presets; do
+  for policy in diffusion act; do
+    for device in cuda cpu; do
+      n=$steps
+      if [ "$device" = cpu ]; then
+        n=$cpu_steps; case "$preset" in *vision*) n=$vision_cpu_steps ;; esac
+      fi
+      run="$out/$policy-$preset-$device"
+      rm -rf "$run"
+      "$bin" train --data "$out/demos" --policy "$policy" --preset "$preset" --steps "$n" \
+        --checkpoints 1 --seed 0 --device "$device" --out "$run" --loss-log "$run.csv"
+    done
   done
 done
-python3 - "$out" "$tolerance" <<'PY'
+python3 - "$out" "$tolerance" "$presets" <<'PY'
 import csv, json, sys
-out, tol = sys.argv[1], float(sys.argv[2])
+out, tol, presets = sys.argv[1], float(sys.argv[2]), sys.argv[3].split()
 def curve(path):
     with open(path) as f:
         return {int(r["step"]): (float(r["loss"]), float(r["steps_per_s"])) for r in csv.DictReader(f)}
 report, ok = {}, True
-for policy in ("diffusion", "act"):
-    gpu, cpu = curve(f"{out}/{policy}-cuda.csv"), curve(f"{out}/{policy}-cpu.csv")
+for policy, preset in [(p, s) for s in presets for p in ("diffusion", "act")]:
+    gpu = curve(f"{out}/{policy}-{preset}-cuda.csv")
+    cpu = curve(f"{out}/{policy}-{preset}-cpu.csv")
     shared = sorted(set(gpu) & set(cpu))
     gaps = [abs(gpu[s][0] - cpu[s][0]) / max(abs(cpu[s][0]), 1e-12) for s in shared]
     mean_gap = sum(gaps) / len(gaps) if gaps else float("nan")
     last = max(gpu)
-    report[policy] = {
+    report[f"{policy}-{preset}"] = {
         "shared_steps": len(shared),
         "mean_relative_loss_gap": mean_gap,
         "max_relative_loss_gap": max(gaps) if gaps else None,
