@@ -643,3 +643,62 @@ fn a_policy_that_sees_the_camera_trains_and_evaluates_on_aloha() {
     assert!(o.status.success(), "{stderr}");
     assert!(stderr.contains("stores"), "{stderr}");
 }
+
+/// The pipeline with a policy that sees the camera: on ALOHA it reads the
+/// joints alone, trains on the scene rendered from the demos, rolls out and
+/// evaluates rendering each step, and records every method.
+#[test]
+fn the_pipeline_runs_a_policy_that_sees_the_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).display().to_string();
+    std::fs::write(p("vision.json"), vision_config().to_string()).unwrap();
+    let o = demo_score(&[
+        "pipeline",
+        "--task",
+        "aloha-insertion",
+        "--mixture",
+        "peg-center=2,steep-wrist=1",
+        "--policy-config",
+        &p("vision.json"),
+        "--steps",
+        "4",
+        "--checkpoints",
+        "2",
+        "--rollouts",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--methods",
+        "base,oracle",
+        "--threads",
+        "1",
+        "--out",
+        &p("run"),
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    if egl_missing(&stderr) {
+        return;
+    }
+    assert!(o.status.success(), "{stderr}");
+    let results: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("run/results.json")).unwrap(),
+    )
+    .unwrap();
+    let methods: Vec<&str> = results["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(methods, ["base", "oracle"], "{results}");
+    let saved: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            dir.path()
+                .join("run/base/checkpoints/step_0000004/config.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(saved["obs_keys"], serde_json::json!(["observation.state"]));
+    assert_eq!(saved["config"]["vision"]["camera"], "top");
+}
