@@ -107,7 +107,7 @@ fn camera_frames(
             eprintln!("camera {camera}: the frames {} stores", data.display());
             Ok(Box::new(stored))
         }
-        Err(stored) => match training_frames(config, demo_score_sim::aloha::NAME, ds) {
+        Err(stored) => match training_frames(config, demo_score_sim::aloha::NAME, ds, None) {
             Ok(Some(rendered)) => {
                 eprintln!(
                     "camera {camera}: {} stores none ({stored}); rendering ALOHA insertion's scene from each frame's observation",

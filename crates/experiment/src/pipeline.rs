@@ -686,8 +686,13 @@ impl Ctx<'_> {
         ));
         // A policy that sees a camera trains on the task's own rendering of
         // each frame's observation, as its rollouts render them.
-        let mut frames = crate::rollout::training_frames(&req.config, &self.cfg().task, ds)
-            .map_err(Error::bad)?;
+        let mut frames = crate::rollout::training_frames(
+            &req.config,
+            &self.cfg().task,
+            ds,
+            Some(&self.path("frames")),
+        )
+        .map_err(Error::bad)?;
         let t = Instant::now();
         let log = self.log;
         train_seeing(

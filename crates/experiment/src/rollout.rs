@@ -114,11 +114,13 @@ pub fn policy_camera(
 /// A task's own rendering of a training set's camera frames, as
 /// [`policy_camera`] renders rollouts (the same size, shadows off), on every
 /// core up front: what a policy that sees a camera trains on when the demos
-/// store no images. `None` for a low-dim policy.
+/// store no images, kept in `cache` for the next training of the same
+/// episodes. `None` for a low-dim policy.
 pub fn training_frames(
     config: &demo_score_policy::PolicyConfig,
     task: &str,
     ds: &Dataset,
+    cache: Option<&Path>,
 ) -> Result<Option<demo_score_sim::camera::PrerenderedFrames>, String> {
     let Some(v) = config.vision() else {
         return Ok(None);
@@ -135,7 +137,7 @@ pub fn training_frames(
         width: v.image_size[1],
         shadows: false,
     };
-    demo_score_sim::camera::PrerenderedFrames::render(&spec, &ds.episodes)
+    demo_score_sim::camera::PrerenderedFrames::render_cached(&spec, &ds.episodes, cache)
         .map(Some)
         .map_err(|e| e.to_string())
 }

@@ -203,12 +203,66 @@ fn episode_key(ep: &Episode) -> Result<u64, String> {
 impl PrerenderedFrames {
     /// Render `episodes` from `spec`'s cameras, in parallel.
     pub fn render(spec: &CameraSpec, episodes: &[Episode]) -> Result<PrerenderedFrames, SimError> {
+        PrerenderedFrames::render_cached(spec, episodes, None)
+    }
+
+    /// [`PrerenderedFrames::render`], keeping each episode's frames in
+    /// `cache` (one raw file per episode and camera, under a folder named by
+    /// the size and shadows) and reading them back there instead of
+    /// rendering again: the trainings of one run share their demos' frames.
+    pub fn render_cached(
+        spec: &CameraSpec,
+        episodes: &[Episode],
+        cache: Option<&std::path::Path>,
+    ) -> Result<PrerenderedFrames, SimError> {
         use rayon::prelude::*;
+        let folder = cache.map(|c| {
+            c.join(format!(
+                "{}x{}{}",
+                spec.height,
+                spec.width,
+                if spec.shadows { "" } else { "-noshadows" }
+            ))
+        });
+        let frame = spec.height * spec.width * 3;
+        let file = |key: u64, camera: &str| {
+            folder
+                .as_ref()
+                .map(|f| f.join(format!("{key:016x}-{camera}.rgb")))
+        };
+        let mut map = std::collections::HashMap::new();
+        let mut missing = Vec::new();
+        for ep in episodes {
+            let key = episode_key(ep).map_err(SimError::bad)?;
+            if map.contains_key(&key) {
+                continue;
+            }
+            let cached: Option<Vec<Vec<u8>>> = spec
+                .names
+                .iter()
+                .map(|c| {
+                    let bytes = std::fs::read(file(key, c)?).ok()?;
+                    (bytes.len() == ep.len * frame).then_some(bytes)
+                })
+                .collect();
+            match cached {
+                Some(frames) => {
+                    map.insert(key, frames);
+                }
+                None => missing.push(ep),
+            }
+        }
+        if missing.is_empty() {
+            return Ok(PrerenderedFrames {
+                spec: spec.clone(),
+                frames: map,
+            });
+        }
         // Fail once, on this thread, if the renderer cannot start.
         drop(AlohaFrames::new(spec)?);
         let workers = rayon::current_num_threads().max(1);
-        let per = episodes.len().div_ceil(workers).max(1);
-        let parts: Vec<Result<Vec<KeyedFrames>, SimError>> = episodes
+        let per = missing.len().div_ceil(workers).max(1);
+        let parts: Vec<Result<Vec<KeyedFrames>, SimError>> = missing
             .par_chunks(per)
             .map(|chunk| {
                 let mut frames = AlohaFrames::new(spec)?;
@@ -223,9 +277,25 @@ impl PrerenderedFrames {
                     .collect()
             })
             .collect();
-        let mut map = std::collections::HashMap::new();
+        if let Some(f) = &folder {
+            std::fs::create_dir_all(f)
+                .map_err(|e| SimError::runtime(format!("creating {}: {e}", f.display())))?;
+        }
         for part in parts {
-            map.extend(part?);
+            for (key, frames) in part? {
+                for (camera, bytes) in spec.names.iter().zip(&frames) {
+                    if let Some(path) = file(key, camera) {
+                        // Whole or not at all: a killed run leaves no short file.
+                        let tmp = path.with_extension("rgb.tmp");
+                        std::fs::write(&tmp, bytes)
+                            .and_then(|_| std::fs::rename(&tmp, &path))
+                            .map_err(|e| {
+                                SimError::runtime(format!("writing {}: {e}", path.display()))
+                            })?;
+                    }
+                }
+                map.insert(key, frames);
+            }
         }
         Ok(PrerenderedFrames {
             spec: spec.clone(),
@@ -513,6 +583,24 @@ mod tests {
         }
         let stranger = one_frame(&env.reset(9));
         assert!(pre.render(&stranger, &mut [Vec::new()]).is_err());
+
+        // Cached: the second pass reads the files the first wrote.
+        let cache = tempfile::tempdir().unwrap();
+        let first = PrerenderedFrames::render_cached(&spec, &episodes, Some(cache.path())).unwrap();
+        let folder = cache.path().join("24x32-noshadows");
+        assert_eq!(std::fs::read_dir(&folder).unwrap().count(), 3);
+        let mut second =
+            PrerenderedFrames::render_cached(&spec, &episodes, Some(cache.path())).unwrap();
+        let (mut a, mut b) = (vec![Vec::new()], vec![Vec::new()]);
+        for ep in &episodes {
+            first
+                .frames
+                .get(&episode_key(ep).unwrap())
+                .unwrap()
+                .clone_into(&mut a);
+            second.render(ep, &mut b).unwrap();
+            assert_eq!(a, b);
+        }
     }
 
     /// `--no-shadows` renders the same scene without shadow maps: close to
