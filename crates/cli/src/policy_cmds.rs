@@ -4,7 +4,9 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use demo_score_data::{self as data, Format, ReadOptions};
-use demo_score_experiment::rollout::{rollouts, training_frames, wilson90};
+use demo_score_experiment::rollout::{
+    camera_frames_rendered, rendering_note, rollouts, training_frames, wilson90,
+};
 use demo_score_policy::train::{
     checkpoint_path, episode_losses, even_checkpoints, train_seeing, TrainRequest,
 };
@@ -357,11 +359,15 @@ fn roll_out_checkpoint(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let b = bar(episodes, what);
+    let rendered = camera_frames_rendered();
     let played = rollouts(&dir, task, episodes, seed, &label, &|d, _| {
         b.set_position(d as u64)
     })
     .map_err(CliError::bad_input)?;
     b.finish_and_clear();
+    if let Some(note) = rendering_note(rendered) {
+        eprintln!("{}", note.trim_start());
+    }
     // What interrupted an episode (its env worker crashed, hung or leaked):
     // each retry, and the episodes lost after theirs.
     for i in &played.incidents {

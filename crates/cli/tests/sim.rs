@@ -602,7 +602,9 @@ fn a_policy_that_sees_the_camera_trains_and_evaluates_on_aloha() {
         "2",
         "--json",
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("images/s per worker"), "{stderr}");
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(report["result"]["episodes"], 2, "{report}");
     let o = demo_score(&[

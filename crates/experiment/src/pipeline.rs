@@ -750,6 +750,7 @@ impl Ctx<'_> {
 
     fn roll_out(&mut self, step: usize, episodes: usize, seed: u64, out: &Path) -> Result<()> {
         let dir = checkpoint_path(&self.path("base"), Some(step)).map_err(Error::runtime)?;
+        let rendered = crate::rollout::camera_frames_rendered();
         let played = rollouts(
             &dir,
             &self.cfg().task,
@@ -759,6 +760,9 @@ impl Ctx<'_> {
             &|_, _| {},
         )
         .map_err(Error::runtime)?;
+        if let Some(note) = crate::rollout::rendering_note(rendered) {
+            (self.log)(&note);
+        }
         let ds = &played.dataset;
         let ok = ds
             .episodes
@@ -1158,8 +1162,12 @@ impl Ctx<'_> {
             );
         }
         let dir = checkpoint_path(&run, None).map_err(Error::runtime)?;
+        let rendered = crate::rollout::camera_frames_rendered();
         let played = rollouts(&dir, &self.cfg().task, episodes, seed, "eval", &|_, _| {})
             .map_err(Error::runtime)?;
+        if let Some(note) = crate::rollout::rendering_note(rendered) {
+            (self.log)(&note);
+        }
         log_incidents(self.log, &played);
         let ds = &played.dataset;
         // Aligned with the evaluation seeds (a lost episode: false, and

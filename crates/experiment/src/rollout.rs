@@ -2,6 +2,7 @@
 //! success rates with confidence intervals.
 
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use demo_score_data::Dataset;
 use demo_score_sim::runner::{self, EpisodePlan, Played};
@@ -90,6 +91,44 @@ impl SimActor {
     }
 }
 
+static FRAMES_RENDERED: AtomicU64 = AtomicU64::new(0);
+static RENDER_NANOS: AtomicU64 = AtomicU64::new(0);
+
+/// Frames rendered in this process for policies that see a camera, and the
+/// seconds their rendering took, summed over workers.
+pub fn camera_frames_rendered() -> (u64, f64) {
+    (
+        FRAMES_RENDERED.load(Ordering::Relaxed),
+        RENDER_NANOS.load(Ordering::Relaxed) as f64 * 1e-9,
+    )
+}
+
+/// The rate of the frames rendered since `before` (a
+/// [`camera_frames_rendered`] reading), per worker, as a log line; `None`
+/// when none were.
+pub fn rendering_note(before: (u64, f64)) -> Option<String> {
+    let (frames, secs) = camera_frames_rendered();
+    let (n, s) = (frames - before.0, secs - before.1);
+    (n > 0).then(|| {
+        format!(
+            "  rendered {n} camera frames for the policy: {:.1} images/s per worker ({:.1} ms each)",
+            n as f64 / s.max(1e-9),
+            1000.0 * s / n as f64
+        )
+    })
+}
+
+fn render_timed<'a>(
+    camera: &'a mut ObservationCamera,
+    obs: &demo_score_sim::Observation,
+) -> &'a [u8] {
+    let t = std::time::Instant::now();
+    let frame = camera.render(obs);
+    FRAMES_RENDERED.fetch_add(1, Ordering::Relaxed);
+    RENDER_NANOS.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+    frame
+}
+
 /// The renderer of what a checkpoint sees on `task`, at its config's image
 /// size, shadows off (three times faster on a CPU; training frames are
 /// rendered the same way: `training_frames`), or `None` for a low-dim policy.
@@ -172,7 +211,7 @@ impl demo_score_sim::Policy for SimActor {
         match self.camera.as_mut().and_then(|c| c.camera()) {
             Some(camera) => {
                 let (height, width) = camera.frame_shape();
-                let pixels = camera.render(obs);
+                let pixels = render_timed(camera, obs);
                 let frame = Frame {
                     pixels,
                     height,
@@ -222,7 +261,7 @@ impl runner::BatchPolicy for BatchSimActor {
         let (height, width) = camera.frame_shape();
         let rendered: Vec<Vec<u8>> = observations
             .iter()
-            .map(|obs| camera.render(obs).to_vec())
+            .map(|obs| render_timed(camera, obs).to_vec())
             .collect();
         let frames: Vec<Frame> = rendered
             .iter()
