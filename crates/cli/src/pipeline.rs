@@ -281,10 +281,14 @@ pub struct MixtureBenchArgs {
     /// For a Python environment: a JSON file saying how to read it (as for `eval --env-config`).
     #[arg(long)]
     pub env_config: Option<PathBuf>,
-    /// How retrained policies start: scratch (the paper) or finetune (from the base's last checkpoint).
-    #[arg(long, value_enum, default_value_t = Retrain::Scratch)]
+    /// How retrained policies start: finetune (from the base's last
+    /// checkpoint, for a third of the steps, beside `all-demos` fine-tuned
+    /// the same way: the default since the ALOHA evidence of 2026-12-25,
+    /// docs/experiments.md) or scratch (the paper's).
+    #[arg(long, value_enum, default_value_t = Retrain::Finetune)]
     pub retrain: Retrain,
-    /// Training steps of every retrained policy (default: --steps).
+    /// Training steps of every retrained policy (default: a third of the
+    /// base's with finetune, all of them with scratch).
     #[arg(long, value_name = "K")]
     pub retrain_steps: Option<usize>,
     /// Training steps of the base policy, and of every retrained one unless
@@ -307,7 +311,7 @@ pub struct MixtureBenchArgs {
         default_value = "even,few-unreliable,mostly-unreliable,all-reliable"
     )]
     pub mixture: Vec<String>,
-    /// Methods (default: all).
+    /// Methods (default: all, with `all-demos` when fine-tuning).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub methods: Option<Vec<Method>>,
     /// quick (the demo's budget), cpu, paper (C = 4, 100 rollouts per checkpoint, 256 evaluation episodes, paper presets; for GPUs).
@@ -367,10 +371,26 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         }
         None => None,
     };
+    // Fine-tuned methods train for a third of the base's steps, so the
+    // curated sets are compared with every demo fine-tuned the same way.
+    let fine_tuned = a.retrain == Retrain::Finetune;
+    let methods = a.methods.clone().or_else(|| {
+        fine_tuned.then(|| {
+            let mut m = Method::defaults();
+            m.push(Method::AllDemos);
+            m
+        })
+    });
+    let base_steps = a
+        .steps
+        .unwrap_or_else(|| bench::scale(&a.task, a.scale).steps);
+    let retrain_steps = a
+        .retrain_steps
+        .or_else(|| fine_tuned.then(|| base_steps.div_ceil(3)));
     let b = BenchConfig {
         task: a.task.clone(),
         mixtures: a.mixture.clone(),
-        methods: a.methods.clone(),
+        methods,
         scale: a.scale,
         seeds: a.seeds,
         out: a.out.clone(),
@@ -379,7 +399,7 @@ pub fn bench(a: &MixtureBenchArgs) -> Result<(), CliError> {
         curate: crate::curate::config_from_flags(&a.curate)?,
         curate_note: a.curate.join(" "),
         retrain: a.retrain,
-        retrain_steps: a.retrain_steps,
+        retrain_steps,
         steps: a.steps,
         stages_from: None,
         config_files,

@@ -593,3 +593,38 @@ fn the_pipeline_curates_as_curate_does_stability_and_scorers_included() {
         );
     }
 }
+
+/// `bench` fine-tunes by default (the ALOHA evidence's decision), with every
+/// demo fine-tuned the same way as the reference; `--retrain scratch` is the
+/// paper's loop without it.
+#[test]
+fn bench_fine_tunes_beside_all_demos_by_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let nodes = |extra: &[&str]| -> Vec<String> {
+        let out = dir.path().join("bench");
+        let mut args = vec![
+            "bench",
+            "--task",
+            "gap-reach",
+            "--mixture",
+            "even",
+            "--scale",
+            "smoke",
+            "--out",
+            out.to_str().unwrap(),
+            "--plan",
+        ];
+        args.extend(extra);
+        let o = bin().args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let plan: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        plan["runs"][0]["graph"]["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n["id"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert!(nodes(&[]).contains(&"train/all-demos".to_string()));
+    assert!(!nodes(&["--retrain", "scratch"]).contains(&"train/all-demos".to_string()));
+}
