@@ -62,6 +62,11 @@ pub struct MethodAggregate {
     pub ci90: (f64, f64),
     /// Against base, where both have per-episode outcomes.
     pub vs_base: Option<PairedDiff>,
+    /// Against `all-demos` (every demo, retrained as this method was), where
+    /// the mixture has it: the fair reference of a fine-tuned set, which
+    /// trains more steps than base.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vs_all_demos: Option<PairedDiff>,
 }
 
 fn quantiles(mut v: Vec<f64>) -> (f64, f64) {
@@ -176,6 +181,12 @@ pub fn aggregate(
             .then(|| by.get(&(mixture.clone(), Method::Base)))
             .flatten()
             .and_then(|base| paired(seeds, base, &mut rng));
+        // Drawn after the figures above, so that they are unchanged where
+        // a mixture has no `all-demos`.
+        let vs_all_demos = (!matches!(*method, Method::Base | Method::AllDemos))
+            .then(|| by.get(&(mixture.clone(), Method::AllDemos)))
+            .flatten()
+            .and_then(|all| paired(seeds, all, &mut rng));
         out.push(MethodAggregate {
             mixture: mixture.clone(),
             method: *method,
@@ -183,6 +194,7 @@ pub fn aggregate(
             mean: m,
             ci90: quantiles(boot),
             vs_base,
+            vs_all_demos,
         });
     }
     out
@@ -265,6 +277,24 @@ pub fn markdown(aggs: &[MethodAggregate]) -> String {
             per.join(", ")
         ));
     }
+    if aggs.iter().any(|a| a.vs_all_demos.is_some()) {
+        md.push_str("\nAgainst `all-demos` (every demo, retrained as each method was: with fine-tuning, the set a curated one is compared with, since each fine-tuned set trains more steps than base), paired on the same evaluation episodes.\n\n| mixture | method | Δ vs all-demos [90% CI] | seeds better / worse |\n|---|---|---|---|\n");
+        for a in aggs {
+            if let Some(d) = &a.vs_all_demos {
+                md.push_str(&format!(
+                    "| {} | {} | {:+.1} [{:+.1}, {:+.1}] | {} / {} of {} |\n",
+                    a.mixture,
+                    a.method,
+                    100.0 * d.mean,
+                    100.0 * d.ci90.0,
+                    100.0 * d.ci90.1,
+                    d.seeds_better,
+                    d.seeds_worse,
+                    d.seeds
+                ));
+            }
+        }
+    }
     md
 }
 
@@ -337,6 +367,31 @@ mod tests {
         assert!(base.vs_base.is_none());
         let md = markdown(&aggs);
         assert!(md.contains("| m | demo-score | 2 |"), "{md}");
+        assert!(
+            aggs.iter().all(|a| a.vs_all_demos.is_none()) && !md.contains("all-demos"),
+            "no all-demos, no comparison with it: {md}"
+        );
+
+        // With `all-demos` in the mixture each other retrained method is
+        // paired with it too (not base, not all-demos itself), and the
+        // figures against base are the same as without it.
+        let mut with_all = rows.clone();
+        with_all.push(row("m", 0, Method::AllDemos, &alt(40, 1), root));
+        with_all.push(row("m", 1, Method::AllDemos, &alt(40, 2), root));
+        let aggs2 = aggregate(root, &with_all, &[]);
+        let ds2 = aggs2
+            .iter()
+            .find(|a| a.method == Method::DemoScore)
+            .unwrap();
+        let d2 = ds2.vs_all_demos.as_ref().unwrap();
+        // Seed 0: 40 of 40 against 40 of 40; seed 1: 12 of 40 against 20.
+        assert!((d2.mean + 0.1).abs() < 1e-12, "{d2:?}");
+        assert_eq!(ds2.vs_base, ds.vs_base);
+        assert!(aggs2
+            .iter()
+            .filter(|a| matches!(a.method, Method::Base | Method::AllDemos))
+            .all(|a| a.vs_all_demos.is_none()));
+        assert!(markdown(&aggs2).contains("| m | demo-score | -10.0 ["));
 
         // The evaluation records gone (a new machine): the earlier figures
         // stand while every seed's figure is the same, and not after a change.
