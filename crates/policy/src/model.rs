@@ -308,6 +308,12 @@ impl Loaded {
         };
         let text = std::fs::read_to_string(&cfg_path).map_err(|e| at(&cfg_path, &e))?;
         let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| at(&cfg_path, &e))?;
+        if meta.config.vision().is_some() && meta.image_norm.is_none() {
+            return Err(DataError::bad(
+                Location::file(&cfg_path).field("image_norm"),
+                "the policy sees a camera, and its checkpoint records no image normalisation",
+            ));
+        }
         let mut vs = nn::VarStore::new(device);
         let model = Model::new(
             &vs.root(),

@@ -147,11 +147,23 @@ fn a_diffusion_policy_that_sees_the_camera_acts_as_the_image_says() {
     let dir = checkpoint_path(run.path(), None).unwrap();
     let seeing = acts_as_the_image_says(&dir);
     let meta = Loaded::load(&dir).unwrap().meta;
-    let norm = meta.image_norm.expect("image statistics saved");
+    let norm = meta.image_norm.clone().expect("image statistics saved");
     assert!(
         norm.mean[0] > 20.0 / 255.0 && norm.std[0] > 0.05,
         "{norm:?}"
     );
+    // A vision checkpoint without them is refused by field, not a crash.
+    let broken = tempfile::tempdir().unwrap();
+    for f in std::fs::read_dir(&dir).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, broken.path().join(f.file_name().unwrap())).unwrap();
+    }
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    cfg.as_object_mut().unwrap().remove("image_norm");
+    std::fs::write(broken.path().join("config.json"), cfg.to_string()).unwrap();
+    let err = Loaded::load(broken.path()).err().unwrap().to_string();
+    assert!(err.contains("image_norm"), "{err}");
 
     // The same policy blind: it cannot tell the episodes apart.
     let blind_run = tempfile::tempdir().unwrap();
