@@ -27,7 +27,7 @@ pub struct SimActor {
 /// Used from another thread it makes a new one there (leaking the old one
 /// rather than destroying a context from a thread that does not own it).
 pub struct ThreadCamera {
-    meta: demo_score_policy::CheckpointMeta,
+    spec: CameraSpec,
     task: String,
     made: Option<(std::thread::ThreadId, ObservationCamera)>,
 }
@@ -38,13 +38,14 @@ pub struct ThreadCamera {
 unsafe impl Send for ThreadCamera {}
 
 impl ThreadCamera {
-    /// What `meta`'s policy sees on `task`, made when first used.
-    pub fn new(meta: &demo_score_policy::CheckpointMeta, task: &str) -> ThreadCamera {
-        ThreadCamera {
-            meta: meta.clone(),
+    /// What `meta`'s policy sees on `task`, made when first used; `None`
+    /// for a low-dim policy.
+    pub fn new(meta: &demo_score_policy::CheckpointMeta, task: &str) -> Option<ThreadCamera> {
+        Some(ThreadCamera {
+            spec: camera_spec(meta.config.vision()?),
             task: task.to_string(),
             made: None,
-        }
+        })
     }
 
     fn camera(&mut self) -> Option<&mut ObservationCamera> {
@@ -53,7 +54,7 @@ impl ThreadCamera {
             std::mem::forget(self.made.take());
         }
         if self.made.is_none() {
-            let camera = policy_camera(&self.meta, &self.task).ok().flatten()?;
+            let camera = ObservationCamera::new(&self.task, &self.spec).ok()?;
             self.made = Some((here, camera));
         }
         self.made.as_mut().map(|(_, c)| c)
@@ -78,11 +79,7 @@ impl SimActor {
     pub fn new(actor: Actor, spec: &demo_score_sim::EnvSpec) -> Result<SimActor, String> {
         let features = feature_indices(&actor.meta().obs_keys, spec)?;
         drop(policy_camera(actor.meta(), spec.name)?);
-        let camera = actor
-            .meta()
-            .config
-            .vision()
-            .map(|_| ThreadCamera::new(actor.meta(), spec.name));
+        let camera = ThreadCamera::new(actor.meta(), spec.name);
         Ok(SimActor {
             actor,
             features,
@@ -129,6 +126,17 @@ fn render_timed<'a>(
     frame
 }
 
+/// What a vision config sees: its camera at its image size, shadows off
+/// (three times faster on a CPU), for training frames and rollouts alike.
+fn camera_spec(v: &demo_score_policy::VisionConfig) -> CameraSpec {
+    CameraSpec {
+        names: vec![v.camera.clone()],
+        height: v.image_size[0],
+        width: v.image_size[1],
+        shadows: false,
+    }
+}
+
 /// The renderer of what a checkpoint sees on `task`, at its config's image
 /// size, shadows off (three times faster on a CPU; training frames are
 /// rendered the same way: `training_frames`), or `None` for a low-dim policy.
@@ -139,13 +147,7 @@ pub fn policy_camera(
     let Some(v) = meta.config.vision() else {
         return Ok(None);
     };
-    let spec = CameraSpec {
-        names: vec![v.camera.clone()],
-        height: v.image_size[0],
-        width: v.image_size[1],
-        shadows: false,
-    };
-    ObservationCamera::new(task, &spec)
+    ObservationCamera::new(task, &camera_spec(v))
         .map(Some)
         .map_err(|e| e.to_string())
 }
@@ -170,13 +172,7 @@ pub fn training_frames(
             v.camera
         ));
     }
-    let spec = CameraSpec {
-        names: vec![v.camera.clone()],
-        height: v.image_size[0],
-        width: v.image_size[1],
-        shadows: false,
-    };
-    demo_score_sim::camera::PrerenderedFrames::render_cached(&spec, &ds.episodes, cache)
+    demo_score_sim::camera::PrerenderedFrames::render_cached(&camera_spec(v), &ds.episodes, cache)
         .map(Some)
         .map_err(|e| e.to_string())
 }
@@ -350,11 +346,7 @@ pub fn rollouts_with(
             Box<dyn demo_score_sim::Policy>,
         ) {
             let policy = Loaded::load(dir).expect("loaded once above");
-            let camera = policy
-                .meta
-                .config
-                .vision()
-                .map(|_| ThreadCamera::new(&policy.meta, task));
+            let camera = ThreadCamera::new(&policy.meta, task);
             (
                 demo_score_sim::try_make_env(task).unwrap_or_else(|e| {
                     Box::new(demo_score_sim::python_env::FailedEnv::new(spec.clone(), e))

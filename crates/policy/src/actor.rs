@@ -48,6 +48,21 @@ fn ensemble_coeff(meta: &CheckpointMeta) -> Option<f64> {
     }
 }
 
+/// Append this step's entry to a history of the last `to`: the first entry
+/// of an episode fills the whole history (Diffusion Policy's padding).
+fn push_history<T: Clone>(history: &mut VecDeque<T>, entry: T, to: usize) {
+    if history.is_empty() {
+        for _ in 0..to {
+            history.push_back(entry.clone());
+        }
+    } else {
+        history.push_back(entry);
+        while history.len() > to {
+            history.pop_front();
+        }
+    }
+}
+
 impl Slot {
     fn new(seed_salt: u64) -> Slot {
         Slot {
@@ -94,34 +109,14 @@ impl Slot {
                 (ch, cw),
                 &mut crop,
             );
-            let to = meta.config.obs_horizon();
-            if self.seen.is_empty() {
-                for _ in 0..to {
-                    self.seen.push_back(crop.clone());
-                }
-            } else {
-                self.seen.push_back(crop);
-                while self.seen.len() > to {
-                    self.seen.pop_front();
-                }
-            }
+            push_history(&mut self.seen, crop, meta.config.obs_horizon());
         }
         let mut o: Vec<f32> = obs.iter().take(meta.shapes.obs_dims).copied().collect();
         meta.obs_norm.normalize(&mut o);
         if meta.success_flag {
             o.push(1.0); // condition on success at evaluation
         }
-        let to = meta.config.obs_horizon();
-        if self.history.is_empty() {
-            for _ in 0..to {
-                self.history.push_back(o.clone());
-            }
-        } else {
-            self.history.push_back(o);
-            while self.history.len() > to {
-                self.history.pop_front();
-            }
-        }
+        push_history(&mut self.history, o, meta.config.obs_horizon());
     }
 
     /// The chunks this step needs sampled: (observation history, its

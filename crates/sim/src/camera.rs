@@ -249,7 +249,7 @@ impl PrerenderedFrames {
                 Some(frames) => {
                     map.insert(key, frames);
                 }
-                None => missing.push(ep),
+                None => missing.push((key, ep)),
             }
         }
         if missing.is_empty() {
@@ -268,8 +268,7 @@ impl PrerenderedFrames {
                 let mut frames = AlohaFrames::new(spec)?;
                 chunk
                     .iter()
-                    .map(|ep| {
-                        let key = episode_key(ep).map_err(SimError::bad)?;
+                    .map(|&(key, ep)| {
                         let mut out = vec![Vec::new(); spec.names.len()];
                         frames.render(ep, &mut out).map_err(SimError::bad)?;
                         Ok((key, out))
